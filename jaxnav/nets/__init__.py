@@ -1,0 +1,50 @@
+"""jaxnav.nets: flax.linen networks (unbatched; batch them with ``jax.vmap``).
+
+* :class:`Encoder` -- spatio-temporal graph encoder (LSTM -> GAT/GCN/SAGE -> LSTM).
+* :class:`InternalStateHead`, :class:`TrajectoryHead` -- 3-layer MLP heads.
+* :func:`interactivity` (eq. 14), :func:`trajectory_loss` (eq. 15).
+* :class:`Policy` (alias :class:`ActorCritic`) -- recurrent actor-critic with ``actor`` /
+  ``critic`` parameter subtrees; :func:`order_by_distance`, :func:`action_distribution`.
+"""
+
+from .encoder import (
+    ENCODER_KINDS,
+    OBS_DIM,
+    POS_SCALE,
+    VEL_SCALE,
+    Encoder,
+    TypedLSTM,
+    agent_types,
+    normalised_kinematics,
+    present_mask,
+)
+from .graph import GRAPH_IMPLS, GATLayer, GCNLayer, SAGELayer, build_graph, fully_connected_edges
+from .heads import (
+    DEFAULT_HORIZON,
+    TRAJ_OFFSET_SCALE,
+    InternalStateHead,
+    TrajectoryHead,
+    interactivity,
+    trajectory_loss,
+)
+from .policy import (
+    INTERNAL_STATE_DIM,
+    NUM_ACTIONS,
+    POLICY_ROW_FEATURES,
+    ActorCritic,
+    Policy,
+    action_distribution,
+    distance_order,
+    order_by_distance,
+    policy_features,
+)
+
+__all__ = [
+    "ENCODER_KINDS", "OBS_DIM", "POS_SCALE", "VEL_SCALE", "Encoder", "TypedLSTM",
+    "agent_types", "normalised_kinematics", "present_mask",
+    "GRAPH_IMPLS", "GATLayer", "GCNLayer", "SAGELayer", "build_graph", "fully_connected_edges",
+    "DEFAULT_HORIZON", "TRAJ_OFFSET_SCALE", "InternalStateHead", "TrajectoryHead",
+    "interactivity", "trajectory_loss",
+    "INTERNAL_STATE_DIM", "NUM_ACTIONS", "POLICY_ROW_FEATURES", "ActorCritic", "Policy",
+    "action_distribution", "distance_order", "order_by_distance", "policy_features",
+]

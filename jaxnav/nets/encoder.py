@@ -1,0 +1,209 @@
+"""Spatio-temporal graph encoder (paper §VI-B, Fig. 2): LSTM -> message passing -> LSTM.
+
+Observation layout (the only thing the networks know of the simulator): ``obs`` float32
+``[A, 7]``, ``A = 1 + N + M`` fixed slots (row 0 ego, then vehicles, then pedestrians), columns
+``[x, y, vx, vy, is_vehicle, is_pedestrian, present]`` in metres and m/s. The encoder takes
+each row's type from its columns: row 0 is the ego; any other row is a pedestrian if
+``is_pedestrian = 1`` and a vehicle otherwise. It never relies on N and M.
+
+Per step, for every present slot:
+
+1. bottom level: ``v_i = {Ego,Vehicle,Pedestrian}-LSTM^1(o_i)`` on the normalised kinematics
+   ``[x/POS_SCALE, y/POS_SCALE, vx/VEL_SCALE, vy/VEL_SCALE]``; one parameter set per type,
+   shared by all slots of the type;
+2. message passing over the complete directed graph of present agents
+   (``kind``: ``st_gat`` | ``st_gcn`` | ``st_sage``; see :mod:`jaxnav.nets.graph`), or for
+   ``kind="lstm"`` none at all (the top level reads ``v_i`` directly: the paper's
+   "Base+ISI(a)-LSTM");
+3. top level: ``v~_i = {Ego,Vehicle,Pedestrian}-LSTM^2(v-bar_i)`` with the same sharing;
+4. ``emb_i = [v_i || v~_i]`` (``[A, 2*hidden]``).
+
+Recurrent state is per slot. Where ``reset[i]`` is set, slot ``i``'s carries (both levels)
+are restarted to zeros **before** the step's observation is read. An absent slot's carry is
+held at zero, so an agent that enters an empty slot starts fresh even without ``reset``.
+Absent slots send and receive nothing and their ``emb`` rows are exactly 0.
+
+``with_ego=False`` is the counterfactual encoder (pre-trained "Encoder II"): row 0 is
+treated as absent -- it is dropped from the graph before anything reads it, so every output
+is independent of row 0 and ``emb[0] = 0``; it has no ego LSTMs.
+"""
+
+from __future__ import annotations
+
+import chex
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from . import graph as graph_lib
+
+ENCODER_KINDS = ("st_gat", "st_gcn", "st_sage", "lstm")
+
+OBS_DIM = 7
+X, Y, VX, VY, IS_VEHICLE, IS_PEDESTRIAN, PRESENT = range(OBS_DIM)
+POS_SCALE = 30.0  # m: positions (about +-60 m) are divided by this inside the nets
+VEL_SCALE = 10.0  # m/s: velocities (up to ~10 m/s) are divided by this inside the nets
+
+EGO, VEHICLE, PEDESTRIAN = 0, 1, 2
+TYPE_NAMES = ("ego", "vehicle", "pedestrian")
+
+
+def check_obs(obs: jax.Array) -> None:
+    """chex assertions for one (unbatched) observation ``[A, 7]``."""
+    chex.assert_rank(obs, 2)
+    chex.assert_shape(obs, (None, OBS_DIM))
+
+
+def agent_types(obs: jax.Array) -> jax.Array:
+    """int32 ``[A]``: 0 ego (row 0), 1 vehicle, 2 pedestrian (from ``is_pedestrian``)."""
+    is_ped = obs[:, IS_PEDESTRIAN] > 0.5
+    types = jnp.where(is_ped, PEDESTRIAN, VEHICLE)
+    return types.at[0].set(EGO).astype(jnp.int32)
+
+
+def present_mask(obs: jax.Array) -> jax.Array:
+    """bool ``[A]``: ``present`` column > 0.5."""
+    return obs[:, PRESENT] > 0.5
+
+
+def normalised_kinematics(obs: jax.Array) -> jax.Array:
+    """float ``[..., A, 4]``: ``[x, y]/POS_SCALE`` and ``[vx, vy]/VEL_SCALE`` (dimensionless)."""
+    scale = jnp.array([POS_SCALE, POS_SCALE, VEL_SCALE, VEL_SCALE], obs.dtype)
+    return obs[..., :4] / scale
+
+
+def lstm_zeros(num: int, hidden: int) -> tuple[jax.Array, jax.Array]:
+    """Zero LSTM carry ``(c, h)``, each float32 ``[num, hidden]``."""
+    z = jnp.zeros((num, hidden), jnp.float32)
+    return (z, z)
+
+
+class TypedLSTM(nn.Module):
+    """One LSTM step with a separate parameter set per agent type.
+
+    Every type's gate pre-activations are computed for *all* rows in one fused matmul
+    (``[x || h] @ [W_ego | W_vehicle | W_pedestrian]``, vectorised over ``[A, .]``) and each
+    row picks its own type's with ``jnp.where``; the gate nonlinearities then run once.
+    Params: one subtree per type in ``types`` (``ego`` / ``vehicle`` / ``pedestrian``) with
+    ``kernel_in`` ``[F, 4*features]``, ``kernel_rec`` ``[features, 4*features]`` (orthogonal
+    init) and ``bias`` ``[4*features]`` (gates i, f, g, o).
+    """
+
+    features: int
+    types: tuple[str, ...] = TYPE_NAMES
+
+    @nn.compact
+    def __call__(self, carry, x: jax.Array, type_id: jax.Array):
+        c, h = carry
+        kernels, biases = [], []
+        for name in self.types:
+            k_in, k_rec, b = _GateParams(4 * self.features, name=name)(x.shape[-1])
+            kernels.append(jnp.concatenate([k_in, k_rec], axis=0))
+            biases.append(b)
+        pre_all = jnp.concatenate([x, h], axis=-1) @ jnp.concatenate(kernels, axis=-1)
+        pre_all = pre_all + jnp.concatenate(biases)
+        g4 = 4 * self.features
+        pre = pre_all[:, :g4]
+        for k, name in enumerate(self.types[1:], start=1):
+            tid = TYPE_NAMES.index(name)
+            pre = jnp.where((type_id == tid)[:, None], pre_all[:, k * g4 : (k + 1) * g4], pre)
+        i, f, g, o = jnp.split(pre, 4, axis=-1)
+        c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
+        h = jax.nn.sigmoid(o) * jnp.tanh(c)
+        return (c, h), h
+
+
+class _GateParams(nn.Module):
+    features: int  # 4 * hidden
+
+    @nn.compact
+    def __call__(self, in_features: int):
+        hidden = self.features // 4
+        k_in = self.param("kernel_in", nn.initializers.lecun_normal(), (in_features, self.features))
+        k_rec = self.param("kernel_rec", nn.initializers.orthogonal(), (hidden, self.features))
+        b = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return k_in, k_rec, b
+
+
+class Encoder(nn.Module):
+    """Spatio-temporal graph encoder for one scene (vmap for a batch).
+
+    Attributes:
+      kind: one of :data:`ENCODER_KINDS`.
+      hidden: LSTM / graph width (64 in the paper).
+      with_ego: ``False`` gives the counterfactual encoder that never sees row 0.
+      graph_impl: ``"dense"`` (default, faster on CPU) or ``"segment"`` (jraph reference);
+        same parameters, same outputs.
+
+    Call: ``carry, emb = enc.apply(variables, carry, obs, reset)`` with ``carry`` from
+    :meth:`initial_carry`, ``obs`` float32 ``[A, 7]``, ``reset`` bool ``[A]``; ``emb`` float32
+    ``[A, 2*hidden]``. With ``return_attention=True`` it returns ``(carry, emb, coeff)``,
+    ``coeff`` float32 ``[A, A]`` the message-passing weights (receiver row, sender column;
+    GAT attention rows of present nodes with a present neighbour sum to 1; all zeros for
+    ``kind="lstm"``).
+    """
+
+    kind: str = "st_gat"
+    hidden: int = 64
+    with_ego: bool = True
+    graph_impl: str = "dense"
+
+    def __post_init__(self):
+        if self.kind not in ENCODER_KINDS:
+            raise ValueError(f"kind must be one of {ENCODER_KINDS}, got {self.kind!r}")
+        if self.graph_impl not in graph_lib.GRAPH_IMPLS:
+            raise ValueError(
+                f"graph_impl must be one of {graph_lib.GRAPH_IMPLS}, got {self.graph_impl!r}"
+            )
+        super().__post_init__()
+
+    def initial_carry(self, num_agents: int):
+        """Zero carry: ``{"bottom": (c, h), "top": (c, h)}``, each float32 ``[A, hidden]``."""
+        return {
+            "bottom": lstm_zeros(num_agents, self.hidden),
+            "top": lstm_zeros(num_agents, self.hidden),
+        }
+
+    @nn.compact
+    def __call__(self, carry, obs: jax.Array, reset: jax.Array, return_attention: bool = False):
+        check_obs(obs)
+        num = obs.shape[0]
+        chex.assert_shape(reset, (num,))
+        chex.assert_shape(
+            [carry["bottom"][0], carry["bottom"][1], carry["top"][0], carry["top"][1]],
+            (num, self.hidden),
+        )
+        types = agent_types(obs)
+        present = present_mask(obs)
+        if not self.with_ego:
+            present = present.at[0].set(False)
+        type_names = TYPE_NAMES if self.with_ego else TYPE_NAMES[1:]
+
+        def restart(c, keep):
+            return jax.tree.map(lambda x: jnp.where(keep[:, None], x, 0.0), c)
+
+        # Restart carries of reset slots before reading this step's observation.
+        keep = ~jnp.asarray(reset, bool)
+        bottom_carry, top_carry = restart(carry["bottom"], keep), restart(carry["top"], keep)
+
+        x = jnp.where(present[:, None], normalised_kinematics(obs), 0.0)
+        bottom_carry, v = TypedLSTM(self.hidden, type_names, name="bottom_lstm")(
+            bottom_carry, x, types
+        )
+        v = jnp.where(present[:, None], v, 0.0)
+
+        if self.kind == "lstm":
+            v_bar, coeff = v, jnp.zeros((num, num), v.dtype)
+        else:
+            layer = graph_lib.GRAPH_LAYERS[self.kind]
+            v_bar, coeff = layer(self.hidden, impl=self.graph_impl, name="graph")(v, present)
+
+        top_carry, v_tilde = TypedLSTM(self.hidden, type_names, name="top_lstm")(
+            top_carry, v_bar, types
+        )
+        emb = jnp.where(present[:, None], jnp.concatenate([v, v_tilde], axis=-1), 0.0)
+        # Absent slots hold a zero carry so a new agent starts fresh.
+        new_carry = {"bottom": restart(bottom_carry, present), "top": restart(top_carry, present)}
+        if return_attention:
+            return new_carry, emb, coeff
+        return new_carry, emb

@@ -1,0 +1,168 @@
+"""Recurrent actor-critic over the distance-ordered scene (paper §VIII-A).
+
+The policy input is the concatenation of every agent's row, ordered by distance to the ego
+(the ego row first, then present agents nearest first, empty slots last). Each row carries
+``POLICY_ROW_FEATURES = 12`` features, attached to the agent *before* ordering::
+
+    [x/30, y/30, vx/10, vy/10, is_vehicle, is_pedestrian, present,     # observation
+     trait_0, trait_1, intention_0, intention_1,                       # internal state
+     log1p(interactivity)]                                             # interactivity
+
+The internal-state and interactivity columns are always there (zeros when not given), so
+every framework variant has the same parameter shapes and inputs that are off contribute
+nothing. They are zeroed on the ego row and on empty slots; internal states also on
+pedestrian rows.
+
+Actor and critic are separate: parameters under ``params["actor"]`` (LSTM + MLP -> logits)
+and ``params["critic"]`` (LSTM + MLP -> value), each with its own LSTM carry, so training can
+give them separate optimisers (``optax.multi_transform`` on the top-level key).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import chex
+import distrax
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .encoder import IS_PEDESTRIAN, IS_VEHICLE, PRESENT, X, Y, check_obs, normalised_kinematics
+
+INTERNAL_STATE_DIM = 4
+POLICY_ROW_FEATURES = 7 + INTERNAL_STATE_DIM + 1
+NUM_ACTIONS = 3
+
+
+def distance_order(obs: jax.Array) -> jax.Array:
+    """int32 ``[A]`` permutation: row 0 (ego) first, then present slots by Euclidean
+    distance to the ego (nearest first; ties keep slot order), then empty slots in slot
+    order (their distance counts as +inf; stable argsort)."""
+    check_obs(obs)
+    pos = obs[:, (X, Y)]
+    dist = jnp.sqrt(jnp.sum(jnp.square(pos - pos[0]), axis=-1))
+    dist = jnp.where(obs[:, PRESENT] > 0.5, dist, jnp.inf)
+    dist = dist.at[0].set(-jnp.inf)
+    return jnp.argsort(dist, stable=True).astype(jnp.int32)
+
+
+def order_by_distance(obs: jax.Array, extra_features: Optional[jax.Array] = None) -> jax.Array:
+    """Rows of ``concat(obs, extra_features)`` in :func:`distance_order`.
+
+    Args:
+      obs: float ``[A, 7]``.
+      extra_features: optional float ``[A, F']`` per-slot features (aligned with ``obs``).
+
+    Returns:
+      float ``[A, 7 + F']`` (``[A, 7]`` without extras), raw (unnormalised) values.
+    """
+    check_obs(obs)
+    rows = obs
+    if extra_features is not None:
+        chex.assert_rank(extra_features, 2)
+        chex.assert_axis_dimension(extra_features, 0, obs.shape[0])
+        rows = jnp.concatenate([obs, extra_features.astype(obs.dtype)], axis=-1)
+    return rows[distance_order(obs)]
+
+
+def policy_features(
+    obs: jax.Array,
+    internal_state: Optional[jax.Array] = None,
+    interactivity: Optional[jax.Array] = None,
+) -> jax.Array:
+    """Per-slot policy rows ``[A, 12]`` (normalised, NOT yet ordered); see module doc.
+
+    Args:
+      obs: float ``[A, 7]``.
+      internal_state: optional float ``[N, 4]`` (rows 1..N, the vehicle slots) or ``[A, 4]``
+        (aligned with ``obs``): trait one-hot/probabilities (2) + intention (2).
+      interactivity: optional float ``[A]`` scores (m^2), fed as ``log1p(w)``.
+    """
+    check_obs(obs)
+    num = obs.shape[0]
+    present = obs[:, PRESENT] > 0.5
+    not_ego = jnp.arange(num) > 0
+    vehicle = present & not_ego & (obs[:, IS_VEHICLE] > 0.5) & ~(obs[:, IS_PEDESTRIAN] > 0.5)
+    if internal_state is None:
+        isi = jnp.zeros((num, INTERNAL_STATE_DIM), obs.dtype)
+    else:
+        chex.assert_rank(internal_state, 2)
+        chex.assert_axis_dimension(internal_state, 1, INTERNAL_STATE_DIM)
+        isi = internal_state.astype(obs.dtype)
+        if isi.shape[0] != num:  # [N, 4] -> rows 1..N
+            n = isi.shape[0]
+            if n > num - 1:
+                raise ValueError(f"internal_state has {n} rows but obs only {num - 1} non-ego")
+            isi = jnp.concatenate(
+                [jnp.zeros((1, INTERNAL_STATE_DIM), obs.dtype), isi,
+                 jnp.zeros((num - 1 - n, INTERNAL_STATE_DIM), obs.dtype)], axis=0)
+        isi = jnp.where(vehicle[:, None], isi, 0.0)
+    if interactivity is None:
+        w = jnp.zeros((num, 1), obs.dtype)
+    else:
+        chex.assert_shape(interactivity, (num,))
+        w = jnp.log1p(jnp.maximum(interactivity.astype(obs.dtype), 0.0))
+        w = jnp.where(present & not_ego, w, 0.0)[:, None]
+    base = jnp.concatenate([normalised_kinematics(obs), obs[:, 4:7]], axis=-1)
+    base = jnp.where(present[:, None], base, 0.0)
+    return jnp.concatenate([base, isi, w], axis=-1)
+
+
+class _RecurrentTrunk(nn.Module):
+    """LSTM(hidden) -> Dense(hidden) + tanh -> Dense(out_dim)."""
+
+    hidden: int
+    out_dim: int
+    out_scale: float
+
+    @nn.compact
+    def __call__(self, carry, x):
+        carry, h = nn.OptimizedLSTMCell(self.hidden, name="lstm")(carry, x)
+        y = jnp.tanh(nn.Dense(self.hidden, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
+                              name="dense")(h))
+        out = nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale),
+                       name="out")(y)
+        return carry, out
+
+
+class Policy(nn.Module):
+    """Recurrent actor-critic for one environment (vmap for a batch).
+
+    Call: ``carry, logits, value = policy.apply(variables, carry, obs, reset,
+    internal_state=None, interactivity=None)`` with ``carry`` from :meth:`initial_carry`,
+    ``obs`` float32 ``[A, 7]``, ``reset`` bool scalar (restarts both LSTM carries *before*
+    reading ``obs``), ``internal_state`` ``[N, 4]`` or ``[A, 4]``, ``interactivity`` ``[A]``;
+    returns ``logits`` float32 ``[num_actions]`` (wrap with :func:`action_distribution`)
+    and ``value`` float32 scalar. Params: ``{"actor": ..., "critic": ...}``.
+    """
+
+    hidden: int = 64
+    num_actions: int = NUM_ACTIONS
+
+    def initial_carry(self):
+        """``{"actor": (c, h), "critic": (c, h)}``, each float32 ``[hidden]``."""
+        z = jnp.zeros((self.hidden,), jnp.float32)
+        return {"actor": (z, z), "critic": (z, z)}
+
+    @nn.compact
+    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None):
+        check_obs(obs)
+        chex.assert_rank(reset, 0)
+        # features attached per slot first, then the rows are put in distance order
+        x = policy_features(obs, internal_state, interactivity)[distance_order(obs)].reshape(-1)
+        carry = jax.tree.map(lambda c: jnp.where(reset, jnp.zeros_like(c), c), carry)
+        actor_carry, logits = _RecurrentTrunk(self.hidden, self.num_actions, 0.01,
+                                              name="actor")(carry["actor"], x)
+        critic_carry, value = _RecurrentTrunk(self.hidden, 1, 1.0, name="critic")(
+            carry["critic"], x)
+        return {"actor": actor_carry, "critic": critic_carry}, logits, value[0]
+
+
+ActorCritic = Policy
+
+
+def action_distribution(logits: jax.Array) -> distrax.Categorical:
+    """``distrax.Categorical`` over the actions from policy logits ``[..., num_actions]``."""
+    return distrax.Categorical(logits=logits)
