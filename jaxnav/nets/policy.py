@@ -23,7 +23,6 @@ from __future__ import annotations
 from typing import Optional
 
 import chex
-import distrax
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -163,6 +162,11 @@ class Policy(nn.Module):
 ActorCritic = Policy
 
 
-def action_distribution(logits: jax.Array) -> distrax.Categorical:
-    """``distrax.Categorical`` over the actions from policy logits ``[..., num_actions]``."""
+def action_distribution(logits: jax.Array):
+    """``distrax.Categorical`` over the actions from policy logits ``[..., num_actions]``.
+
+    (distrax is imported here, not at module import: it pulls in TFP, ~2.5 s.)
+    """
+    import distrax
+
     return distrax.Categorical(logits=logits)

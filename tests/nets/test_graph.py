@@ -45,7 +45,7 @@ def test_dense_matches_segment(layer_cls):
     x, present = _inputs(num=6, absent=(2, 5))
     dense = layer_cls(H, impl="dense")
     seg = layer_cls(H, impl="segment")
-    params = dense.init(jax.random.key(1), x, present)
+    params = jax.jit(dense.init)(jax.random.key(1), x, present)
     out_d, c_d = dense.apply(params, x, present)
     out_s, c_s = seg.apply(params, x, present)
     np.testing.assert_allclose(out_d, out_s, atol=1e-5)
@@ -60,7 +60,7 @@ def test_dense_matches_segment(layer_cls):
 def test_gat_attention_normalised_over_present_neighbours(impl):
     x, present = _inputs(num=7, absent=(0, 4))
     layer = graph.GATLayer(H, impl=impl)
-    params = layer.init(jax.random.key(2), x, present)
+    params = jax.jit(layer.init)(jax.random.key(2), x, present)
     _, alpha = layer.apply(params, x, present)
     alpha = np.asarray(alpha)
     p = np.asarray(present)
@@ -77,20 +77,20 @@ def test_isolated_node_is_finite(layer_cls, impl):
     for num, absent in ((4, (1, 2, 3)), (1, ())):
         x, present = _inputs(num=num, absent=absent)
         layer = layer_cls(H, impl=impl)
-        params = layer.init(jax.random.key(3), x, present)
-        out, coeff = layer.apply(params, x, present)
+        params = jax.jit(layer.init)(jax.random.key(3), x, present)
+        out, coeff = jax.jit(layer.apply)(params, x, present)
         assert out.shape == (num, H) and coeff.shape == (num, num)
         assert np.all(np.isfinite(out))
         if layer_cls is graph.GATLayer:
             np.testing.assert_array_equal(out, 0.0)  # sigma(empty sum) = 0
-        grads = jax.grad(lambda p: jnp.sum(layer.apply(p, x, present)[0] ** 2))(params)
+        grads = jax.jit(jax.grad(lambda p: jnp.sum(layer.apply(p, x, present)[0] ** 2)))(params)
         assert all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grads))
 
 
 def test_gcn_coefficients_are_symmetric_normalised():
     x, present = _inputs(num=5, absent=(3,))
     layer = graph.GCNLayer(H)
-    params = layer.init(jax.random.key(4), x, present)
+    params = jax.jit(layer.init)(jax.random.key(4), x, present)
     _, coeff = layer.apply(params, x, present)
     expected = np.outer(np.asarray(present), np.asarray(present)) / 4.0  # 4 present, self incl.
     np.testing.assert_allclose(coeff, expected, atol=1e-6)
@@ -99,7 +99,7 @@ def test_gcn_coefficients_are_symmetric_normalised():
 def test_sage_output_unit_norm():
     x, present = _inputs(num=5, absent=(3,))
     layer = graph.SAGELayer(H)
-    params = layer.init(jax.random.key(5), x, present)
+    params = jax.jit(layer.init)(jax.random.key(5), x, present)
     out, coeff = layer.apply(params, x, present)
     norms = np.linalg.norm(np.asarray(out), axis=1)
     p = np.asarray(present)

@@ -1,0 +1,158 @@
+"""Policy: distance ordering, feature attachment, actor/critic split, reset, jit + vmap."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jaxnav import nets
+
+H = 8
+
+
+def row(x, y, vx=0.0, vy=0.0, kind="veh", present=True):
+    if not present:
+        return [0.0] * 7
+    return [x, y, vx, vy, float(kind == "veh"), float(kind == "ped"), 1.0]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    # slots: 0 ego, 1..3 vehicles, 4..5 pedestrians
+    return jnp.array([
+        row(10.0, 10.0),                  # 0 ego
+        row(20.0, 10.0, 5.0),             # 1 vehicle, d = 10
+        row(0.0, 0.0, present=False),     # 2 empty
+        row(13.0, 14.0),                  # 3 vehicle, d = 5
+        row(11.0, 10.0, kind="ped"),      # 4 pedestrian, d = 1
+        row(6.0, 7.0, kind="ped"),        # 5 pedestrian, d = 5 (tie with 3: slot order)
+    ], jnp.float32)
+
+
+EXPECTED_ORDER = [0, 4, 3, 5, 1, 2]
+
+
+def test_order_by_distance_hand_built(scene):
+    np.testing.assert_array_equal(nets.distance_order(scene), EXPECTED_ORDER)
+    slot_id = jnp.arange(6, dtype=jnp.float32)[:, None]
+    ordered = nets.order_by_distance(scene, slot_id)
+    assert ordered.shape == (6, 8)
+    np.testing.assert_array_equal(ordered[:, 7], EXPECTED_ORDER)
+    np.testing.assert_array_equal(ordered[:, :7], scene[np.array(EXPECTED_ORDER)])
+    assert nets.order_by_distance(scene).shape == (6, 7)
+
+
+def test_order_ego_first_even_if_others_coincide(scene):
+    s = scene.at[1, :2].set(scene[0, :2])  # a vehicle exactly on the ego
+    assert int(nets.distance_order(s)[0]) == 0 and int(nets.distance_order(s)[1]) == 1
+
+
+def test_policy_features(scene):
+    isi_n = jnp.arange(12, dtype=jnp.float32).reshape(3, 4) + 1.0  # [N=3, 4] for slots 1..3
+    w = jnp.array([9.0, 1.0, 5.0, np.e - 1.0, 3.0, 0.0])
+    f = np.asarray(nets.policy_features(scene, isi_n, w))
+    assert f.shape == (6, nets.POLICY_ROW_FEATURES)
+    np.testing.assert_allclose(f[1, :4], [20 / 30, 10 / 30, 5 / 10, 0.0], rtol=1e-6)
+    np.testing.assert_array_equal(f[1, 7:11], isi_n[0])
+    np.testing.assert_array_equal(f[3, 7:11], isi_n[2])
+    np.testing.assert_array_equal(f[[0, 2, 4, 5], 7:11], 0.0)  # ego, empty, pedestrians
+    np.testing.assert_allclose(f[:, 11], [0.0, np.log(2.0), 0.0, 1.0, np.log(4.0), 0.0],
+                               rtol=1e-6)
+    np.testing.assert_array_equal(f[2], 0.0)
+    # [A, 4] aligned with the slots gives the same
+    isi_a = jnp.zeros((6, 4)).at[1:4].set(isi_n)
+    np.testing.assert_array_equal(nets.policy_features(scene, isi_a, w), f)
+    np.testing.assert_array_equal(nets.policy_features(scene)[:, 7:], 0.0)
+
+
+@pytest.fixture(scope="module")
+def policy(scene):
+    pol = nets.Policy(hidden=H)
+    params = jax.jit(pol.init)(jax.random.key(0), pol.initial_carry(), scene, jnp.bool_(False))
+    apply = jax.jit(pol.apply)
+    return pol, params, apply
+
+
+def test_policy_outputs_and_param_split(policy, scene):
+    pol, params, apply = policy
+    assert set(params["params"]) == {"actor", "critic"}
+    assert "lstm" in params["params"]["actor"] and "lstm" in params["params"]["critic"]
+    carry, logits, value = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
+    assert logits.shape == (nets.NUM_ACTIONS,) and value.shape == ()
+    assert jax.tree.map(jnp.shape, carry) == jax.tree.map(jnp.shape, pol.initial_carry())
+    dist = nets.action_distribution(logits)
+    a = dist.sample(seed=jax.random.key(1))
+    assert a.shape == () and 0 <= int(a) < 3
+    np.testing.assert_allclose(np.exp(dist.log_prob(jnp.arange(3))).sum(), 1.0, rtol=1e-5)
+    # the value depends on critic parameters only, the logits on actor parameters only
+    g = jax.grad(lambda p: apply(p, pol.initial_carry(), scene, jnp.bool_(False))[2])(params)
+    assert all(np.all(np.asarray(x) == 0) for x in jax.tree.leaves(g["params"]["actor"]))
+    assert any(np.any(np.asarray(x) != 0) for x in jax.tree.leaves(g["params"]["critic"]))
+
+
+def test_policy_reset(policy, scene):
+    pol, params, apply = policy
+    busy = jax.tree.map(lambda x: x + 0.7, pol.initial_carry())
+    c0, l0, v0 = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
+    c1, l1, v1 = apply(params, busy, scene, jnp.bool_(True))
+    np.testing.assert_allclose(l0, l1, atol=1e-6)
+    np.testing.assert_allclose(v0, v1, atol=1e-6)
+    _, l2, _ = apply(params, busy, scene, jnp.bool_(False))
+    assert not np.allclose(l0, l2)
+
+
+def test_policy_invariant_to_slot_permutation(policy, scene):
+    """Features travel with their agent, then ordering by distance undoes a slot shuffle."""
+    pol, params, apply = policy
+    isi = jnp.eye(4)[:3]  # vehicle slots 1..3
+    w = jnp.array([0.0, 1.0, 0.0, 2.0, 3.0, 4.0])
+    perm = np.array([0, 3, 2, 1, 5, 4])
+    _, l, v = apply(params, pol.initial_carry(), scene, jnp.bool_(False), isi, w)
+    isi_a = jnp.zeros((6, 4)).at[1:4].set(isi)
+    _, lp, vp = apply(params, pol.initial_carry(), scene[perm], jnp.bool_(False),
+                      isi_a[perm], w[perm])
+    # slots 3 and 5 tie at d = 5: swapping peds with vehicles would swap them, so perm keeps
+    # 3 before 5 in slot order (3 -> slot 1, 5 -> slot 4)
+    np.testing.assert_allclose(l, lp, atol=1e-6)
+    np.testing.assert_allclose(v, vp, atol=1e-6)
+    _, l_no, _ = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
+    assert not np.allclose(l, l_no)  # the extra features are read
+
+
+def test_policy_vmap_and_value_step(policy, scene):
+    pol, params, _ = policy
+    batch = jnp.stack([scene, scene.at[:, :2].add(1.0), scene.at[3].set(0.0)])
+    carry = jax.tree.map(lambda x: jnp.broadcast_to(x, (3,) + x.shape), pol.initial_carry())
+    resets = jnp.array([True, False, True])
+    step = jax.vmap(pol.apply, in_axes=(None, 0, 0, 0))
+    new_carry, logits, values = jax.jit(step)(params, carry, batch, resets)
+    assert logits.shape == (3, 3) and values.shape == (3,)
+    returns = jnp.array([1.0, -1.0, 0.5])
+
+    # separate optimisers per subtree, as the trainer does (lr 1e-4 actor, 1e-3 critic)
+    labels = {"params": {"actor": "actor", "critic": "critic"}}
+    tx = optax.multi_transform({"actor": optax.adam(1e-4), "critic": optax.adam(1e-2)}, labels)
+
+    @jax.jit
+    def train(p):
+        def loss(p):
+            _, _, v = step(p, carry, batch, resets)
+            return jnp.mean((v - returns) ** 2)
+
+        def body(c, _):
+            p, s = c
+            l, g = jax.value_and_grad(loss)(p)
+            u, s = tx.update(g, s, p)
+            return (optax.apply_updates(p, u), s), l
+
+        (p, _), ls = jax.lax.scan(body, (p, tx.init(p)), None, length=30)
+        return p, ls
+
+    new_params, losses = train(params)
+    assert losses[-1] < 0.9 * losses[0]
+    same_actor = jax.tree.map(lambda a, b: bool(np.all(a == b)),
+                              params["params"]["actor"], new_params["params"]["actor"])
+    assert all(jax.tree.leaves(same_actor))  # zero grads -> adam leaves actor unchanged

@@ -1,0 +1,192 @@
+"""Environment behaviour: outcomes, rewards, observations, auto-reset, validation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxnav
+from jaxnav.sim import layout as L
+from jaxnav.sim.ego import ACTION_SPEEDS
+from tests.sim.conftest import BATCH, STEPS
+
+
+def _episode_ends(r):
+    return r["terminated"] | r["truncated"]
+
+
+def test_api_shapes(env):
+    params = env.default_params
+    obs, st = env.reset(jax.random.key(0), params)
+    assert obs.shape == (13, 7) and obs.dtype == jnp.float32
+    obs, st, rew, te, tr, info = env.step(jax.random.key(1), st, 2, params)
+    assert rew.shape == () and te.dtype == jnp.bool_ and tr.dtype == jnp.bool_
+    assert info["trait"].shape == (8,) and info["trait"].dtype == jnp.int32
+    assert info["intention"].shape == (8,) and info["true_agents"].shape == (13, 4)
+    assert info["new_agent"].shape == (13,) and info["final_observation"].shape == (13, 7)
+    assert env.action_space(params).n == 3 and ACTION_SPEEDS == (0.0, 1.0, 4.5)
+    assert env.observation_space(params).shape == (13, 7)
+    small = jaxnav.make("four_way", n_vehicles=5, n_pedestrians=2)
+    o, _ = small.reset(jax.random.key(0))
+    assert o.shape == (8, 7)
+
+
+def test_parked_ego_never_collides_and_always_times_out(rollouts):
+    r = rollouts["parked"]
+    assert not r["collision"].any() and not r["goal"].any()
+    ends = _episode_ends(r)
+    assert (r["timeout"] == ends).all()
+    # truncated exactly every 250 steps
+    assert ends.sum(axis=1).tolist() == [STEPS // L.MAX_STEPS] * BATCH
+    assert np.array_equal(np.nonzero(ends[0])[0] + 1, np.arange(1, STEPS // L.MAX_STEPS + 1) * L.MAX_STEPS)
+
+
+def test_full_speed_ego_sometimes_collides_sometimes_succeeds(rollouts):
+    r = rollouts["full"]
+    n_col, n_goal = int(r["collision"].sum()), int(r["goal"].sum())
+    assert n_col > 5 and n_goal > 5, (n_col, n_goal)
+    # a successful full-speed turn takes 6-20 s
+    done_t = r["time"]
+    assert (r["goal"] & (done_t == 0)).sum() == n_goal   # state reset on the goal step
+
+
+def test_each_episode_has_exactly_one_outcome(rollouts):
+    for name in ("full", "random", "parked"):
+        r = rollouts[name]
+        outcome = r["collision"].astype(int) + r["goal"].astype(int) + r["timeout"].astype(int)
+        assert (outcome == _episode_ends(r).astype(int)).all(), name
+        assert not (r["collision"] & r["goal"]).any()
+        assert (r["terminated"] == (r["collision"] | r["goal"])).all()
+
+
+def test_reward_values(rollouts):
+    for name in ("full", "random"):
+        r = rollouts[name]
+        speed_term = r["reward"] - 2.0 * r["goal"] + 2.0 * r["collision"]
+        assert (speed_term >= -1e-6).all() and (speed_term <= 0.01 * 6.0 / 4.5 + 1e-6).all()
+        live = ~_episode_ends(r)
+        v = np.linalg.norm(r["true_agents"][..., 0, 2:4], axis=-1)
+        np.testing.assert_allclose(speed_term[live], 0.01 * v[live] / 4.5, atol=1e-5)
+    # parked: at most the initial creep speed decaying to zero
+    assert rollouts["parked"]["reward"].max() <= 0.01 * 1.0 / 4.5 + 1e-6
+
+
+def test_observation_layout_and_noise(rollouts, env):
+    r = rollouts["random"]
+    obs, true = r["obs"], r["true_agents"]
+    n = env.n_vehicles
+    present = obs[..., 6] == 1.0
+    assert set(np.unique(obs[..., 6])) <= {0.0, 1.0}
+    assert (obs[~present] == 0).all()
+    assert (obs[..., : 1 + n, 4][present[..., : 1 + n]] == 1).all()      # ego + vehicles: is_vehicle
+    assert (obs[..., 1 + n:, 5][present[..., 1 + n:]] == 1).all()        # pedestrians
+    assert (obs[..., 4] + obs[..., 5] == obs[..., 6]).all()
+    noise = (obs[..., :4] - true)[present]
+    assert abs(noise.mean()) < 2e-3
+    assert abs(noise.std() - 0.05) < 2e-3
+    # roughly Gaussian: ~4.6 % beyond 2 sigma
+    assert 0.035 < (np.abs(noise) > 0.1).mean() < 0.057
+    assert present[..., 0].all()                                          # the ego is always there
+
+
+def test_zero_noise_gives_true_state(env):
+    p = env.default_params.replace(obs_noise_std=0.0)
+    obs, st = env.reset(jax.random.key(3), p)
+    obs, st, *_, info = env.step(jax.random.key(4), st, 1, p)
+    np.testing.assert_array_equal(np.asarray(obs[:, :4]), np.asarray(info["true_agents"]))
+
+
+def test_counterfactual_world_without_ego(rollouts):
+    r = rollouts["no_ego"]
+    assert (r["obs"][..., 0, :] == 0).all() and (r["obs0"][:, 0] == 0).all()
+    assert not r["terminated"].any() and (r["reward"] == 0).all()
+    assert r["timeout"].sum() == BATCH * (STEPS // L.MAX_STEPS)
+
+
+def test_no_pedestrians_switch(rollouts, env):
+    r = rollouts["no_peds"]
+    assert (r["obs"][..., 1 + env.n_vehicles:, :] == 0).all()
+    assert rollouts["random"]["obs"][..., 1 + env.n_vehicles:, 6].mean() > 0.2
+
+
+def test_simulated_agents_never_collide(rollouts):
+    for name, r in rollouts.items():
+        assert not r["veh_overlap"].any(), name
+        assert not r["ped_hit"].any(), name
+
+
+def test_traffic_statistics(rollouts):
+    r = rollouts["random"]
+    act = r["active"]
+    assert 3.0 < act.sum(-1).mean() < 8.0                       # a busy but not jammed scene
+    trait = r["trait"][act]
+    assert abs(trait.mean() - 0.5) < 0.05
+    # vertical (opposing) vehicles appear
+    assert act[..., 6:].any()
+
+
+def test_long_random_rollouts_are_finite(rollouts):
+    for name, r in rollouts.items():
+        assert np.isfinite(r["obs"]).all() and np.isfinite(r["reward"]).all(), name
+        assert np.abs(r["true_agents"]).max() < 100.0
+
+
+def test_auto_reset_and_final_observation(rollouts):
+    r = rollouts["full"]
+    b, t = np.nonzero(r["goal"])
+    assert len(b) > 0
+    # the state after a done step is a fresh episode; the final observation is the goal pose
+    assert (r["time"][b, t] == 0).all()
+    final_ego = r["final_ego"][b, t]
+    assert (final_ego[:, 0] < -L.CROSSWALK_FAR).all()            # already on the west lane
+    new_ego = r["obs"][b, t, 0]
+    assert (new_ego[:, 1] < -L.STOP_LINE + 0.3).all()            # back behind the stop line
+    # every present slot of the fresh episode is a new agent
+    np.testing.assert_array_equal(r["new_agent"][b, t], r["obs"][b, t, :, 6] == 1)
+    # between resets, every slot that went from empty to present holds a new agent; a slot can
+    # also be handed over within one step (an agent leaves, a newcomer enters): that is rarer
+    live = ~(r["terminated"] | r["truncated"])[:, 1:]
+    pres = r["obs"][..., 6] == 1
+    appeared = (pres[:, 1:] & ~pres[:, :-1])[live]
+    new = r["new_agent"][:, 1:][live]
+    assert appeared.sum() > 50 and (new | ~appeared).all()
+    assert (new & ~appeared).sum() < 0.2 * appeared.sum()
+    assert not new[:, 0].any()
+
+
+def test_determinism(env, rollout_fn):
+    keys = jax.random.split(jax.random.key(11), 4)
+    a = rollout_fn(keys, 3, env.default_params)
+    b = rollout_fn(keys, 3, env.default_params)
+    jax.tree.map(lambda x, y: np.testing.assert_array_equal(np.asarray(x), np.asarray(y)), a, b)
+    c = rollout_fn(jax.random.split(jax.random.key(12), 4), 3, env.default_params)
+    assert not np.array_equal(np.asarray(a[1]["obs"]), np.asarray(c[1]["obs"]))
+
+
+@pytest.mark.parametrize("field,value", [("p_aggressive", 1.5), ("p_yield_conservative", -0.1),
+                                         ("p_yield_aggressive", 2.0), ("obs_noise_std", -0.01)])
+def test_bad_params_rejected(env, field, value):
+    bad = env.default_params.replace(**{field: value})
+    with pytest.raises(ValueError, match=field):
+        env.reset(jax.random.key(0), bad)
+    _, st = env.reset(jax.random.key(0))
+    with pytest.raises(ValueError, match=field):
+        env.step(jax.random.key(0), st, 0, bad)
+    batched = env.default_params.replace(**{field: jnp.array([0.5, value])})
+    with pytest.raises(ValueError, match=field):
+        env.reset(jax.random.key(0), batched)
+
+
+def test_unknown_layout_and_option():
+    with pytest.raises(ValueError, match="layout"):
+        jaxnav.make("roundabout")
+    with pytest.raises(TypeError, match="n_lanes"):
+        jaxnav.make("four_way", n_lanes=3)
+
+
+def test_params_vmap_and_jit_skip_validation(env):
+    # Under vmap the params are tracers: no check, no error, a batched p_aggressive works.
+    p = env.default_params.replace(p_aggressive=jnp.array([0.2, 0.8]))
+    params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (2,)), p)
+    obs, st = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 2), params)
+    assert obs.shape == (2, 13, 7)

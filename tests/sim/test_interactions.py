@@ -1,0 +1,132 @@
+"""The IIDM interactions: Yield / Not Yield toward the ego, the vertical-branch rule, pedestrians."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxnav
+from jaxnav.sim import layout as L
+from jaxnav.sim.state import VehicleState
+
+ENV = jaxnav.make("four_way")
+N = ENV.n_vehicles
+LANE = ENV._lanes_np["lane"]          # [0 0 0 1 1 1 2 2]
+
+
+def _scene(vehicles: dict, ego_s: float, ego_v: float = 0.0):
+    """A reset state with the given vehicles (slot -> (s, v, trait, intention, extra)) and no peds."""
+    _, st = ENV.reset(jax.random.key(0))
+    s = np.zeros(N, np.float32); v = np.zeros(N, np.float32); act = np.zeros(N, bool)
+    tr = np.zeros(N, np.int32); it = np.zeros(N, np.int32); stopped = np.zeros(N, bool)
+    for slot, (si, vi, ti, ii, st_flag) in vehicles.items():
+        s[slot], v[slot], act[slot], tr[slot], it[slot], stopped[slot] = si, vi, True, ti, ii, st_flag
+    veh = VehicleState(s=jnp.asarray(s), v=jnp.asarray(v), active=jnp.asarray(act), trait=jnp.asarray(tr),
+                       intention=jnp.asarray(it), v_des=jnp.full(N, 8.6), s0=jnp.full(N, 6.0),
+                       stopped=jnp.asarray(stopped), committed=jnp.zeros(N, bool))
+    peds = st.pedestrians.replace(active=jnp.zeros_like(st.pedestrians.active))
+    ego = st.ego.replace(s=jnp.float32(ego_s), v=jnp.float32(ego_v))
+    return st.replace(vehicles=veh, pedestrians=peds, ego=ego)
+
+
+@jax.jit
+def _run(state, action, params):
+    def body(st, k):
+        _, st2, _, _, _, info = ENV.step(k, st, action, params)
+        v = jnp.where(st2.vehicles.active, st2.vehicles.v, jnp.nan)  # nan once a vehicle has left
+        return st2, (st2.vehicles.s, v, st2.vehicles.committed, info["collision"])
+    _, out = jax.lax.scan(body, state, jax.random.split(jax.random.key(1), 120))
+    return out
+
+
+NO_SPAWN = ENV.default_params.replace(pedestrians=False, vehicle_spawn_rate=0.0)
+
+
+@pytest.mark.parametrize("slot", [0, 3])   # east lane, west lane
+def test_yielding_and_non_yielding_drivers_toward_the_committed_ego(slot):
+    # The ego has pulled past its stop line and waits there (action 0); a driver comes at 8.5 m/s.
+    out = {}
+    for intention in (0, 1):
+        st = _scene({slot: (20.0, 8.5, 0, intention, False)}, ego_s=-4.8)
+        s, v, _, _ = map(np.asarray, _run(st, 0, NO_SPAWN))
+        out[intention] = (s[:, slot], v[:, slot])
+    s_y, v_y = out[0]
+    s_n, v_n = out[1]
+    assert np.nanmin(v_y) < 0.5 and s_y.max() + 2.25 < L.BOX_ENTRY_S      # stops before the box
+    assert np.nanmin(v_n) > 8.0 and s_n.max() > L.LANE_HALF + 10           # drives through at speed
+
+
+def test_nobody_yields_to_an_ego_behind_its_stop_line():
+    st = _scene({0: (20.0, 8.5, 0, 0, False)}, ego_s=-8.0)
+    s, v, _, _ = map(np.asarray, _run(st, 0, NO_SPAWN))
+    assert np.nanmin(v[:, 0]) > 8.0
+
+
+def test_west_lane_drivers_follow_the_merged_ego():
+    # ego already on the west lane at 2 m/s (action 0: it brakes to a stop); a non-yielder behind
+    ego_s = L.ARC_LENGTH + 3.0
+    ego_x = -L.BOX_HALF - 3.0
+    st = _scene({3: (L.LANE_HALF - ego_x - 30.0, 8.0, 1, 1, False)}, ego_s=ego_s, ego_v=2.0)
+    s, v, _, col = map(np.asarray, _run(st, 0, NO_SPAWN))
+    assert not col.any()
+    gap = (L.LANE_HALF - ego_x - 2.25) - (s[:, 3] + 2.25)
+    assert gap.min() > 3.0 and v[-1, 3] < 0.5
+
+
+def _vertical_case(vert_trait, vert_intent, horiz_trait, ego_s, params):
+    # vertical slot 6 stopped at its stop line; an east-lane driver 40 m before the conflict
+    st = _scene({6: (L.VERTICAL_STOP_S - 2.25 - 0.3, 0.0, vert_trait, vert_intent, True),
+                 0: (15.0, 8.5, horiz_trait, 1, False)}, ego_s=ego_s)
+    s, v, comm, col = map(np.asarray, _run(st, 0, params))
+    return comm[:, 6], s, col
+
+
+def test_aggressive_vertical_crosses_when_a_conservative_driver_comes():
+    comm, s, col = _vertical_case(1, 1, horiz_trait=0, ego_s=-12.0, params=NO_SPAWN)
+    assert comm[:5].all() and s[-1, 6] > L.LANE_HALF          # goes at once; the other yields
+    assert s[np.argmax(s[:, 6] > L.LANE_HALF + 5), 0] + 2.25 < L.BOX_ENTRY_S
+    comm, s, _ = _vertical_case(1, 1, horiz_trait=1, ego_s=-12.0, params=NO_SPAWN)
+    # waits for the aggressive driver to pass the conflict point, then goes
+    first = np.argmax(comm)
+    assert comm.any() and s[first, 0] - 2.25 > L.LANES[0].vertical_conflict_s
+
+
+def test_conservative_vertical_waits_for_the_ego():
+    comm, s, _ = _vertical_case(0, 0, horiz_trait=0, ego_s=-12.0, params=NO_SPAWN)
+    assert not comm.any() and s[-1, 6] < L.VERTICAL_STOP_S
+    # without the ego (counterfactual world) it crosses once the road is clear
+    comm, s, _ = _vertical_case(0, 0, horiz_trait=0, ego_s=-12.0, params=NO_SPAWN.replace(ego=False))
+    assert comm.any() and s[np.argmax(comm), 0] - 2.25 > L.LANES[0].vertical_conflict_s
+
+
+def test_vehicles_yield_to_crossing_pedestrians():
+    _, st = ENV.reset(jax.random.key(0))
+    st = _scene({0: (20.0, 8.5, 1, 1, False)}, ego_s=-12.0)
+    # a pedestrian on the west crosswalk (crosswalk 0) in the middle of the east lane band
+    peds = st.pedestrians
+    peds = peds.replace(active=peds.active.at[0].set(True), crosswalk=peds.crosswalk.at[0].set(0),
+                        direction=peds.direction.at[0].set(1.0), p=peds.p.at[0].set(5.5),
+                        lateral=peds.lateral.at[0].set(0.0), speed=peds.speed.at[0].set(0.3))
+    st = st.replace(pedestrians=peds)
+    s, v, _, _ = map(np.asarray, _run(st, 0, NO_SPAWN.replace(pedestrians=True, pedestrian_spawn_rate=0.0)))
+    assert np.nanmin(v[:, 0]) < 1.0                 # even an aggressive non-yielder stops for it
+    assert (s[:, 0] + 2.25).max() < L.CROSSWALK_S[0][0]
+
+
+def test_t_junction_has_no_vertical_traffic_and_no_north_crosswalk():
+    env = jaxnav.make("t_junction")
+    p = env.default_params
+    assert p.p_yield_conservative == 1.0 and p.p_yield_aggressive == 0.0
+
+    def roll(key):
+        obs, st = env.reset(key, p)
+        def body(st, k):
+            _, st2, *_ = env.step(k, st, 0, p)
+            return st2, (st2.vehicles.active, st2.pedestrians.crosswalk, st2.pedestrians.active,
+                         st2.vehicles.trait, st2.vehicles.intention)
+        return jax.lax.scan(body, st, jax.random.split(key, 300))[1]
+
+    act, cw, pact, tr, it = map(np.asarray, jax.jit(jax.vmap(roll))(jax.random.split(jax.random.key(5), 16)))
+    assert not act[..., LANE == 2].any() and act.any()
+    assert not (cw[pact] == 2).any() and pact.any()
+    assert (it[act] == tr[act]).all()     # conservative always yields (0), aggressive never (1)
