@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments import environment, spaces
 
-from jaxnav.sim import drivers, pedestrians
+from jaxnav.sim import drivers, pedestrians, rng
 from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
 from jaxnav.sim.params import EnvParams, validate_params
@@ -113,7 +113,9 @@ class IntersectionEnv(environment.Environment):
 
     @partial(jax.jit, static_argnames=("self",))
     def _step(self, key, state, action, params):
-        key_step, key_reset = jax.random.split(key)
+        # Two independent draws from one key without a threefry split (see ``rng``).
+        key_step = rng.bits(key, (2,), stream=11)
+        key_reset = rng.bits(key, (2,), stream=12)
         obs_st, state_st, reward, terminated, info = self.step_env(key_step, state, action, params)
         truncated = self.is_truncated(state_st, params)
         done = terminated | truncated
@@ -163,7 +165,7 @@ class IntersectionEnv(environment.Environment):
         kind = np.zeros((n, 2), np.float32)
         kind[: 1 + self.n_vehicles, 0] = 1.0
         kind[1 + self.n_vehicles:, 1] = 1.0
-        noise = params.obs_noise_std * jax.random.normal(key, (n, 4))
+        noise = params.obs_noise_std * rng.normal(key, (n, 4), stream=9)
         pres = present.astype(jnp.float32)[:, None]
         obs = jnp.concatenate([true + noise, jnp.asarray(kind), jnp.ones((n, 1))], axis=1) * pres
         true = true * pres
@@ -183,10 +185,10 @@ class IntersectionEnv(environment.Environment):
     def _reset(self, key: jax.Array, params: EnvParams):
         lanes = self._lanes()
         n, m = self.n_vehicles, self.n_pedestrians
-        k_veh, k_vn, k_ped, k_ego, k_obs = jax.random.split(key, 5)
-        veh = drivers.initial_vehicles(lanes, jax.random.uniform(k_veh, (6, n)), jax.random.normal(k_vn, (n,)), params)
-        peds = pedestrians.initial_pedestrians(jax.random.uniform(k_ped, (7, m)), self.layout, params)
-        s, v = E.initial_ego(jax.random.uniform(k_ego, (2,)))
+        veh = drivers.initial_vehicles(lanes, rng.uniform(key, (6, n), 1), rng.normal(key, (n,), 2), params)
+        peds = pedestrians.initial_pedestrians(rng.uniform(key, (7, m), 3), self.layout, params)
+        s, v = E.initial_ego(rng.uniform(key, (2,), 4))
+        k_obs = key
         ego = EgoState(s=s, v=v, prev_error=jnp.zeros(()))
         present0 = jnp.concatenate([jnp.asarray(params.ego, bool)[None], veh.active, peds.active])
         state = EnvState(time=jnp.zeros((), jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
@@ -199,7 +201,6 @@ class IntersectionEnv(environment.Environment):
         lanes = self._lanes()
         n, m = self.n_vehicles, self.n_pedestrians
         dt = L.DT
-        k_veh, k_vn, k_ped, k_obs = jax.random.split(key, 4)
         ego, veh, peds = state.ego, state.vehicles, state.pedestrians
         ego_on = jnp.asarray(params.ego, bool)
 
@@ -230,7 +231,7 @@ class IntersectionEnv(environment.Environment):
         front = veh.s + drivers.HALF_LEN
         at_line = lanes["vertical"] & ~veh.committed & (veh.v < 0.5) & (front > L.VERTICAL_STOP_S - 2.0)
         veh = veh.replace(stopped=veh.stopped | (veh.active & at_line))
-        peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, jax.random.uniform(k_ped, (6, m)),
+        peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, rng.uniform(key, (6, m), 5),
                                                      self.layout, params, dt)
 
         # --- outcome on the moved world (before spawning new agents) -------------------------------
@@ -246,13 +247,13 @@ class IntersectionEnv(environment.Environment):
         time = state.time + 1
         timeout = (time >= params.max_steps) & ~terminated
 
-        veh, veh_new = drivers.spawn_and_despawn(veh, lanes, jax.random.uniform(k_veh, (5, n)),
-                                                 jax.random.normal(k_vn, (n,)), params, dt)
+        veh, veh_new = drivers.spawn_and_despawn(veh, lanes, rng.uniform(key, (5, n), 6),
+                                                 rng.normal(key, (n,), 7), params, dt)
         new_agent = jnp.concatenate([jnp.zeros((1,), bool), veh_new, ped_new])
         state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent)
 
         true, _, present, _ = self._agent_geometry(state, params, lanes)
-        obs, true = self._observe(k_obs, true, present, params)
+        obs, true = self._observe(key, true, present, params)
         reward = jnp.where(ego_on, REWARD_GOAL * goal + REWARD_COLLISION * collision
                            + REWARD_SPEED * jnp.abs(new_ego.v) / 4.5, 0.0)
         info = self._info(state, true, collision, goal, timeout)
