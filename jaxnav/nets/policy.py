@@ -132,9 +132,12 @@ class Policy(nn.Module):
     Call: ``carry, logits, value = policy.apply(variables, carry, obs, reset,
     internal_state=None, interactivity=None)`` with ``carry`` from :meth:`initial_carry`,
     ``obs`` float32 ``[A, 7]``, ``reset`` bool scalar (restarts both LSTM carries *before*
-    reading ``obs``), ``internal_state`` ``[N, 4]`` or ``[A, 4]``, ``interactivity`` ``[A]``;
+    reading ``obs``), ``internal_state`` ``[N, 4]`` or ``[A, 4]``, ``interactivity`` ``[A]``,
+    ``context`` optional float ``[D]`` appended to the flattened input (shared-encoder variants);
     returns ``logits`` float32 ``[num_actions]`` (wrap with :func:`action_distribution`)
-    and ``value`` float32 scalar. Params: ``{"actor": ..., "critic": ...}``.
+    and ``value`` float32 scalar. Params: ``{"actor": ..., "critic": ...}``, each
+    ``lstm`` (hidden) -> ``dense`` (hidden, tanh) -> ``out`` (logits: orthogonal init scale
+    0.01; value: 1.0). The flattened input is ``A * POLICY_ROW_FEATURES`` wide.
     """
 
     hidden: int = 64
@@ -146,11 +149,15 @@ class Policy(nn.Module):
         return {"actor": (z, z), "critic": (z, z)}
 
     @nn.compact
-    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None):
+    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None):
         check_obs(obs)
         chex.assert_rank(reset, 0)
         # features attached per slot first, then the rows are put in distance order
         x = policy_features(obs, internal_state, interactivity)[distance_order(obs)].reshape(-1)
+        if context is not None:
+            # shared-encoder variants (ISI b/d/e): e.g. the ego's graph embedding [D]
+            chex.assert_rank(context, 1)
+            x = jnp.concatenate([x, context.astype(x.dtype)])
         carry = jax.tree.map(lambda c: jnp.where(reset, jnp.zeros_like(c), c), carry)
         actor_carry, logits = _RecurrentTrunk(self.hidden, self.num_actions, 0.01,
                                               name="actor")(carry["actor"], x)

@@ -1,6 +1,5 @@
 """Heads, interactivity (eq. 14), trajectory loss (eq. 15) and an end-to-end gradient step."""
 
-import functools
 
 import jax
 import jax.numpy as jnp

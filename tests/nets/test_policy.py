@@ -1,6 +1,5 @@
 """Policy: distance ordering, feature attachment, actor/critic split, reset, jit + vmap."""
 
-import functools
 
 import jax
 import jax.numpy as jnp

@@ -1,0 +1,313 @@
+"""Typed training configuration, loaded from YAML with ``key=value`` overrides.
+
+Every key is checked against the schema before anything is compiled: an unknown key, a value of
+the wrong type or out of range, or an inconsistent combination is a ``ConfigError`` naming the
+key. ``TrainConfig`` is frozen and hashable, so it can be a static argument of compiled code;
+the numbers that a sweep may vary per environment live in :class:`jaxnav.EnvParams` instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import typing
+from typing import Any, Literal, get_args, get_origin
+
+import yaml
+
+from jaxnav.sim.params import EnvParams, validate_params
+
+ISI_CHOICES = ("none", "a", "b", "c", "d", "e", "gt")
+ENCODER_CHOICES = ("st_gat", "st_gcn", "st_sage", "lstm")
+TP_CHOICES = ("none", "weighted", "equal")
+ALGO_CHOICES = ("ppo", "a2c")
+LAYOUT_CHOICES = ("four_way", "t_junction")
+
+
+class ConfigError(ValueError):
+    """A configuration key is unknown, mistyped, out of range, or inconsistent with another."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run. See ``configs/*.yaml`` and the README's table.
+
+    Shapes (``num_envs``, ``rollout_len``, slot counts, ``hidden``, ``horizon``) are static: a
+    change recompiles. ``env`` holds :class:`EnvParams` overrides (numbers, vmappable).
+    """
+
+    name: str = "default"
+    # --- method (design §4: variants are config values) ---------------------------------------
+    algo: Literal["ppo", "a2c"] = "ppo"
+    isi: Literal["none", "a", "b", "c", "d", "e", "gt"] = "a"
+    encoder: Literal["st_gat", "st_gcn", "st_sage", "lstm"] = "st_gat"
+    tp: Literal["none", "weighted", "equal"] = "weighted"
+    interactivity: bool = True
+    # --- environment ----------------------------------------------------------------------------
+    layout: Literal["four_way", "t_junction"] = "four_way"
+    n_vehicles: int = 8
+    n_pedestrians: int = 4
+    env: dict = dataclasses.field(default_factory=dict)
+    # --- networks -------------------------------------------------------------------------------
+    hidden: int = 64
+    horizon: int = 10                 # T_f, predicted future steps (1 s at dt = 0.1 s)
+    # --- RL -------------------------------------------------------------------------------------
+    total_env_steps: int = 2_000_000
+    num_envs: int = 64
+    rollout_len: int = 128
+    update_epochs: int = 4
+    num_minibatches: int = 4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    lr_policy: float = 1e-4           # paper §VIII-A
+    lr_value: float = 1e-3            # paper §VIII-A
+    lr_aux: float = 1e-3              # supervised heads and encoder, paper §VIII-A
+    aux_epochs: int = 1               # passes of the supervised update per rollout (separate encoder)
+    coupled_aux_weight: float = 0.1   # ISI(e): weight of the supervised losses in the coupled loss
+    # --- counterfactual pre-training (w/o ego predictor) ----------------------------------------
+    pretrain_env_steps: int = 300_000
+    pretrain_num_envs: int = 64
+    pretrain_rollout_len: int = 64
+    pretrain_epochs: int = 2
+    # --- run ------------------------------------------------------------------------------------
+    seed: int = 0
+    num_seeds: int = 1
+    updates_per_chunk: int = 10       # updates per compiled chunk (progress/checkpoint granularity)
+    run_dir: str = "runs"
+    eval_episodes: int = 256          # quick evaluation at the end of training (0: skip)
+
+    # -- derived -------------------------------------------------------------------------------
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.rollout_len
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_env_steps // self.steps_per_update)
+
+    @property
+    def uses_aux_encoder(self) -> bool:
+        """An auxiliary graph encoder exists (ISI head and/or with-ego TP head)."""
+        return self.isi in ("a", "b", "c", "d", "e") or self.tp != "none"
+
+    @property
+    def uses_isi_head(self) -> bool:
+        return self.isi in ("a", "b", "c", "d", "e")
+
+    @property
+    def shared_encoder(self) -> bool:
+        """The policy reads the auxiliary encoder (ISI b, d, e)."""
+        return self.isi in ("b", "d", "e")
+
+    @property
+    def uses_counterfactual(self) -> bool:
+        return self.interactivity
+
+    @property
+    def policy_sees_states(self) -> bool:
+        return self.isi != "none"
+
+    def train_states(self) -> str:
+        """Which internal states the policy reads while training: 'gt', 'inferred' or 'none'."""
+        if self.isi in ("a", "b", "e", "gt"):
+            return "gt"
+        if self.isi in ("c", "d"):
+            return "inferred"
+        return "none"
+
+    def test_states(self) -> str:
+        """Which internal states the policy reads at test time."""
+        if self.isi == "gt":
+            return "gt"
+        if self.isi == "none":
+            return "none"
+        return "inferred"
+
+    def env_params(self) -> EnvParams:
+        """The training world's :class:`EnvParams` (layout defaults + ``env`` overrides)."""
+        from jaxnav.sim import make
+
+        base = make(self.layout, n_vehicles=self.n_vehicles, n_pedestrians=self.n_pedestrians).default_params
+        return validate_params(base.replace(**self.env))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def replace(self, **kw) -> "TrainConfig":
+        return from_dict({**self.to_dict(), **kw})
+
+    def __hash__(self):
+        return hash(yaml.safe_dump(self.to_dict(), sort_keys=True))
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+_HINTS = typing.get_type_hints(TrainConfig)
+_ENV_FIELDS = {f.name: f for f in dataclasses.fields(EnvParams)}
+
+
+def _coerce(key: str, value: Any, hint) -> Any:
+    origin = get_origin(hint)
+    if origin is Literal:
+        choices = get_args(hint)
+        if value not in choices:
+            raise ConfigError(f"config key {key!r} must be one of {list(choices)}, got {value!r}")
+        return value
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.lower() in ("true", "1", "yes")
+        raise ConfigError(f"config key {key!r} must be a bool, got {value!r}")
+    if hint is int:
+        if isinstance(value, bool):
+            raise ConfigError(f"config key {key!r} must be an int, got {value!r}")
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, int):
+            return value
+        if isinstance(value, str):
+            try:
+                f = float(value)
+                if f.is_integer():
+                    return int(f)
+            except ValueError:
+                pass
+        raise ConfigError(f"config key {key!r} must be an int, got {value!r}")
+    if hint is float:
+        if isinstance(value, bool):
+            raise ConfigError(f"config key {key!r} must be a number, got {value!r}")
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"config key {key!r} must be a number, got {value!r}") from None
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"config key {key!r} must be a string, got {value!r}")
+        return value
+    if hint is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key {key!r} must be a mapping, got {value!r}")
+        return value
+    raise ConfigError(f"config key {key!r}: unsupported type {hint}")
+
+
+def _coerce_env(env: dict) -> dict:
+    out = {}
+    defaults = EnvParams()
+    for k, v in env.items():
+        if k not in _ENV_FIELDS:
+            raise ConfigError(f"unknown config key 'env.{k}'; EnvParams fields are {sorted(_ENV_FIELDS)}")
+        default = getattr(defaults, k)
+        hint = bool if isinstance(default, bool) else int if isinstance(default, int) else float
+        out[k] = _coerce(f"env.{k}", v, hint)
+    try:
+        validate_params(defaults.replace(**out))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return out
+
+
+def _check(cfg: TrainConfig) -> None:
+    positive = ("total_env_steps", "num_envs", "rollout_len", "update_epochs", "num_minibatches",
+                "hidden", "horizon", "num_seeds", "updates_per_chunk", "pretrain_num_envs",
+                "pretrain_rollout_len", "pretrain_epochs", "aux_epochs")
+    for k in positive:
+        if getattr(cfg, k) < 1:
+            raise ConfigError(f"config key {k!r} must be >= 1, got {getattr(cfg, k)!r}")
+    for k in ("n_vehicles", "n_pedestrians", "pretrain_env_steps", "eval_episodes"):
+        if getattr(cfg, k) < 0:
+            raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
+    for k in ("gamma", "gae_lambda"):
+        if not 0.0 <= getattr(cfg, k) <= 1.0:
+            raise ConfigError(f"config key {k!r} must lie in [0, 1], got {getattr(cfg, k)!r}")
+    for k in ("lr_policy", "lr_value", "lr_aux", "clip_eps", "max_grad_norm"):
+        if getattr(cfg, k) <= 0:
+            raise ConfigError(f"config key {k!r} must be > 0, got {getattr(cfg, k)!r}")
+    for k in ("ent_coef", "vf_coef", "coupled_aux_weight"):
+        if getattr(cfg, k) < 0:
+            raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
+    if cfg.num_envs % cfg.num_minibatches:
+        raise ConfigError(f"config key 'num_minibatches' ({cfg.num_minibatches}) must divide 'num_envs' ({cfg.num_envs})")
+    if cfg.tp == "weighted" and not cfg.interactivity:
+        raise ConfigError("config key 'tp': 'weighted' needs interactivity: true (the weights are the "
+                          "interactivity scores); use tp: equal for an unweighted predictor")
+    if cfg.interactivity and cfg.tp == "none":
+        raise ConfigError("config key 'interactivity': true needs a with-ego trajectory predictor "
+                          "(tp: weighted or equal)")
+    if cfg.algo == "a2c" and cfg.isi in ("b", "d", "e"):
+        pass  # allowed: A2C with a shared encoder is just another combination
+
+
+def from_dict(d: dict) -> TrainConfig:
+    """Build a validated :class:`TrainConfig` from a plain mapping (unknown keys are errors)."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"a config must be a mapping, got {type(d).__name__}")
+    kwargs = {}
+    for k, v in d.items():
+        if k not in _FIELDS:
+            raise ConfigError(f"unknown config key {k!r}; known keys: {', '.join(sorted(_FIELDS))}")
+        kwargs[k] = _coerce_env(v) if k == "env" else _coerce(k, v, _HINTS[k])
+    cfg = TrainConfig(**kwargs)
+    _check(cfg)
+    return cfg
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["lr_policy=3e-4", "env.p_aggressive=0.7"]`` -> nested dict (values parsed as YAML)."""
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value")
+        key, raw = item.split("=", 1)
+        value = yaml.safe_load(raw) if raw != "" else ""
+        if key.startswith("env."):
+            out.setdefault("env", {})[key[4:]] = value
+        else:
+            out[key] = value
+    return out
+
+
+def _merge(base: dict, over: dict) -> dict:
+    merged = dict(base)
+    for k, v in over.items():
+        if k == "env" and isinstance(v, dict):
+            merged["env"] = {**base.get("env", {}), **v}
+        else:
+            merged[k] = v
+    return merged
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: dict | list[str] | None = None) -> TrainConfig:
+    """Load ``path`` (YAML; ``None`` = the built-in defaults, i.e. the full method) and apply
+    ``overrides`` (a dict, or ``key=value`` strings). A YAML file may name a ``base:`` file
+    (relative to itself) whose keys it extends."""
+    data: dict = {}
+    if path is not None:
+        data = _read_yaml(path)
+    if overrides:
+        over = parse_overrides(overrides) if isinstance(overrides, list) else dict(overrides)
+        data = _merge(data, over)
+    return from_dict(data)
+
+
+def _read_yaml(path) -> dict:
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"config file not found: {path}")
+    with open(path) as f:
+        data = yaml.safe_load(f) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a config file must hold a mapping")
+    base = data.pop("base", None)
+    if base is not None:
+        data = _merge(_read_yaml(os.path.join(os.path.dirname(path), base)), data)
+    return data
+
+
+def save_config(cfg: TrainConfig, path: str) -> None:
+    with open(path, "w") as f:
+        yaml.safe_dump(cfg.to_dict(), f, sort_keys=False)

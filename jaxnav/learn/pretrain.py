@@ -1,0 +1,157 @@
+"""Counterfactual pre-training (paper §VII-A): the "w/o ego" encoder and trajectory head.
+
+Rollouts of the world *without* the ego (``EnvParams.ego = False``: it takes part in no
+interaction and is not observed) train an encoder with ``with_ego=False`` and a trajectory head
+on the true future positions (equal weights). The result is frozen for the formal training: it
+produces the counterfactual predictions behind the interactivity scores, and its head initialises
+the with-ego head. Same compiled-chunk structure as the trainer.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxnav import nets
+from jaxnav.config import TrainConfig
+from jaxnav.learn import targets
+from jaxnav.sim import make as make_env
+
+
+@struct.dataclass
+class PretrainState:
+    params: dict            # {"encoder", "head"}
+    opt_state: optax.OptState
+    env_state: object
+    obs: jax.Array          # [B, A, 7]
+    true_pos: jax.Array     # [B, A, 2]
+    new_agent: jax.Array    # [B, A]
+    episode_start: jax.Array
+    carry: dict             # encoder carry [B, ...]
+    key: jax.Array
+    iteration: jax.Array
+
+
+class Pretrainer:
+    """``init(key)`` -> :class:`PretrainState`; ``chunk(state)`` -> (state, metrics)."""
+
+    def __init__(self, cfg: TrainConfig, iterations_per_chunk: int = 5):
+        self.cfg = cfg
+        self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
+        self.env_params = cfg.env_params().replace(ego=False)
+        self.encoder = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=False)
+        self.head = nets.TrajectoryHead(horizon=cfg.horizon, hidden=cfg.hidden)
+        self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr_aux, eps=1e-5))
+        self.iterations_per_chunk = iterations_per_chunk
+        self.num_iterations = max(1, cfg.pretrain_env_steps // (cfg.pretrain_num_envs * cfg.pretrain_rollout_len))
+        self.chunk = jax.jit(self._chunk)
+
+    def init(self, key) -> PretrainState:
+        from jaxnav.learn.trainer import _raw
+
+        key = _raw(key)
+        cfg, a = self.cfg, self.env.num_agents
+        k_enc, k_head, k_env, key = jax.random.split(key, 4)
+        obs0 = jnp.zeros((a, 7), jnp.float32)
+        carry1 = self.encoder.initial_carry(a)
+        enc_p = self.encoder.init(k_enc, carry1, obs0, jnp.zeros(a, bool))["params"]
+        emb = jnp.zeros((a, 2 * cfg.hidden), jnp.float32)
+        head_p = self.head.init(k_head, emb, obs0)["params"]
+        params = {"encoder": enc_p, "head": head_p}
+
+        def one(k):
+            obs, st, true = self.env._reset(k, self.env_params)
+            return obs, st, true[:, :2], st.new_agent
+
+        obs, st, true, new = jax.vmap(one)(jax.random.split(k_env, cfg.pretrain_num_envs))
+        carry = jax.vmap(lambda _: self.encoder.initial_carry(a))(jnp.arange(cfg.pretrain_num_envs))
+        return PretrainState(params=params, opt_state=self.tx.init(params), env_state=st, obs=obs,
+                             true_pos=true, new_agent=new,
+                             episode_start=jnp.ones((cfg.pretrain_num_envs,), bool), carry=carry, key=key,
+                             iteration=jnp.zeros((), jnp.int32))
+
+    def _predict_sequence(self, params, carry0, obs, reset):
+        def one(c, o, r):
+            c, emb = self.encoder.apply({"params": params["encoder"]}, c, o, r)
+            return c, self.head.apply({"params": params["head"]}, emb, o)
+
+        def body(c, x):
+            return jax.vmap(one)(c, *x)
+
+        return jax.lax.scan(body, carry0, (obs, reset))      # (final carry, mu [T, b, A, T_f, 2])
+
+    def _iteration(self, s: PretrainState, _):
+        cfg = self.cfg
+        key, k_roll, k_mb = jax.random.split(s.key, 3)
+        b = cfg.pretrain_num_envs
+
+        # COLLECT TRAJECTORIES (no ego: the action is ignored)
+        def body(c, k):
+            st, obs, true, new, start = c
+            obs2, st2, _, te, tr, info = jax.vmap(self.env.step, in_axes=(0, 0, None, None))(
+                jax.random.split(k, b), st, 0, self.env_params)
+            done = te | tr
+            out = (obs, true, new, start, done)
+            return (st2, obs2, info["true_agents"][..., :2], info["new_agent"], done), out
+
+        (st, obs, true, new, start), (o, tp, na, es, dn) = jax.lax.scan(
+            body, (s.env_state, s.obs, s.true_pos, s.new_agent, s.episode_start),
+            jax.random.split(k_roll, cfg.pretrain_rollout_len))
+        reset = na | es[..., None]
+        tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.horizon)
+        tmask = tmask & (jnp.arange(o.shape[2]) > 0)[:, None]
+
+        # UPDATE NETWORK (epochs x minibatches over environments, whole sequences)
+        n_mb = max(1, min(4, b))
+
+        def epoch(c, k):
+            idx = jax.random.permutation(k, b).reshape(n_mb, -1)
+
+            def mb(c2, i):
+                p, opt = c2
+                take = lambda x: jnp.take(x, i, axis=1)
+                c0 = jax.tree.map(lambda x: jnp.take(x, i, axis=0), s.carry)
+
+                def loss_fn(p):
+                    mu = self._predict_sequence(p, c0, take(o), take(reset))[1]
+                    return nets.trajectory_loss(mu, take(tgt), take(tmask))
+
+                l, g = jax.value_and_grad(loss_fn)(p)
+                upd, opt = self.tx.update(g, opt, p)
+                return (optax.apply_updates(p, upd), opt), l
+
+            return jax.lax.scan(mb, c, idx)
+
+        (params, opt_state), loss = jax.lax.scan(epoch, (s.params, s.opt_state),
+                                                 jax.random.split(k_mb, cfg.pretrain_epochs))
+        # carry the encoder memory forward to the next rollout (and measure the fit on the way)
+        carry, mu = self._predict_sequence(params, s.carry, o, reset)
+        sq = jnp.sum(jnp.square(jnp.where(tmask[..., None], mu - tgt, 0.0)), -1)
+        ade = jnp.sum(jnp.sqrt(sq + 1e-12) * tmask) / jnp.maximum(tmask.sum(), 1)
+        s = PretrainState(params=params, opt_state=opt_state, env_state=st, obs=obs, true_pos=true,
+                          new_agent=new, episode_start=start, carry=carry, key=key, iteration=s.iteration + 1)
+        return s, {"cf_tp_loss": loss.mean(), "cf_ade": ade}
+
+    def _chunk(self, s: PretrainState):
+        return jax.lax.scan(self._iteration, s, None, length=self.iterations_per_chunk)
+
+
+def pretrain_counterfactual(cfg: TrainConfig, key, progress=None):
+    """Run the whole pre-training; returns (frozen params ``{"encoder", "head"}``, metrics list).
+
+    ``progress`` (optional callable) is called after each chunk with (iterations done, total,
+    metrics of the chunk)."""
+    pt = Pretrainer(cfg)
+    s = pt.init(key)
+    history = []
+    done = 0
+    while done < pt.num_iterations:
+        s, m = pt.chunk(s)
+        done += pt.iterations_per_chunk
+        m = jax.tree.map(lambda x: float(jnp.mean(x)), m)
+        history.append(m)
+        if progress is not None:
+            progress(min(done, pt.num_iterations), pt.num_iterations, m)
+    return s.params, history

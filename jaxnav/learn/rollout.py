@@ -1,0 +1,219 @@
+"""Acting in the environment with every network of a method, and the scanned rollout.
+
+One *act* step (paper Algorithm 1 lines 5-9 / Algorithm 2) for one environment:
+
+1. restart per-slot encoder memories where ``new_agent`` or an episode start is flagged;
+2. auxiliary encoder -> inferred internal states and the with-ego predicted trajectories;
+3. frozen counterfactual encoder -> the without-ego predicted trajectories;
+4. interactivity scores (eq. 14);
+5. the recurrent policy on the distance-ordered scene with the internal states of the phase
+   (training: ground truth for ISI a/b/e/GT, inferred for c/d; testing: inferred, GT for GT).
+
+``rollout`` scans that step over ``T`` steps for ``B`` environments and returns a time-major
+:class:`Transition` batch. Params layout: ``{"actor", "critic", "aux"}`` (trainable) and the
+frozen counterfactual params ``{"encoder", "head"}`` passed separately.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxnav import nets
+from jaxnav.config import TrainConfig
+from jaxnav.learn.variants import Networks, inferred_states, manipulate_states, one_hot_states
+
+
+@struct.dataclass
+class Observation:
+    """What the agent has at a step, for one or a batch of environments.
+
+    ``obs`` ``[A, 7]``; labels of that observation (training-time supervision / GT variants):
+    ``trait``, ``intention`` ``[N]``; ``true_pos`` ``[A, 2]``; ``new_agent`` ``[A]``;
+    ``episode_start`` scalar bool.
+    """
+
+    obs: jax.Array
+    trait: jax.Array
+    intention: jax.Array
+    true_pos: jax.Array
+    new_agent: jax.Array
+    episode_start: jax.Array
+
+
+@struct.dataclass
+class Transition:
+    """One step of experience (time-major ``[T, B, ...]`` after a rollout)."""
+
+    obs: jax.Array
+    slot_reset: jax.Array        # [A] encoder memory restarts before this step
+    episode_start: jax.Array     # scalar
+    action: jax.Array
+    logp: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    goal: jax.Array
+    collision: jax.Array
+    timeout: jax.Array
+    trait: jax.Array             # [N]
+    intention: jax.Array         # [N]
+    true_pos: jax.Array          # [A, 2]
+    new_agent: jax.Array         # [A]
+    states_in: jax.Array         # [N, 4] internal-state features the policy read
+    interactivity: jax.Array     # [A] interactivity scores the policy read
+    mu_without: jax.Array        # [A, T_f, 2] counterfactual prediction (zeros if none)
+    trait_correct: jax.Array     # [N] inference correct (acting time), for metrics
+    intention_correct: jax.Array
+    vehicle_present: jax.Array   # [N]
+
+
+def initial_carry(cfg: TrainConfig, networks: Networks, num_agents: int) -> dict:
+    """Zero recurrent state of one environment: policy, auxiliary and counterfactual encoders."""
+    carry = {"policy": networks.policy.initial_carry()}
+    if networks.aux_encoder is not None:
+        carry["aux"] = networks.aux_encoder.initial_carry(num_agents)
+    if networks.cf_encoder is not None:
+        carry["cf"] = networks.cf_encoder.initial_carry(num_agents)
+    return carry
+
+
+def policy_variables(params):
+    return {"params": {"actor": params["actor"], "critic": params["critic"]}}
+
+
+def aux_forward(cfg: TrainConfig, networks: Networks, aux_params, carry, obs, slot_reset):
+    """Auxiliary encoder and heads for one env step. Returns (carry, outputs dict)."""
+    n = cfg.n_vehicles
+    out: dict[str, Any] = {}
+    if networks.aux_encoder is None:
+        return carry, out
+    carry, emb = networks.aux_encoder.apply({"params": aux_params["encoder"]}, carry, obs, slot_reset)
+    out["emb"] = emb
+    if networks.isi_head is not None:
+        tl, il = networks.isi_head.apply({"params": aux_params["isi"]}, emb[1:1 + n])
+        out["trait_logits"], out["intention_logits"] = tl, il
+    if networks.tp_head is not None:
+        out["mu"] = networks.tp_head.apply({"params": aux_params["tp"]}, emb, obs)
+    return carry, out
+
+
+def cf_forward(networks: Networks, cf_params, carry, obs, slot_reset):
+    """Frozen counterfactual (w/o ego) encoder + TP head. Returns (carry, mu [A, T_f, 2])."""
+    carry, emb = networks.cf_encoder.apply({"params": cf_params["encoder"]}, carry, obs, slot_reset)
+    mu = networks.cf_head.apply({"params": cf_params["head"]}, emb, obs)
+    return carry, jax.lax.stop_gradient(mu)
+
+
+def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Observation, key,
+        phase: str = "train", manipulate: str = "none", greedy: bool = False):
+    """One act step for one environment (see module doc). Returns (carry, action, extras)."""
+    n = cfg.n_vehicles
+    obs = ob.obs
+    num = obs.shape[0]
+    slot_reset = ob.new_agent | ob.episode_start
+    carry = dict(carry)
+    carry["aux"], aux = aux_forward(cfg, networks, params.get("aux"), carry.get("aux"), obs, slot_reset) \
+        if networks.aux_encoder is not None else (None, {})
+    if networks.aux_encoder is None:
+        carry.pop("aux")
+    present = obs[:, 6] > 0.5
+    mu_without = jnp.zeros((num, cfg.horizon, 2), jnp.float32)
+    w = jnp.zeros((num,), jnp.float32)
+    if networks.cf_encoder is not None:
+        carry["cf"], mu_without = cf_forward(networks, cf_params, carry["cf"], obs, slot_reset)
+        mask = present & (jnp.arange(num) > 0)
+        w = jax.lax.stop_gradient(nets.interactivity(aux["mu"], mu_without, mask))
+
+    source = cfg.train_states() if phase == "train" else cfg.test_states()
+    k_pol, k_man = jax.random.split(key)
+    if source == "gt":
+        states = one_hot_states(ob.trait, ob.intention)
+    elif source == "inferred":
+        states = inferred_states(aux["trait_logits"], aux["intention_logits"])
+        states = manipulate_states(states, k_man, manipulate)
+    else:
+        states = jnp.zeros((n, 4), jnp.float32)
+    context = aux["emb"][0] if cfg.shared_encoder else None
+    pcarry, logits, value = networks.policy.apply(
+        policy_variables(params), carry["policy"], obs, ob.episode_start,
+        internal_state=states if cfg.policy_sees_states else None,
+        interactivity=w if cfg.interactivity else None, context=context)
+    carry["policy"] = pcarry
+    action = jnp.where(greedy, jnp.argmax(logits), jax.random.categorical(k_pol, logits)).astype(jnp.int32)
+    logp = jax.nn.log_softmax(logits)[action]
+    veh_present = present[1:1 + n]
+    if networks.isi_head is not None:
+        tc = (aux["trait_logits"].argmax(-1) == ob.trait) & veh_present
+        ic = (aux["intention_logits"].argmax(-1) == ob.intention) & veh_present
+    else:
+        tc = ic = jnp.zeros((n,), bool)
+    extras = dict(logp=logp, value=value, logits=logits, states=states, w=w, mu_without=mu_without,
+                  mu_with=aux.get("mu", jnp.zeros_like(mu_without)), slot_reset=slot_reset,
+                  trait_correct=tc, intention_correct=ic, vehicle_present=veh_present,
+                  p_conservative=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)))
+    return carry, action, extras
+
+
+def observation_from(obs, info, episode_start) -> Observation:
+    """Build an :class:`Observation` from ``env.step``'s outputs (its labels describe ``obs``)."""
+    return Observation(obs=obs, trait=info["trait"], intention=info["intention"],
+                       true_pos=info["true_agents"][:, :2], new_agent=info["new_agent"],
+                       episode_start=episode_start)
+
+
+def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",
+            manipulate="none", greedy=False, steps=None):
+    """Scan ``steps`` (default ``cfg.rollout_len``) act+env steps over a batch of environments.
+
+    ``runner_env`` is a dict with ``env_state`` ``[B]``, ``ob`` (:class:`Observation` ``[B]``) and
+    ``carry`` ``[B]``. ``env_params`` may be batched ``[B]`` (vmapped) or shared (a pytree of
+    scalars). Returns (new runner_env, :class:`Transition` ``[T, B]``).
+    """
+    steps = cfg.rollout_len if steps is None else steps
+    batch = runner_env["ob"].obs.shape[0]
+    params_axes = 0 if jnp.ndim(env_params.p_aggressive) > 0 else None
+
+    def one_env(env_state, ob, carry, k, p):
+        k_act, k_env = jax.random.split(k)
+        carry, action, ex = act(cfg, networks, params, cf_params, carry, ob, k_act, phase, manipulate, greedy)
+        obs2, state2, reward, term, trunc, info = env.step(k_env, env_state, action, p)
+        done = term | trunc
+        tr = Transition(obs=ob.obs, slot_reset=ex["slot_reset"], episode_start=ob.episode_start,
+                        action=action, logp=ex["logp"], value=ex["value"], reward=reward, done=done,
+                        goal=info["goal"], collision=info["collision"], timeout=info["timeout"],
+                        trait=ob.trait, intention=ob.intention, true_pos=ob.true_pos,
+                        new_agent=ob.new_agent, states_in=ex["states"], interactivity=ex["w"],
+                        mu_without=ex["mu_without"], trait_correct=ex["trait_correct"],
+                        intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"])
+        ob2 = observation_from(obs2, info, done)
+        return state2, ob2, carry, tr
+
+    step_batch = jax.vmap(one_env, in_axes=(0, 0, 0, 0, params_axes))
+
+    def body(c, k):
+        env_state, ob, carry = c
+        env_state, ob, carry, tr = step_batch(env_state, ob, carry, jax.random.split(k, batch), env_params)
+        return (env_state, ob, carry), tr
+
+    (env_state, ob, carry), traj = jax.lax.scan(
+        body, (runner_env["env_state"], runner_env["ob"], runner_env["carry"]), jax.random.split(key, steps))
+    return {"env_state": env_state, "ob": ob, "carry": carry}, traj
+
+
+def reset_envs(cfg, env, networks, env_params, key, batch):
+    """Reset ``batch`` environments; returns a runner_env dict (see :func:`rollout`)."""
+    params_axes = 0 if jnp.ndim(env_params.p_aggressive) > 0 else None
+
+    def one(k, p):
+        obs, st, true = env._reset(k, p)     # noise-free positions come with the reset
+        ob = Observation(obs=obs, trait=st.vehicles.trait, intention=st.vehicles.intention,
+                         true_pos=true[:, :2], new_agent=st.new_agent, episode_start=jnp.asarray(True))
+        return st, ob
+
+    st, ob = jax.vmap(one, in_axes=(0, params_axes))(jax.random.split(key, batch), env_params)
+    carry = jax.vmap(lambda _: initial_carry(cfg, networks, env.num_agents))(jnp.arange(batch))
+    return {"env_state": st, "ob": ob, "carry": carry}

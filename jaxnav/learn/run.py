@@ -1,0 +1,246 @@
+"""``jaxnav.train(cfg)``: the training driver around the compiled chunks.
+
+Creates ``runs/<name>/`` with ``config.yaml``, ``metrics.csv``, ``checkpoints/``,
+``counterfactual/`` (the frozen pre-trained w/o-ego predictor) and ``learning_curve.png``;
+shows a progress bar; checkpoints after every chunk; resumes from the newest checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import yaml
+
+from jaxnav import checkpoint
+from jaxnav.config import ConfigError, TrainConfig, save_config
+from jaxnav.learn.pretrain import pretrain_counterfactual
+from jaxnav.learn.trainer import Runner, Trainer
+
+# config keys that may change between a run and its resumption
+RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk"}
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """What :func:`train` returns. ``params`` are stacked over seeds (leading axis ``num_seeds``)."""
+
+    cfg: TrainConfig
+    params: dict
+    cf_params: dict
+    metrics: list[dict]
+    run_dir: str
+
+    def seed_params(self, seed: int = 0) -> dict:
+        return jax.tree.map(lambda x: x[seed], self.params)
+
+
+def _progress(total, desc, disable):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, disable=disable, dynamic_ncols=True,
+                file=sys.stderr)
+
+
+def _check_resume(cfg: TrainConfig, run_dir: str):
+    path = os.path.join(run_dir, "config.yaml")
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        old = yaml.safe_load(f) or {}
+    new = cfg.to_dict()
+    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
+    if diff:
+        raise ConfigError(f"{run_dir} holds a run with a different config (keys {diff}); pick another "
+                          f"'name' or delete the directory to start over")
+
+
+def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
+    """Load the run's pre-trained counterfactual predictor, or pre-train and save it."""
+    from jaxnav.learn.pretrain import Pretrainer
+
+    cf_dir = os.path.join(run_dir, "counterfactual")
+    pt = Pretrainer(cfg)
+    template = jax.eval_shape(pt.init, key).params
+    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
+    if checkpoint.latest_step(cf_dir) is not None:
+        return jax.tree.map(jnp.asarray, checkpoint.restore(cf_dir, template))
+    steps_per_it = cfg.pretrain_num_envs * cfg.pretrain_rollout_len
+    bar = _progress(pt.num_iterations * steps_per_it, "pretrain w/o-ego predictor", quiet)
+    last = {"done": 0}
+
+    def progress(done, total, m):
+        bar.update((done - last["done"]) * steps_per_it)
+        last["done"] = done
+        bar.set_postfix(ade=f"{m['cf_ade']:.2f}m", loss=f"{m['cf_tp_loss']:.2f}")
+
+    params, _ = pretrain_counterfactual(cfg, key, progress)
+    bar.close()
+    checkpoint.save(cf_dir, 0, params)
+    return params
+
+
+def _write_metrics(path: str, rows: list[dict]):
+    if not rows:
+        return
+    keys = list(rows[0].keys())
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    os.replace(tmp, path)
+
+
+def read_metrics(path: str) -> list[dict]:
+    """Rows of a run's ``metrics.csv`` as dicts of floats."""
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def _rows(cfg: TrainConfig, metrics, first_update: int) -> list[dict]:
+    """Per-update CSV rows from chunk metrics ``{name: [S, K]}``: seed means and per-seed rates."""
+    m = {k: np.asarray(v) for k, v in metrics.items()}
+    S, K = m["episodes"].shape
+    rows = []
+    for j in range(K):
+        u = first_update + j + 1
+        row = {"update": u, "env_steps": u * cfg.steps_per_update}
+        eps = np.maximum(m["episodes"][:, j], 1)
+        comp = m["goals"][:, j] / eps
+        row["completion_rate"] = float(comp.mean())
+        row["collision_rate"] = float((m["collisions"][:, j] / eps).mean())
+        row["timeout_rate"] = float((m["timeouts"][:, j] / eps).mean())
+        for s in range(S):
+            row[f"completion_rate_seed{s}"] = float(comp[s])
+        for k, v in m.items():
+            row[k] = float(v[:, j].mean())
+        rows.append(row)
+    return rows
+
+
+def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=None) -> TrainResult:
+    """Train ``cfg`` (all seeds side by side), writing ``runs/<name>/``; resumes if possible.
+
+    Args:
+      cfg: a validated :class:`TrainConfig` (see :func:`jaxnav.load_config`).
+      resume: continue from the newest checkpoint of ``runs/<name>`` when there is one.
+      quiet: no progress bar.
+      on_chunk: optional callback ``(updates_done, rows)`` after each chunk (e.g. to stop early
+        by raising ``KeyboardInterrupt`` in tests).
+    """
+    run_dir = os.path.join(cfg.run_dir, cfg.name)
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    if resume:
+        _check_resume(cfg, run_dir)
+    elif os.path.exists(run_dir):
+        import shutil
+
+        shutil.rmtree(run_dir)
+    os.makedirs(run_dir, exist_ok=True)
+    save_config(cfg, os.path.join(run_dir, "config.yaml"))
+
+    key = jax.random.PRNGKey(cfg.seed)
+    k_cf, k_train = jax.random.split(key)
+    cf_params = _counterfactual(cfg, run_dir, k_cf, quiet) if cfg.uses_counterfactual else None
+
+    trainer = Trainer(cfg)
+    seed_keys = jax.random.split(k_train, cfg.num_seeds)
+    runner = trainer.init_seeds(seed_keys, cf_params)
+    metrics_path = os.path.join(run_dir, "metrics.csv")
+    rows: list[dict] = []
+    done = 0
+    if resume and checkpoint.latest_step(ckpt_dir) is not None:
+        restored = checkpoint.restore(ckpt_dir, runner)
+        runner = jax.tree.map(jnp.asarray, restored)
+        done = int(np.asarray(runner.update).reshape(-1)[0])
+        rows = [r for r in read_metrics(metrics_path) if r["update"] <= done]
+
+    total = cfg.num_updates
+    bar = _progress(total * cfg.steps_per_update * cfg.num_seeds, f"train {cfg.name}", quiet)
+    bar.update(done * cfg.steps_per_update * cfg.num_seeds)
+    try:
+        while done < total:
+            t0 = time.perf_counter()
+            runner, m = trainer.chunk_seeds(runner)
+            jax.block_until_ready(runner.params)
+            dt = time.perf_counter() - t0
+            k = cfg.updates_per_chunk
+            new_rows = _rows(cfg, m, done)
+            if done + k > total:                       # the last chunk may overshoot: keep its rows
+                pass
+            done += k
+            rows.extend(new_rows)
+            checkpoint.save(ckpt_dir, done, runner)
+            _write_metrics(metrics_path, rows)
+            steps = k * cfg.steps_per_update * cfg.num_seeds
+            last = new_rows[-1]
+            post = {"sps": f"{steps / dt:,.0f}", "done": f"{last['completion_rate']:.2f}",
+                    "coll": f"{last['collision_rate']:.2f}", "v_loss": f"{last['value_loss']:.3f}"}
+            if "trait_acc" in last:
+                post["trait"] = f"{last['trait_acc']:.2f}"
+            if "ade" in last:
+                post["ade"] = f"{last['ade']:.2f}"
+            bar.set_postfix(post)
+            bar.update(steps)
+            if on_chunk is not None:
+                on_chunk(done, rows)
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"\ninterrupted after {done} updates; the newest checkpoint is in {ckpt_dir} "
+              f"(run the same command again to resume)", file=sys.stderr)
+        raise
+    bar.close()
+    try:
+        from jaxnav.plots import learning_curve
+
+        learning_curve(rows, os.path.join(run_dir, "learning_curve.png"), title=cfg.name)
+    except Exception as e:  # plotting must never lose a finished run
+        print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
+    params = jax.tree.map(np.asarray, runner.params)
+    return TrainResult(cfg=cfg, params=params, cf_params=cf_params, metrics=rows, run_dir=run_dir)
+
+
+def load_run(run_dir: str) -> TrainResult:
+    """Load a trained run (config, newest checkpoint, counterfactual params, metrics)."""
+    from jaxnav.config import load_config
+
+    cfg_path = os.path.join(run_dir, "config.yaml")
+    if not os.path.isdir(run_dir):
+        raise checkpoint.CheckpointError(f"no run directory at {run_dir}")
+    if not os.path.exists(cfg_path):
+        raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
+    try:
+        cfg = load_config(cfg_path)
+    except (ConfigError, yaml.YAMLError) as e:
+        raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
+    trainer = Trainer(cfg)
+    key = jax.random.PRNGKey(cfg.seed)
+    k_cf, k_train = jax.random.split(key)
+    cf_params = None
+    if cfg.uses_counterfactual:
+        from jaxnav.learn.pretrain import Pretrainer
+
+        tmpl = jax.eval_shape(Pretrainer(cfg).init, k_cf).params
+        cf_params = checkpoint.restore(os.path.join(run_dir, "counterfactual"),
+                                       jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), tmpl))
+    seed_keys = jax.random.split(k_train, cfg.num_seeds)
+    tmpl = jax.eval_shape(lambda k: jax.vmap(lambda kk: trainer.init_params(kk, cf_params))(k), seed_keys)
+    tmpl_runner = jax.eval_shape(trainer.init_seeds, seed_keys, cf_params)
+    tmpl_runner = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), tmpl_runner)
+    del tmpl
+    restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), tmpl_runner)
+    return TrainResult(cfg=cfg, params=restored.params, cf_params=cf_params,
+                       metrics=read_metrics(os.path.join(run_dir, "metrics.csv")), run_dir=run_dir)
+
+
+_ = Runner

@@ -1,0 +1,364 @@
+"""PPO / A2C with auxiliary tasks in one compiled loop (paper Algorithm 1), PureJaxRL style.
+
+``make_train(cfg, cf_params) -> train(key)`` is pure: every environment step, network call,
+target and update of the whole run happens inside nested ``lax.scan``s. :class:`Trainer` exposes
+the same computation in compiled *chunks* of ``cfg.updates_per_chunk`` updates so that progress
+bars, ``metrics.csv`` and checkpoints happen between chunks (Stoix style); ``jaxnav.train``
+(:mod:`jaxnav.learn.run`) drives it.
+
+One update::
+
+    COLLECT TRAJECTORIES   rollout of cfg.rollout_len steps x cfg.num_envs environments
+    CALCULATE TARGETS      GAE advantages; future-trajectory targets with masks
+    UPDATE AUXILIARY       (separate-encoder methods) cfg.aux_epochs passes of CE + TP loss
+    UPDATE NETWORK         cfg.update_epochs x cfg.num_minibatches recurrent PPO minibatches
+                           (whole sequences, minibatches over environments); shared-encoder
+                           methods add the supervised losses here; ISI(e) uses one optimiser.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxnav import nets
+from jaxnav.config import TrainConfig
+from jaxnav.learn import losses, rollout as R, targets
+from jaxnav.learn.variants import Networks, build_networks, inferred_states
+from jaxnav.sim import make as make_env
+
+
+@struct.dataclass
+class Runner:
+    """Everything a training run carries from update to update (one seed)."""
+
+    params: dict
+    opt_state: dict
+    cf_params: Any
+    env: dict
+    key: jax.Array          # raw uint32[2] key (checkpoint friendly)
+    update: jax.Array       # int32, updates done
+
+
+def _adam(lr, max_norm):
+    return optax.chain(optax.clip_by_global_norm(max_norm), optax.adam(lr, eps=1e-5))
+
+
+class Trainer:
+    """Compiled training of one method. ``init(key)`` -> :class:`Runner`; ``chunk(runner)`` ->
+    (runner, metrics) runs ``cfg.updates_per_chunk`` updates (both vmapped over seeds when the
+    runner has a leading seed axis, see :meth:`init_seeds` / :meth:`chunk_seeds`)."""
+
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
+        self.env_params = cfg.env_params()
+        self.networks: Networks = build_networks(cfg)
+        self.txs = self._optimisers()
+        self.chunk = jax.jit(self._chunk)
+        self.chunk_seeds = jax.jit(jax.vmap(self._chunk))
+
+    # -- optimisers ------------------------------------------------------------------------------
+    def _optimisers(self):
+        cfg = self.cfg
+        if cfg.isi == "e":
+            return {"all": _adam(cfg.lr_policy, cfg.max_grad_norm)}
+        txs = {"actor": _adam(cfg.lr_policy, cfg.max_grad_norm), "critic": _adam(cfg.lr_value, cfg.max_grad_norm)}
+        if self.networks.aux_encoder is not None:
+            txs["aux"] = _adam(cfg.lr_aux, cfg.max_grad_norm)
+        return txs
+
+    def _apply(self, params, opt_state, grads, groups):
+        params, opt_state = dict(params), dict(opt_state)
+        for g in groups:
+            if g == "all":
+                upd, opt_state["all"] = self.txs["all"].update(grads, opt_state["all"], params)
+                params = optax.apply_updates(params, upd)
+            else:
+                upd, opt_state[g] = self.txs[g].update(grads[g], opt_state[g], params[g])
+                params[g] = optax.apply_updates(params[g], upd)
+        return params, opt_state
+
+    # -- initialisation ----------------------------------------------------------------------------
+    def init_params(self, key, cf_params=None):
+        """Fresh trainable params ``{"actor", "critic", "aux"?}`` for one seed."""
+        cfg, nw = self.cfg, self.networks
+        n, a = cfg.n_vehicles, self.env.num_agents
+        obs = jnp.zeros((a, 7), jnp.float32).at[0, 4].set(1.0).at[0, 6].set(1.0)
+        k_pol, k_enc, k_isi, k_tp = jax.random.split(key, 4)
+        params: dict = {}
+        aux = {}
+        ctx = None
+        if nw.aux_encoder is not None:
+            enc_vars = nw.aux_encoder.init(k_enc, nw.aux_encoder.initial_carry(a), obs, jnp.zeros(a, bool))
+            aux["encoder"] = enc_vars["params"]
+            _, emb = nw.aux_encoder.apply(enc_vars, nw.aux_encoder.initial_carry(a), obs, jnp.zeros(a, bool))
+            if nw.isi_head is not None:
+                aux["isi"] = nw.isi_head.init(k_isi, emb[1:1 + n])["params"]
+            if nw.tp_head is not None:
+                aux["tp"] = nw.tp_head.init(k_tp, emb, obs)["params"]
+                if cf_params is not None:
+                    # §VII-A: the with-ego head starts from the pre-trained w/o-ego head.
+                    aux["tp"] = jax.tree.map(jnp.array, cf_params["head"])
+            ctx = emb[0] if cfg.shared_encoder else None
+            params["aux"] = aux
+        pol = nw.policy.init(k_pol, nw.policy.initial_carry(), obs, jnp.asarray(True),
+                             internal_state=jnp.zeros((n, 4)), interactivity=jnp.zeros((a,)), context=ctx)
+        params["actor"] = pol["params"]["actor"]
+        params["critic"] = pol["params"]["critic"]
+        return params
+
+    def init(self, key, cf_params=None) -> Runner:
+        """A fresh :class:`Runner` for one seed from a raw or typed PRNG key."""
+        key = _raw(key)
+        k_par, k_env, k_run = jax.random.split(key, 3)
+        params = self.init_params(k_par, cf_params)
+        if "all" in self.txs:
+            opt_state = {"all": self.txs["all"].init(params)}
+        else:
+            opt_state = {g: self.txs[g].init(params[g]) for g in self.txs}
+        env = R.reset_envs(self.cfg, self.env, self.networks, self.env_params, k_env, self.cfg.num_envs)
+        if cf_params is None:
+            cf_params = {}
+        return Runner(params=params, opt_state=opt_state, cf_params=cf_params, env=env, key=k_run,
+                      update=jnp.zeros((), jnp.int32))
+
+    def init_seeds(self, keys, cf_params=None) -> Runner:
+        """Runners for several seeds stacked on a leading axis (trained side by side by vmap)."""
+        return jax.jit(jax.vmap(lambda k: self.init(k, cf_params)))(keys)
+
+    # -- sequences (for the update) ----------------------------------------------------------------
+    def _aux_sequence(self, aux_params, carry0, traj):
+        """Auxiliary encoder + heads over a [T, b] sequence. Returns dict of [T, b, ...] outputs."""
+        cfg, nw = self.cfg, self.networks
+
+        def one(c, obs, reset):
+            return R.aux_forward(cfg, nw, aux_params, c, obs, reset)
+
+        def body(c, x):
+            obs, reset = x
+            c, out = jax.vmap(one)(c, obs, reset)
+            return c, out
+
+        _, outs = jax.lax.scan(body, carry0, (traj.obs, traj.slot_reset))
+        return outs
+
+    def _policy_sequence(self, params, carry0, traj, states, context):
+        """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]."""
+        cfg, nw = self.cfg, self.networks
+        variables = R.policy_variables(params)
+
+        def one(c, obs, start, st, w, ctx):
+            return nw.policy.apply(variables, c, obs, start,
+                                   internal_state=st if cfg.policy_sees_states else None,
+                                   interactivity=w if cfg.interactivity else None, context=ctx)
+
+        def body(c, x):
+            obs, start, st, w, ctx = x
+            c, logits, value = jax.vmap(one)(c, obs, start, st, w, ctx)
+            return c, (logits, value)
+
+        if context is None:
+            context = jnp.zeros(traj.obs.shape[:2] + (0,), jnp.float32)
+            fn_ctx = None
+        else:
+            fn_ctx = context
+        if fn_ctx is None:
+            def one_noctx(c, obs, start, st, w, ctx):
+                return one(c, obs, start, st, w, None)
+            one_fn = one_noctx
+        else:
+            one_fn = one
+
+        def body2(c, x):
+            obs, start, st, w, ctx = x
+            c, logits, value = jax.vmap(one_fn)(c, obs, start, st, w, ctx)
+            return c, (logits, value)
+
+        del body
+        _, (logits, values) = jax.lax.scan(body2, carry0, (traj.obs, traj.episode_start, states,
+                                                           traj.interactivity, context))
+        return logits, values
+
+    # -- losses --------------------------------------------------------------------------------------
+    def _aux_loss(self, out, traj, tgt, tmask):
+        """Supervised losses over a [T, b] batch: ISI cross-entropy + (weighted) TP loss."""
+        cfg, nw = self.cfg, self.networks
+        total = jnp.zeros(())
+        info = {}
+        if nw.isi_head is not None:
+            l_isi, i_isi = losses.isi_loss(out["trait_logits"], out["intention_logits"], traj.trait,
+                                           traj.intention, traj.vehicle_present)
+            total = total + l_isi
+            info.update(isi_loss=l_isi, **i_isi)
+        if nw.tp_head is not None:
+            mu = out["mu"]
+            a = mu.shape[-3]
+            mask = tmask & (jnp.arange(a) > 0)[:, None]
+            weights = None
+            if cfg.tp == "weighted":
+                w = nets.interactivity(mu, traj.mu_without)            # [T, b, A]
+                valid = mask.any(-1)
+                mean_w = jnp.sum(jnp.where(valid, w, 0.0)) / jnp.maximum(valid.sum(), 1)
+                weights = jax.lax.stop_gradient(w / (mean_w + 1e-6))
+            l_tp = nets.trajectory_loss(mu, tgt, mask, weights)
+            sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - tgt, 0.0)), -1)
+            ade = jnp.sum(jnp.sqrt(sq + 1e-12) * mask) / jnp.maximum(mask.sum(), 1)
+            total = total + l_tp
+            info.update(tp_loss=l_tp, ade=ade)
+        return total, info
+
+    def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask):
+        cfg = self.cfg
+        info = {}
+        context = None
+        states = traj.states_in
+        aux_total = jnp.zeros(())
+        if cfg.shared_encoder:
+            out = self._aux_sequence(params["aux"], carry0["aux"], traj)
+            context = out["emb"][:, :, 0]
+            if cfg.train_states() == "inferred":
+                states = inferred_states(out["trait_logits"], out["intention_logits"])
+            aux_total, info = self._aux_loss(out, traj, tgt, tmask)
+        logits, values = self._policy_sequence(params, carry0["policy"], traj, states, context)
+        if cfg.algo == "ppo":
+            l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.clip_eps, cfg.ent_coef)
+            l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.clip_eps)
+        else:
+            l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, cfg.ent_coef)
+            l_v = losses.a2c_value_loss(values, ret)
+        aux_w = cfg.coupled_aux_weight if cfg.isi == "e" else 1.0
+        total = l_pi + cfg.vf_coef * l_v + aux_w * aux_total
+        return total, {**info, **i_pi, "value_loss": l_v}
+
+    # -- one update ----------------------------------------------------------------------------------
+    def _update(self, runner: Runner, _):
+        cfg, nw = self.cfg, self.networks
+        key, k_roll, k_last, k_aux, k_ppo = jax.random.split(runner.key, 5)
+        carry0 = runner.env["carry"]
+
+        # COLLECT TRAJECTORIES
+        env_out, traj = R.rollout(cfg, self.env, nw, runner.params, runner.cf_params, self.env_params,
+                                  runner.env, k_roll)
+
+        # CALCULATE TARGETS
+        act_last = jax.vmap(lambda c, ob, k: R.act(cfg, nw, runner.params, runner.cf_params, c, ob, k))
+        _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(k_last, cfg.num_envs))
+        adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], cfg.gamma, cfg.gae_lambda)
+        present = traj.obs[..., 6] > 0.5
+        tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.horizon)
+        data = (traj, adv, ret, tgt, tmask)
+
+        def minibatches(k, n_mb):
+            perm = jax.random.permutation(k, cfg.num_envs)
+            idx = perm.reshape(n_mb, -1)
+            take_t = lambda x: jnp.take(x, idx, axis=1).swapaxes(0, 1)     # [n_mb, T, b, ...]
+            take_b = lambda x: jnp.take(x, idx, axis=0)                    # [n_mb, b, ...]
+            return jax.tree.map(take_b, carry0), jax.tree.map(take_t, data)
+
+        params, opt_state = runner.params, runner.opt_state
+        aux_info = {}
+
+        # UPDATE AUXILIARY (separate encoder: the supervised losses train only the aux params)
+        if nw.aux_encoder is not None and not cfg.shared_encoder:
+            def aux_epoch(c, k):
+                def aux_mb(c2, mb):
+                    p, o = c2
+                    c0, (tr, _, _, tg, tm) = mb
+
+                    def loss_fn(aux_p):
+                        out = self._aux_sequence(aux_p, c0["aux"], tr)
+                        return self._aux_loss(out, tr, tg, tm)
+
+                    (l, inf), g = jax.value_and_grad(loss_fn, has_aux=True)(p["aux"])
+                    p, o = self._apply(p, o, {"aux": g}, ["aux"])
+                    return (p, o), inf
+
+                return jax.lax.scan(aux_mb, c, minibatches(k, cfg.num_minibatches))
+
+            (params, opt_state), aux_info = jax.lax.scan(aux_epoch, (params, opt_state),
+                                                        jax.random.split(k_aux, cfg.aux_epochs))
+            aux_info = jax.tree.map(jnp.mean, aux_info)
+
+        # UPDATE NETWORK
+        if cfg.isi == "e":
+            groups = ["all"]
+        else:
+            groups = ["actor", "critic"] + (["aux"] if cfg.shared_encoder else [])
+        epochs, n_mb = (cfg.update_epochs, cfg.num_minibatches) if cfg.algo == "ppo" else (1, 1)
+
+        def ppo_epoch(c, k):
+            def ppo_mb(c2, mb):
+                p, o = c2
+                c0, (tr, a, r, tg, tm) = mb
+                (l, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm)
+                if "all" not in groups:
+                    g = {k_: g[k_] for k_ in groups}
+                p, o = self._apply(p, o, g, groups)
+                return (p, o), inf
+
+            return jax.lax.scan(ppo_mb, c, minibatches(k, n_mb))
+
+        (params, opt_state), ppo_info = jax.lax.scan(ppo_epoch, (params, opt_state), jax.random.split(k_ppo, epochs))
+        ppo_info = jax.tree.map(jnp.mean, ppo_info)
+
+        metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info}
+        runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
+                        key=key, update=runner.update + 1)
+        return runner, metrics
+
+    def _rollout_metrics(self, traj):
+        n_ep = traj.done.sum()
+        m = {
+            "episodes": n_ep.astype(jnp.float32),
+            "goals": traj.goal.sum().astype(jnp.float32),
+            "collisions": traj.collision.sum().astype(jnp.float32),
+            "timeouts": traj.timeout.sum().astype(jnp.float32),
+            "reward_per_step": traj.reward.mean(),
+            "value_mean": traj.value.mean(),
+            "interactivity_mean": jnp.sum(traj.interactivity) / jnp.maximum((traj.interactivity > 0).sum(), 1),
+        }
+        if self.networks.isi_head is not None:
+            cnt = jnp.maximum(traj.vehicle_present.sum(), 1)
+            m["rollout_trait_acc"] = traj.trait_correct.sum() / cnt
+            m["rollout_intention_acc"] = traj.intention_correct.sum() / cnt
+        return m
+
+    def _chunk(self, runner: Runner):
+        return jax.lax.scan(self._update, runner, None, length=self.cfg.updates_per_chunk)
+
+    def update_fn(self):
+        """One update as a jitted function (for tests and benchmarks)."""
+        return jax.jit(lambda r: self._update(r, None))
+
+
+def _raw(key):
+    """Typed PRNG keys -> raw uint32[2] keys (orbax stores plain arrays)."""
+    if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return jnp.asarray(key, jnp.uint32)
+
+
+def make_train(cfg: TrainConfig, cf_params=None):
+    """PureJaxRL shape: returns a pure ``train(key) -> (runner, metrics)`` that runs all
+    ``cfg.num_updates`` updates in one compiled scan (``jax.vmap(train)`` over keys trains seeds
+    side by side). ``cf_params`` are the frozen pre-trained counterfactual params (required when
+    ``cfg.interactivity``; see :mod:`jaxnav.learn.pretrain`)."""
+    if cfg.uses_counterfactual and cf_params is None:
+        raise ValueError("this method uses interactivity: pass the pre-trained counterfactual params "
+                         "(jaxnav.learn.pretrain.pretrain_counterfactual)")
+    trainer = Trainer(cfg)
+
+    def train(key):
+        runner = trainer.init(key, cf_params)
+        return jax.lax.scan(trainer._update, runner, None, length=cfg.num_updates)
+
+    return train
+
+
+functools  # noqa: B018  (kept for partial users)
