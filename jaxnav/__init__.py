@@ -2,9 +2,23 @@
 
 The IIDM intersection simulator (:mod:`jaxnav.sim`), the graph networks (:mod:`jaxnav.nets`),
 the training stack (:mod:`jaxnav.learn`) and the evaluation tools (:mod:`jaxnav.evaluate`).
+
+>>> import jax, jaxnav
+>>> env = jaxnav.make("four_way")
+>>> cfg = jaxnav.load_config("configs/smoke.yaml")
+>>> result = jaxnav.train(cfg)
 """
 
+from jaxnav.config import ConfigError, TrainConfig, load_config
 from jaxnav.sim import EnvParams, make
 
-__all__ = ["EnvParams", "make"]
+
+def train(cfg, resume: bool = True, quiet: bool = False, on_chunk=None):
+    """Train ``cfg`` (see :func:`jaxnav.learn.run.train`); returns a ``TrainResult``."""
+    from jaxnav.learn.run import train as _train
+
+    return _train(cfg, resume=resume, quiet=quiet, on_chunk=on_chunk)
+
+
+__all__ = ["ConfigError", "EnvParams", "TrainConfig", "load_config", "make", "train"]
 __version__ = "0.1.0"

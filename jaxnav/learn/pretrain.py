@@ -138,12 +138,12 @@ class Pretrainer:
         return jax.lax.scan(self._iteration, s, None, length=self.iterations_per_chunk)
 
 
-def pretrain_counterfactual(cfg: TrainConfig, key, progress=None):
+def pretrain_counterfactual(cfg: TrainConfig, key, progress=None, pretrainer: Pretrainer | None = None):
     """Run the whole pre-training; returns (frozen params ``{"encoder", "head"}``, metrics list).
 
     ``progress`` (optional callable) is called after each chunk with (iterations done, total,
     metrics of the chunk)."""
-    pt = Pretrainer(cfg)
+    pt = Pretrainer(cfg) if pretrainer is None else pretrainer
     s = pt.init(key)
     history = []
     done = 0

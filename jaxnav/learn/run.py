@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import os
 import sys
 import time
@@ -21,7 +22,7 @@ import yaml
 from jaxnav import checkpoint
 from jaxnav.config import ConfigError, TrainConfig, save_config
 from jaxnav.learn.pretrain import pretrain_counterfactual
-from jaxnav.learn.trainer import Runner, Trainer
+from jaxnav.learn.trainer import Trainer
 
 # config keys that may change between a run and its resumption
 RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk"}
@@ -39,6 +40,32 @@ class TrainResult:
 
     def seed_params(self, seed: int = 0) -> dict:
         return jax.tree.map(lambda x: x[seed], self.params)
+
+
+# keys that do not change what is computed inside a compiled chunk
+_NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1)
+
+
+def get_trainer(cfg: TrainConfig) -> Trainer:
+    """One :class:`Trainer` per computation per process, so repeated runs (other names, run
+    directories, lengths or seeds) reuse the compiled chunks."""
+    return _trainer(cfg.replace(**_NOT_COMPILED))
+
+
+def get_pretrainer(cfg: TrainConfig):
+    return _pretrainer(cfg.replace(**_NOT_COMPILED))
+
+
+@functools.lru_cache(maxsize=16)
+def _trainer(cfg: TrainConfig) -> Trainer:
+    return Trainer(cfg)
+
+
+@functools.lru_cache(maxsize=16)
+def _pretrainer(cfg: TrainConfig):
+    from jaxnav.learn.pretrain import Pretrainer
+
+    return Pretrainer(cfg)
 
 
 def _progress(total, desc, disable):
@@ -63,10 +90,8 @@ def _check_resume(cfg: TrainConfig, run_dir: str):
 
 def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
     """Load the run's pre-trained counterfactual predictor, or pre-train and save it."""
-    from jaxnav.learn.pretrain import Pretrainer
-
     cf_dir = os.path.join(run_dir, "counterfactual")
-    pt = Pretrainer(cfg)
+    pt = get_pretrainer(cfg)
     template = jax.eval_shape(pt.init, key).params
     template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     if checkpoint.latest_step(cf_dir) is not None:
@@ -80,8 +105,10 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
         last["done"] = done
         bar.set_postfix(ade=f"{m['cf_ade']:.2f}m", loss=f"{m['cf_tp_loss']:.2f}")
 
-    params, _ = pretrain_counterfactual(cfg, key, progress)
+    params, history = pretrain_counterfactual(cfg, key, progress, pretrainer=pt)
     bar.close()
+    if not all(np.isfinite(v) for m in history for v in m.values()):
+        raise FloatingPointError("counterfactual pre-training produced non-finite losses; not saved")
     checkpoint.save(cf_dir, 0, params)
     return params
 
@@ -153,7 +180,7 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     k_cf, k_train = jax.random.split(key)
     cf_params = _counterfactual(cfg, run_dir, k_cf, quiet) if cfg.uses_counterfactual else None
 
-    trainer = Trainer(cfg)
+    trainer = get_trainer(cfg)
     seed_keys = jax.random.split(k_train, cfg.num_seeds)
     runner = trainer.init_seeds(seed_keys, cf_params)
     metrics_path = os.path.join(run_dir, "metrics.csv")
@@ -176,8 +203,11 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
             dt = time.perf_counter() - t0
             k = cfg.updates_per_chunk
             new_rows = _rows(cfg, m, done)
-            if done + k > total:                       # the last chunk may overshoot: keep its rows
-                pass
+            bad = sorted({key for r in new_rows for key, v in r.items() if not np.isfinite(v)})
+            if bad:
+                raise FloatingPointError(
+                    f"non-finite training metrics {bad} in updates {done + 1}..{done + k}; nothing of this "
+                    f"chunk was saved (the newest good checkpoint is in {ckpt_dir})")
             done += k
             rows.extend(new_rows)
             checkpoint.save(ckpt_dir, done, runner)
@@ -223,24 +253,18 @@ def load_run(run_dir: str) -> TrainResult:
         cfg = load_config(cfg_path)
     except (ConfigError, yaml.YAMLError) as e:
         raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
-    trainer = Trainer(cfg)
+    trainer = get_trainer(cfg)
     key = jax.random.PRNGKey(cfg.seed)
     k_cf, k_train = jax.random.split(key)
     cf_params = None
     if cfg.uses_counterfactual:
-        from jaxnav.learn.pretrain import Pretrainer
-
-        tmpl = jax.eval_shape(Pretrainer(cfg).init, k_cf).params
+        tmpl = jax.eval_shape(get_pretrainer(cfg).init, k_cf).params
         cf_params = checkpoint.restore(os.path.join(run_dir, "counterfactual"),
                                        jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), tmpl))
     seed_keys = jax.random.split(k_train, cfg.num_seeds)
-    tmpl = jax.eval_shape(lambda k: jax.vmap(lambda kk: trainer.init_params(kk, cf_params))(k), seed_keys)
     tmpl_runner = jax.eval_shape(trainer.init_seeds, seed_keys, cf_params)
     tmpl_runner = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), tmpl_runner)
-    del tmpl
     restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), tmpl_runner)
     return TrainResult(cfg=cfg, params=restored.params, cf_params=cf_params,
                        metrics=read_metrics(os.path.join(run_dir, "metrics.csv")), run_dir=run_dir)
 
-
-_ = Runner

@@ -18,7 +18,6 @@ One update::
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import jax
@@ -62,6 +61,7 @@ class Trainer:
         self.txs = self._optimisers()
         self.chunk = jax.jit(self._chunk)
         self.chunk_seeds = jax.jit(jax.vmap(self._chunk))
+        self._init_seeds = jax.jit(jax.vmap(self.init, in_axes=(0, None)))
 
     # -- optimisers ------------------------------------------------------------------------------
     def _optimisers(self):
@@ -130,7 +130,7 @@ class Trainer:
 
     def init_seeds(self, keys, cf_params=None) -> Runner:
         """Runners for several seeds stacked on a leading axis (trained side by side by vmap)."""
-        return jax.jit(jax.vmap(lambda k: self.init(k, cf_params)))(keys)
+        return self._init_seeds(keys, cf_params)
 
     # -- sequences (for the update) ----------------------------------------------------------------
     def _aux_sequence(self, aux_params, carry0, traj):
@@ -360,5 +360,3 @@ def make_train(cfg: TrainConfig, cf_params=None):
 
     return train
 
-
-functools  # noqa: B018  (kept for partial users)

@@ -47,6 +47,12 @@ def uniform(key, shape, stream: int) -> jax.Array:
 
 def normal(key, shape, stream: int) -> jax.Array:
     """float32 standard normals by the inverse CDF (``sqrt(2) erfinv(2u - 1)``)."""
-    u = (bits(key, shape, stream) >> 8).astype(jnp.float32) + 0.5
-    u = u * jnp.float32(2.0 / (1 << 24)) - 1.0
+    return normal_from_bits(bits(key, shape, stream))
+
+
+def normal_from_bits(words) -> jax.Array:
+    """Standard normals from uint32 words; finite for every word."""
+    # 23 bits + 0.5 is exact in float32, so u lies strictly inside (-1, 1): erfinv stays finite
+    u = (words >> 9).astype(jnp.float32) + 0.5
+    u = u * jnp.float32(2.0 / (1 << 23)) - 1.0
     return jnp.float32(np.sqrt(2.0)) * jax.scipy.special.erfinv(u)

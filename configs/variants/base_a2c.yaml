@@ -1,0 +1,7 @@
+# Base(A2C): the Base policy trained with advantage actor-critic.
+base: ../default.yaml
+name: base_a2c
+algo: a2c
+isi: none
+tp: none
+interactivity: false

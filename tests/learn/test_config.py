@@ -1,0 +1,75 @@
+"""Config schema: defaults, YAML files, overrides, and clear errors before any work."""
+
+import glob
+import os
+
+import pytest
+
+import jaxnav
+from jaxnav.config import ConfigError, TrainConfig, load_config, parse_overrides
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def test_defaults_are_the_full_method():
+    cfg = load_config()
+    assert (cfg.isi, cfg.tp, cfg.interactivity, cfg.encoder, cfg.algo) == ("a", "weighted", True, "st_gat", "ppo")
+    assert cfg.lr_policy == 1e-4 and cfg.lr_value == 1e-3 and cfg.lr_aux == 1e-3
+    assert cfg.train_states() == "gt" and cfg.test_states() == "inferred"
+
+
+@pytest.mark.parametrize("path", sorted(glob.glob(os.path.join(ROOT, "configs", "**", "*.yaml"), recursive=True)))
+def test_every_shipped_config_loads(path):
+    cfg = load_config(path)
+    assert isinstance(cfg, TrainConfig) and cfg.num_updates >= 1
+
+
+def test_overrides_and_env_keys():
+    cfg = load_config(os.path.join(ROOT, "configs", "smoke.yaml"),
+                      overrides=["lr_policy=3e-4", "env.p_aggressive=0.7", "interactivity=false", "tp=equal"])
+    assert cfg.lr_policy == 3e-4 and cfg.env == {"p_aggressive": 0.7} and not cfg.interactivity
+    assert cfg.env_params().p_aggressive == 0.7
+    assert parse_overrides(["num_envs=32"]) == {"num_envs": 32}
+    assert load_config(overrides={"total_env_steps": 2e6}).total_env_steps == 2_000_000
+
+
+@pytest.mark.parametrize("over,key", [
+    (["learning_rate=1e-3"], "learning_rate"),
+    (["num_envs=abc"], "num_envs"),
+    (["num_envs=1.5"], "num_envs"),
+    (["isi=f"], "isi"),
+    (["encoder=transformer"], "encoder"),
+    (["gamma=1.5"], "gamma"),
+    (["env.p_aggressive=1.5"], "p_aggressive"),
+    (["env.obs_noise_std=-1"], "obs_noise_std"),
+    (["env.speed_limit=3"], "env.speed_limit"),
+    (["num_minibatches=3"], "num_minibatches"),
+    (["tp=weighted", "interactivity=false"], "tp"),
+    (["interactivity=true", "tp=none"], "interactivity"),
+    (["lr_policy=0"], "lr_policy"),
+    (["interactivity=maybe"], "interactivity"),
+])
+def test_bad_config_names_the_key(over, key):
+    with pytest.raises(ConfigError, match=key):
+        load_config(overrides=over)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("- a\n- b\n")
+    with pytest.raises(ConfigError):
+        load_config(bad)
+    child = tmp_path / "child.yaml"
+    (tmp_path / "parent.yaml").write_text("num_envs: 16\nhidden: 32\n")
+    child.write_text("base: parent.yaml\nhidden: 8\n")
+    cfg = load_config(child)
+    assert cfg.num_envs == 16 and cfg.hidden == 8
+
+
+def test_config_is_hashable_and_replace_validates():
+    cfg = jaxnav.load_config()
+    assert hash(cfg) == hash(load_config())
+    with pytest.raises(ConfigError, match="isi"):
+        cfg.replace(isi="z")

@@ -1,0 +1,235 @@
+"""The training loop: done/reset alignment, variant wiring, frozen counterfactual, resume."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+
+import jaxnav
+from jaxnav.learn import rollout as R
+from jaxnav.learn.pretrain import Pretrainer
+from jaxnav.learn.run import get_trainer
+from jaxnav.learn.trainer import make_train
+from jaxnav.learn.variants import manipulate_states
+from tests.learn.conftest import tiny
+
+VARIANTS = {
+    "none": dict(isi="none", tp="none", interactivity=False),
+    "a": dict(isi="a", tp="none", interactivity=False),
+    "b": dict(isi="b", tp="none", interactivity=False),
+    "c": dict(isi="c", tp="none", interactivity=False),
+    "d": dict(isi="d", tp="none", interactivity=False),
+    "e": dict(isi="e", tp="none", interactivity=False),
+    "gt": dict(isi="gt", tp="none", interactivity=False),
+}
+
+
+@pytest.fixture(scope="module")
+def cf_params():
+    cfg = tiny()
+    return jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
+
+
+@pytest.fixture(scope="module")
+def full(cf_params):
+    """Full method: trainer, runner, one update's outputs and the rollout it used."""
+    cfg = tiny()
+    tr = get_trainer(cfg)
+    runner = jax.jit(lambda k: tr.init(k, cf_params))(jax.random.PRNGKey(0))
+    new_runner, metrics = tr.update_fn()(runner)
+    return cfg, tr, runner, new_runner, metrics
+
+
+def _tree_equal(a, b):
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def test_full_method_update_is_finite_and_changes_params(full):
+    cfg, tr, runner, new_runner, metrics = full
+    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
+    for k in ("tp_loss", "isi_loss", "trait_acc", "ade", "value_loss", "entropy"):
+        assert k in metrics
+    for group in ("actor", "critic", "aux"):
+        assert not _tree_equal(runner.params[group], new_runner.params[group]), group
+    assert int(new_runner.update) == 1
+
+
+def test_counterfactual_predictor_stays_frozen_and_initialises_the_tp_head(full, cf_params):
+    cfg, tr, runner, new_runner, _ = full
+    assert _tree_equal(new_runner.cf_params, cf_params)
+    assert _tree_equal(runner.params["aux"]["tp"], cf_params["head"])      # §VII-A initialisation
+    assert not _tree_equal(new_runner.params["aux"]["tp"], cf_params["head"])
+
+
+def test_rollout_done_reset_alignment(full):
+    cfg, tr, runner, _, _ = full
+    steps = 300     # longer than an episode (250 steps): every environment resets at least once
+    env_out, traj = jax.jit(lambda r: R.rollout(cfg, tr.env, tr.networks, r.params, r.cf_params, tr.env_params,
+                                               r.env, jax.random.PRNGKey(1), steps=steps))(runner)
+    done, start = np.asarray(traj.done), np.asarray(traj.episode_start)
+    assert done.any(axis=0).all()
+    np.testing.assert_array_equal(start[1:], done[:-1])           # an episode starts right after a done
+    assert start[0].all()                                         # the runner begins with fresh episodes
+    reset, new = np.asarray(traj.slot_reset), np.asarray(traj.new_agent)
+    np.testing.assert_array_equal(reset, new | start[..., None])
+    np.testing.assert_array_equal(np.asarray(env_out["ob"].episode_start), done[-1])
+    # the ground-truth states the ISI(a) policy reads are the labels of the same observation
+    present = np.asarray(traj.vehicle_present)
+    gt = np.concatenate([np.eye(2)[np.asarray(traj.trait)], np.eye(2)[np.asarray(traj.intention)]], -1)
+    np.testing.assert_allclose(np.asarray(traj.states_in)[present], gt[present])
+    # interactivity: zero on the ego row and empty slots, finite and non-negative elsewhere
+    w = np.asarray(traj.interactivity)
+    assert (w[..., 0] == 0).all() and (w >= 0).all() and np.isfinite(w).all()
+    assert (w[np.asarray(traj.obs)[..., 6] == 0] == 0).all()
+
+
+@struct.dataclass
+class _Seq:
+    obs: jax.Array
+    episode_start: jax.Array
+    interactivity: jax.Array
+
+
+def test_policy_memory_restarts_exactly_at_episode_starts(full):
+    """Hand-made sequence: an episode start at t=3 makes the outputs from t=3 on identical to a
+    fresh run on the suffix, while without it they differ (the memory matters)."""
+    cfg, tr, runner, _, _ = full
+    T, B = 6, 2
+    obs = np.asarray(runner.env["ob"].obs)[:B]
+    rng = np.random.default_rng(0)
+    seq = np.repeat(obs[None], T, 0).copy()
+    seq[..., :4] += rng.normal(0, 2.0, seq[..., :4].shape) * (seq[..., 6:7] > 0)
+    start = np.zeros((T, B), bool)
+    start[0] = True
+    start[3, 0] = True                          # env 0 starts a new episode at t=3, env 1 does not
+    a = obs.shape[1]
+    w = np.zeros((T, B, a), np.float32)
+    states = jnp.zeros((T, B, cfg.n_vehicles, 4))
+    carry0 = jax.tree.map(lambda x: x[:B], runner.env["carry"]["policy"])
+    seq_j = _Seq(obs=jnp.asarray(seq), episode_start=jnp.asarray(start), interactivity=jnp.asarray(w))
+    logits, values = tr._policy_sequence(runner.params, carry0, seq_j, states, None)
+    suffix = _Seq(obs=jnp.asarray(seq[3:]), episode_start=jnp.asarray(np.ones((T - 3, B), bool) & start[3:] | (np.arange(T - 3) == 0)[:, None]),
+                  interactivity=jnp.asarray(w[3:]))
+    logits2, values2 = tr._policy_sequence(runner.params, carry0, suffix, states[3:], None)
+    np.testing.assert_allclose(np.asarray(values[3:, 0]), np.asarray(values2[:, 0]), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(logits[3:, 0]), np.asarray(logits2[:, 0]), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(np.asarray(values[3:, 1]), np.asarray(values2[:, 1]), atol=1e-6)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_variant_wiring(variant):
+    cfg = tiny(**VARIANTS[variant])
+    tr = get_trainer(cfg)
+    runner = jax.jit(tr.init)(jax.random.PRNGKey(2))
+    assert (tr.networks.aux_encoder is not None) == (variant != "none" and variant != "gt")
+    # optimisers: one for everything in (e); actor/critic/aux otherwise
+    assert set(runner.opt_state) == ({"all"} if variant == "e" else
+                                     {"actor", "critic"} | ({"aux"} if "aux" in runner.params else set()))
+
+    env_out, traj = jax.jit(lambda r: R.rollout(cfg, tr.env, tr.networks, r.params, r.cf_params, tr.env_params,
+                                               r.env, jax.random.PRNGKey(3)))(runner)
+    present = np.asarray(traj.vehicle_present)
+    st = np.asarray(traj.states_in)
+    gt = np.concatenate([np.eye(2)[np.asarray(traj.trait)], np.eye(2)[np.asarray(traj.intention)]], -1)
+    source = cfg.train_states()
+    if source == "gt":
+        np.testing.assert_allclose(st[present], gt[present])
+    elif source == "inferred":
+        assert not np.allclose(st[present], gt[present])
+        np.testing.assert_allclose(st[..., :2].sum(-1)[present], 1.0, rtol=1e-5)   # probabilities
+    else:
+        assert (st == 0).all()
+
+    # which parameters the policy-optimisation loss reaches
+    tgt_shape = traj.obs.shape[:3] + (cfg.horizon, 2)
+    grads, _ = jax.grad(tr._ppo_loss, has_aux=True)(
+        runner.params, runner.env["carry"], traj, jnp.ones(traj.reward.shape), jnp.zeros(traj.reward.shape),
+        jnp.zeros(tgt_shape), jnp.zeros(tgt_shape[:-1], bool))
+    norms = {g: float(optax_global_norm(grads[g])) for g in grads}
+    assert norms["actor"] > 0 and norms["critic"] >= 0
+    if "aux" in grads:
+        if cfg.shared_encoder:
+            assert norms["aux"] > 0, "shared encoder: the policy loss must reach it"
+        else:
+            assert norms["aux"] == 0, "separate encoder: the policy loss must not reach it"
+
+    new_runner, metrics = tr.update_fn()(runner)
+    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
+    if variant in ("a", "c"):
+        # the supervised update moved the encoder; the policy loss did not contribute to it
+        assert not _tree_equal(runner.params["aux"], new_runner.params["aux"])
+
+
+def optax_global_norm(tree):
+    import optax
+
+    return optax.tree.norm(tree)
+
+
+@pytest.mark.parametrize("over", [dict(algo="a2c", isi="none", tp="none", interactivity=False),
+                                  dict(encoder="lstm", isi="a", tp="equal", interactivity=False),
+                                  dict(encoder="st_gcn"), dict(encoder="st_sage")])
+def test_other_algorithms_and_encoders_update(over, cf_params):
+    cfg = tiny(**over)
+    tr = get_trainer(cfg)
+    cf = cf_params if cfg.uses_counterfactual and cfg.encoder == "st_gat" else None
+    if cfg.uses_counterfactual and cf is None:
+        cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
+    runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(4))
+    new_runner, metrics = tr.update_fn()(runner)
+    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
+    assert not _tree_equal(runner.params["actor"], new_runner.params["actor"])
+
+
+def test_manipulation_flips_the_stated_fraction():
+    n = 20000
+    p_cons = jnp.where(jnp.arange(n) % 2 == 0, 0.9, 0.2)
+    probs = jnp.stack([p_cons, 1 - p_cons, jnp.full(n, 0.5), jnp.full(n, 0.5)], -1)
+    out = np.asarray(manipulate_states(probs, jax.random.PRNGKey(0), "cons2aggr", 0.5))
+    was_cons = np.asarray(p_cons) >= 0.5
+    flipped = out[:, 0] < 0.5
+    assert abs(flipped[was_cons].mean() - 0.5) < 0.02
+    np.testing.assert_array_equal(out[~was_cons], np.asarray(probs)[~was_cons])     # others untouched
+    out = np.asarray(manipulate_states(probs, jax.random.PRNGKey(0), "aggr2cons", 0.5))
+    became_cons = out[:, 0] >= 0.5
+    assert abs(became_cons[~was_cons].mean() - 0.5) < 0.02 and became_cons[was_cons].all()
+    np.testing.assert_allclose(out[:, :2].sum(-1), 1.0, rtol=1e-6)
+
+
+def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
+    cfg = tiny(total_env_steps=4 * 8 * 2)
+    train = make_train(cfg, cf_params)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    runners, metrics = jax.jit(jax.vmap(train))(keys)
+    assert np.asarray(runners.update).tolist() == [cfg.num_updates] * 2
+    assert np.asarray(metrics["value_loss"]).shape == (2, cfg.num_updates)
+    a = jax.tree.leaves(runners.params["actor"])[0]
+    assert not np.allclose(a[0], a[1])        # different seeds, different params
+    with pytest.raises(ValueError, match="counterfactual"):
+        make_train(cfg)
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    cfg = tiny(num_seeds=2, total_env_steps=4 * 8 * 6, run_dir=str(tmp_path), name="straight")
+    straight = jaxnav.train(cfg, quiet=True)
+
+    cfg2 = cfg.replace(name="interrupted")
+
+    def stop_after_first(done, rows):
+        if done == cfg.updates_per_chunk:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        jaxnav.train(cfg2, quiet=True, on_chunk=stop_after_first)
+    resumed = jaxnav.train(cfg2, quiet=True)
+    assert _tree_equal(straight.params, resumed.params)
+    assert len(resumed.metrics) == len(straight.metrics) == cfg.num_updates
+    for r1, r2 in zip(straight.metrics, resumed.metrics):
+        assert r1 == r2
+    run = tmp_path / "interrupted"
+    for f in ("config.yaml", "metrics.csv", "learning_curve.png", "counterfactual", "checkpoints"):
+        assert (run / f).exists(), f
+    # a changed computation cannot silently resume into the same directory
+    with pytest.raises(jaxnav.ConfigError, match="hidden"):
+        jaxnav.train(cfg2.replace(hidden=16), quiet=True)
