@@ -24,6 +24,7 @@ EMERGENCY_BRAKE = 8.0             # m/s^2, safety-check braking
 V_MAX = 6.0                       # m/s, ego speed cap
 SAFETY_GAP = 1.0                  # m, plus SAFETY_HEADWAY * v: "too close" distance ahead
 SAFETY_HEADWAY = 0.4              # s
+PED_CORRIDOR = 1.2                # m, lateral margin for walking pedestrians (0.2 m otherwise)
 HALF_LEN = L.VEHICLE_LENGTH / 2
 HALF_WID = L.VEHICLE_WIDTH / 2
 
@@ -60,10 +61,12 @@ def pd_acceleration(action, v, prev_error, dt):
     return jnp.clip(acc, -B_COMF, A_MAX), err
 
 
-def safety_brake(ex, ey, cos_h, sin_h, v, others_pos, others_ext, others_present):
+def safety_brake(ex, ey, cos_h, sin_h, v, others_pos, others_ext, others_present, lateral_margin=0.2):
     """True if any present agent is directly ahead of the ego within the safety distance.
 
     ``others_ext``: ``[K, 2]`` half extents of each agent along world x, y (m).
+    ``lateral_margin``: scalar or ``[K]`` widening of the ego's corridor (m); walking
+    pedestrians get a wide one (``PED_CORRIDOR``) because they may step into the ego's path.
     """
     dx = others_pos[:, 0] - ex
     dy = others_pos[:, 1] - ey
@@ -73,7 +76,7 @@ def safety_brake(ex, ey, cos_h, sin_h, v, others_pos, others_ext, others_present
     ext_lon = others_ext[:, 0] * ac + others_ext[:, 1] * as_
     ext_lat = others_ext[:, 0] * as_ + others_ext[:, 1] * ac
     reach = HALF_LEN + ext_lon + SAFETY_GAP + SAFETY_HEADWAY * v
-    hit = others_present & (lon > 0.0) & (lon < reach) & (jnp.abs(lat) < HALF_WID + ext_lat + 0.2)
+    hit = others_present & (lon > 0.0) & (lon < reach) & (jnp.abs(lat) < HALF_WID + ext_lat + lateral_margin)
     return hit.any()
 
 

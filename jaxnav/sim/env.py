@@ -6,7 +6,8 @@ Gaussian noise of std ``params.obs_noise_std`` on the first four; empty slots ar
 
 ``info`` (unbatched shapes): ``trait`` int32 ``[N]`` (0 conservative, 1 aggressive),
 ``intention`` int32 ``[N]`` (0 yield, 1 not yield), ``true_agents`` float32 ``[A, 4]``,
-``new_agent`` bool ``[A]``, ``collision``/``goal``/``timeout`` bool scalars, and — added by the
+``new_agent`` bool ``[A]``, ``collision``/``goal``/``timeout`` bool scalars, ``contact`` bool
+``[A]`` (the slots the ego's footprint overlaps on this transition), and — added by the
 gymnax base class — ``terminated``, ``truncated`` and ``final_observation``.
 """
 
@@ -219,7 +220,10 @@ class IntersectionEnv(environment.Environment):
 
         # --- ego: PD on the target speed, safety brake ---------------------------------------------
         a_pd, err = E.pd_acceleration(action, ego.v, ego.prev_error, dt)
-        brake = E.safety_brake(ex, ey, ch, sh, ego.v, true[1:, :2], ext[1:], present[1:])
+        # a walking pedestrian may step into the ego's path: a wider corridor; one that stands
+        # waiting for the ego does not stop it (else both would wait for each other)
+        margin = jnp.concatenate([jnp.full((n,), 0.2), jnp.where(p_blocked, 0.2, E.PED_CORRIDOR)])
+        brake = E.safety_brake(ex, ey, ch, sh, ego.v, true[1:, :2], ext[1:], present[1:], margin)
         a_ego = jnp.where(brake, -E.EMERGENCY_BRAKE, a_pd)
         v_ego = jnp.clip(ego.v + a_ego * dt, 0.0, E.V_MAX)
         s_ego = ego.s + 0.5 * (ego.v + v_ego) * dt
@@ -257,6 +261,7 @@ class IntersectionEnv(environment.Environment):
         reward = jnp.where(ego_on, REWARD_GOAL * goal + REWARD_COLLISION * collision
                            + REWARD_SPEED * jnp.abs(new_ego.v) / 4.5, 0.0)
         info = self._info(state, true, collision, goal, timeout)
+        info["contact"] = jnp.concatenate([jnp.zeros((1,), bool), hit_v, hit_p]) & ego_on
         return obs, state, reward.astype(jnp.float32), terminated, info
 
 
