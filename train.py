@@ -14,7 +14,8 @@ import sys
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", default=None, help="YAML config (default: the built-in full method)")
+    ap.add_argument("--config", default="configs/default.yaml",
+                    help="YAML config (default: configs/default.yaml, the full method sized for a 2-core CPU)")
     ap.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--no-eval", action="store_true", help="skip the short evaluation at the end")

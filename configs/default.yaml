@@ -14,3 +14,4 @@ num_minibatches: 4
 total_env_steps: 2000000
 pretrain_env_steps: 300000
 updates_per_chunk: 5
+lr_policy: 1.0e-3        # paper: 1e-4 over 1e7 steps; 1e-3 learns within this 2e6-step CPU budget
