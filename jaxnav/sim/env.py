@@ -238,25 +238,24 @@ class IntersectionEnv(environment.Environment):
         peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, rng.uniform(key, (6, m), 5),
                                                      self.layout, params, dt)
 
-        # --- outcome on the moved world (before spawning new agents) -------------------------------
-        nx, ny, nch, nsh = E.pose(new_ego.s)
-        vpos = drivers.positions(veh, lanes)
-        vhx = jnp.where(lanes["vertical"], E.HALF_WID, E.HALF_LEN)
-        vhy = jnp.where(lanes["vertical"], E.HALF_LEN, E.HALF_WID)
-        hit_v = E.box_overlaps(nx, ny, nch, nsh, vpos, vhx, vhy) & veh.active
-        hit_p = E.circle_overlaps(nx, ny, nch, nsh, pedestrians.positions(peds), L.PEDESTRIAN_RADIUS) & peds.active
-        collision = ego_on & (hit_v.any() | hit_p.any())
-        goal = ego_on & (new_ego.s >= L.EGO_GOAL_S) & ~collision
-        terminated = collision | goal
-        time = state.time + 1
-        timeout = (time >= params.max_steps) & ~terminated
-
         veh, veh_new = drivers.spawn_and_despawn(veh, lanes, rng.uniform(key, (5, n), 6),
                                                  rng.normal(key, (n,), 7), params, dt)
         new_agent = jnp.concatenate([jnp.zeros((1,), bool), veh_new, ped_new])
+        time = state.time + 1
         state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent)
+        true, _, present, (nx, ny, nch, nsh) = self._agent_geometry(state, params, lanes)
 
-        true, _, present, _ = self._agent_geometry(state, params, lanes)
+        # --- outcome on the moved world (agents that entered this step, far away at their lane or
+        # sidewalk starts, are excluded; vehicles that left were past their lane end) -------------
+        vhx = jnp.where(lanes["vertical"], E.HALF_WID, E.HALF_LEN)
+        vhy = jnp.where(lanes["vertical"], E.HALF_LEN, E.HALF_WID)
+        hit_v = E.box_overlaps(nx, ny, nch, nsh, true[1:1 + n, :2], vhx, vhy) & veh.active & ~veh_new
+        hit_p = E.circle_overlaps(nx, ny, nch, nsh, true[1 + n:, :2], L.PEDESTRIAN_RADIUS) & peds.active & ~ped_new
+        collision = ego_on & (hit_v.any() | hit_p.any())
+        goal = ego_on & (new_ego.s >= L.EGO_GOAL_S) & ~collision
+        terminated = collision | goal
+        timeout = (time >= params.max_steps) & ~terminated
+
         obs, true = self._observe(key, true, present, params)
         reward = jnp.where(ego_on, REWARD_GOAL * goal + REWARD_COLLISION * collision
                            + REWARD_SPEED * jnp.abs(new_ego.v) / 4.5, 0.0)
