@@ -42,9 +42,12 @@ def main(argv=None):
     print(f"finished {cfg.name}: {int(last['env_steps']):,} env steps x {cfg.num_seeds} seed(s); "
           f"training completion rate {last['completion_rate']:.3f}, collision {last['collision_rate']:.3f} "
           f"-> {result.run_dir}")
-    if cfg.eval_episodes and not args.no_eval and hasattr(jaxnav, "evaluate"):
+    if cfg.eval_episodes and not args.no_eval:
+        from jaxnav.evaluate import write_eval_json
+
         table = jaxnav.evaluate(result, episodes=cfg.eval_episodes)
         print(table)
+        print(f"-> {write_eval_json(table, result.run_dir)}")
     return 0
 
 

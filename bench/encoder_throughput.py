@@ -53,7 +53,8 @@ def main():
     ap.add_argument("--agents", type=int, default=13)
     ap.add_argument("--hidden", type=int, default=64)
     ap.add_argument("--chunks", type=int, nargs="+", default=[32, 128, 1024])
-    ap.add_argument("--impls", nargs="+", default=["dense", "segment"])
+    ap.add_argument("--impls", nargs="+", default=["layout", "dense", "segment"],
+                    help="layout = dense graph + fixed slot layout (the training default)")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
 
@@ -63,7 +64,12 @@ def main():
     print(f"{'impl':8s} {'chunk':>6s} {'fwd graphs/s':>13s} {'fwd compile s':>14s} "
           f"{'f+b graphs/s':>13s} {'f+b compile s':>14s}")
     for impl in args.impls:
-        enc = nets.Encoder(kind="st_gat", hidden=args.hidden, graph_impl=impl)
+        n_veh = (args.agents - 1) * 2 // 3
+        if impl == "layout":
+            enc = nets.Encoder(kind="st_gat", hidden=args.hidden, graph_impl="dense",
+                               slot_layout=(n_veh, args.agents - 1 - n_veh))
+        else:
+            enc = nets.Encoder(kind="st_gat", hidden=args.hidden, graph_impl=impl)
         carry1 = enc.initial_carry(args.agents)
         params = enc.init(jax.random.key(0), carry1, obs[0], reset[0])
         carry = jax.tree.map(lambda x: jnp.broadcast_to(x, (args.batch,) + x.shape), carry1)

@@ -46,3 +46,104 @@ def learning_curve(rows, path: str, title: str = "", smooth: int = 5):
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+# --- evaluation charts ------------------------------------------------------------------------
+
+_OUTCOMES = (("completion_rate", "completion", "#2ca02c"), ("collision_rate", "collision", "#d62728"),
+             ("timeout_rate", "timeout", "#7f7f7f"))
+
+
+def _eval_rows(tables):
+    """Rows of one or several EvalTables (or plain lists of row dicts)."""
+    if hasattr(tables, "rows"):
+        tables = [tables]
+    rows = []
+    for t in tables:
+        rows.extend(t.rows if hasattr(t, "rows") else t)
+    return rows
+
+
+def _num(x):
+    return float("nan") if x is None else float(x)
+
+
+def _setting_label(r):
+    parts = [] if r["layout"] == "four_way" else [r["layout"]]
+    if not r["pedestrians"]:
+        parts.append("no peds")
+    if r["manipulate"] != "none":
+        parts.append(r["manipulate"])
+    return r["method"] + (f" ({', '.join(parts)})" if parts else "")
+
+
+def outcome_bars(tables, path: str, p_aggressive: float | None = None, title: str = ""):
+    """Grouped bars of completion / collision / timeout rates per method (error bars: std over
+    seeds), like the paper's Fig. 7(a). One group per method and setting; with several
+    p(Aggressive) rows per method, the one at ``p_aggressive`` (default: the lowest) is shown."""
+    plt = _plt()
+    rows = _eval_rows(tables)
+    if not rows:
+        raise ValueError("outcome_bars needs at least one evaluation row")
+    groups: dict[str, list] = {}
+    for r in rows:
+        groups.setdefault(_setting_label(r), []).append(r)
+    picked = []
+    for label, rs in groups.items():
+        if p_aggressive is None:
+            r = min(rs, key=lambda x: x["p_aggressive"])
+        else:
+            r = min(rs, key=lambda x: abs(x["p_aggressive"] - p_aggressive))
+        picked.append((label, r))
+    x = np.arange(len(picked))
+    width = 0.8 / len(_OUTCOMES)
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(picked) + 2), 3.8), dpi=110)
+    for j, (m, name, colour) in enumerate(_OUTCOMES):
+        means = [_num(r[f"{m}_mean"]) for _, r in picked]
+        stds = [_num(r.get(f"{m}_std")) for _, r in picked]
+        stds = [0.0 if not np.isfinite(s) else s for s in stds]
+        bars = ax.bar(x + (j - 1) * width, means, width, yerr=stds, capsize=3, color=colour, label=name)
+        for b, v in zip(bars, means):
+            ax.text(b.get_x() + b.get_width() / 2, b.get_height() + 0.01, f"{v:.2f}", ha="center",
+                    va="bottom", fontsize=7)
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{label}\np={r['p_aggressive']:g}" for label, r in picked], fontsize=8)
+    ax.set_ylim(0, 1.1)
+    ax.set_ylabel(f"rate ({picked[0][1]['episodes']} test scenarios)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, ncol=3, loc="upper right")
+    ax.set_title(title or "decision making outcomes", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def robustness_curve(tables, path: str, metric: str = "completion_rate", title: str = ""):
+    """``metric`` (default completion rate) against p(Aggressive) per method (error bars: std
+    over seeds), like the paper's Fig. 10. Needs rows at two or more p values."""
+    plt = _plt()
+    rows = _eval_rows(tables)
+    groups: dict[str, list] = {}
+    for r in rows:
+        groups.setdefault(_setting_label(r), []).append(r)
+    if not any(len({r["p_aggressive"] for r in rs}) > 1 for rs in groups.values()):
+        raise ValueError("robustness_curve needs evaluations at two or more p_aggressive values")
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=110)
+    for label, rs in groups.items():
+        rs = sorted(rs, key=lambda r: r["p_aggressive"])
+        p = [r["p_aggressive"] for r in rs]
+        mean = np.array([_num(r[f"{metric}_mean"]) for r in rs])
+        std = np.nan_to_num(np.array([_num(r.get(f"{metric}_std")) for r in rs]))
+        ax.errorbar(p, mean, yerr=std, marker="o", capsize=3, lw=1.6, label=label)
+    ax.set_xlabel("p(Aggressive) at test time")
+    ax.set_ylabel(metric.replace("_", " "))
+    if metric.endswith("_rate") or metric.endswith("_acc"):
+        ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or f"robustness to distribution shift: {metric.replace('_', ' ')}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

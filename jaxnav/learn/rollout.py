@@ -109,8 +109,13 @@ def cf_forward(networks: Networks, cf_params, carry, obs, slot_reset):
 
 
 def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Observation, key,
-        phase: str = "train", manipulate: str = "none", greedy: bool = False):
-    """One act step for one environment (see module doc). Returns (carry, action, extras)."""
+        phase: str = "train", manipulate: str = "none", greedy: bool = False, manipulate_key=None):
+    """One act step for one environment (see module doc). Returns (carry, action, extras).
+
+    ``manipulate`` (test phase, §VIII-C) flips inferred states with probability 0.5; the flips
+    are drawn from ``manipulate_key`` (default: this step's key) — pass a key that is constant
+    over an episode so that each vehicle slot keeps its flip decision instead of flickering.
+    """
     n = cfg.n_vehicles
     obs = ob.obs
     num = obs.shape[0]
@@ -134,7 +139,7 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
         states = one_hot_states(ob.trait, ob.intention)
     elif source == "inferred":
         states = inferred_states(aux["trait_logits"], aux["intention_logits"])
-        states = manipulate_states(states, k_man, manipulate)
+        states = manipulate_states(states, k_man if manipulate_key is None else manipulate_key, manipulate)
     else:
         states = jnp.zeros((n, 4), jnp.float32)
     context = aux["emb"][0] if cfg.shared_encoder else None
@@ -154,7 +159,7 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     extras = dict(logp=logp, value=value, logits=logits, states=states, w=w, mu_without=mu_without,
                   mu_with=aux.get("mu", jnp.zeros_like(mu_without)), slot_reset=slot_reset,
                   trait_correct=tc, intention_correct=ic, vehicle_present=veh_present,
-                  p_conservative=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)))
+                  trait_logits=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)))
     return carry, action, extras
 
 

@@ -49,13 +49,15 @@ class Networks:
 
 def build_networks(cfg: TrainConfig) -> Networks:
     h = cfg.hidden
-    aux = nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=True) if cfg.uses_aux_encoder else None
+    slots = (cfg.n_vehicles, cfg.n_pedestrians)        # the simulator's fixed slot layout
+    aux = nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=True, slot_layout=slots) if cfg.uses_aux_encoder else None
     return Networks(
         policy=nets.Policy(hidden=h),
         aux_encoder=aux,
         isi_head=nets.InternalStateHead(hidden=h) if cfg.uses_isi_head else None,
         tp_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if cfg.tp != "none" else None,
-        cf_encoder=nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=False) if cfg.uses_counterfactual else None,
+        cf_encoder=nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=False, slot_layout=slots)
+        if cfg.uses_counterfactual else None,
         cf_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if cfg.uses_counterfactual else None,
     )
 

@@ -81,36 +81,56 @@ def lstm_zeros(num: int, hidden: int) -> tuple[jax.Array, jax.Array]:
 class TypedLSTM(nn.Module):
     """One LSTM step with a separate parameter set per agent type.
 
-    Every type's gate pre-activations are computed for *all* rows in one fused matmul
-    (``[x || h] @ [W_ego | W_vehicle | W_pedestrian]``, vectorised over ``[A, .]``) and each
-    row picks its own type's with ``jnp.where``; the gate nonlinearities then run once.
-    Params: one subtree per type in ``types`` (``ego`` / ``vehicle`` / ``pedestrian``) with
-    ``kernel_in`` ``[F, 4*features]``, ``kernel_rec`` ``[features, 4*features]`` (orthogonal
-    init) and ``bias`` ``[4*features]`` (gates i, f, g, o).
+    Generic path (``segments=None``): every type's gate pre-activations are computed for all
+    rows in one fused matmul (``[x || h] @ [W_ego | W_vehicle | W_pedestrian]``) and each row
+    picks its own type's with ``jnp.where`` -- the type is read from the observation columns.
+    Fast path (``segments`` given, e.g. ``(("ego", 0, 1), ("vehicle", 1, 9), ("pedestrian", 9,
+    13))``): each contiguous block of rows is multiplied by its own type's weights only, a third
+    of the work; the caller guarantees the rows' types match (the simulator's fixed slot layout).
+    Both paths use the same parameters and give the same result where the layout holds.
+    Params: one subtree per type in ``types`` with ``kernel_in`` ``[F, 4*features]``,
+    ``kernel_rec`` ``[features, 4*features]`` (orthogonal init) and ``bias`` ``[4*features]``
+    (gates i, f, g, o).
     """
 
     features: int
     types: tuple[str, ...] = TYPE_NAMES
+    segments: tuple[tuple[str, int, int], ...] | None = None
 
     @nn.compact
     def __call__(self, carry, x: jax.Array, type_id: jax.Array):
         c, h = carry
-        kernels, biases = [], []
+        params = {}
         for name in self.types:
             k_in, k_rec, b = _GateParams(4 * self.features, name=name)(x.shape[-1])
-            kernels.append(jnp.concatenate([k_in, k_rec], axis=0))
-            biases.append(b)
-        pre_all = jnp.concatenate([x, h], axis=-1) @ jnp.concatenate(kernels, axis=-1)
-        pre_all = pre_all + jnp.concatenate(biases)
+            params[name] = (jnp.concatenate([k_in, k_rec], axis=0), b)
+        xh = jnp.concatenate([x, h], axis=-1)
         g4 = 4 * self.features
-        pre = pre_all[:, :g4]
-        for k, name in enumerate(self.types[1:], start=1):
-            tid = TYPE_NAMES.index(name)
-            pre = jnp.where((type_id == tid)[:, None], pre_all[:, k * g4 : (k + 1) * g4], pre)
+        if self.segments is not None:
+            pre = jnp.concatenate([xh[a:b] @ params[name][0] + params[name][1]
+                                   for name, a, b in self.segments if b > a], axis=0)
+        else:
+            pre_all = xh @ jnp.concatenate([params[n][0] for n in self.types], axis=-1)
+            pre_all = pre_all + jnp.concatenate([params[n][1] for n in self.types])
+            pre = pre_all[:, :g4]
+            for k, name in enumerate(self.types[1:], start=1):
+                tid = TYPE_NAMES.index(name)
+                pre = jnp.where((type_id == tid)[:, None], pre_all[:, k * g4 : (k + 1) * g4], pre)
         i, f, g, o = jnp.split(pre, 4, axis=-1)
         c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
         h = jax.nn.sigmoid(o) * jnp.tanh(c)
         return (c, h), h
+
+
+def layout_segments(num_agents: int, slot_layout, with_ego: bool):
+    """Row blocks ``(type, start, stop)`` of the fixed slot layout ``(N, M)`` (or None)."""
+    if slot_layout is None:
+        return None
+    n, m = slot_layout
+    if 1 + n + m != num_agents:
+        raise ValueError(f"slot_layout {slot_layout} implies {1 + n + m} rows, obs has {num_agents}")
+    first = "ego" if with_ego else "vehicle"     # without the ego, row 0 is absent (masked)
+    return ((first, 0, 1), ("vehicle", 1, 1 + n), ("pedestrian", 1 + n, 1 + n + m))
 
 
 class _GateParams(nn.Module):
@@ -134,6 +154,10 @@ class Encoder(nn.Module):
       with_ego: ``False`` gives the counterfactual encoder that never sees row 0.
       graph_impl: ``"dense"`` (default, faster on CPU) or ``"segment"`` (jraph reference);
         same parameters, same outputs.
+      slot_layout: optional static ``(N, M)``: rows 1..N are vehicles and the next M
+        pedestrians (the simulator's fixed layout). The LSTMs then multiply each block by its
+        own type's weights only (a third of the work) instead of reading types from the columns;
+        same parameters, same outputs where the layout holds.
 
     Call: ``carry, emb = enc.apply(variables, carry, obs, reset)`` with ``carry`` from
     :meth:`initial_carry`, ``obs`` float32 ``[A, 7]``, ``reset`` bool ``[A]``; ``emb`` float32
@@ -147,6 +171,7 @@ class Encoder(nn.Module):
     hidden: int = 64
     with_ego: bool = True
     graph_impl: str = "dense"
+    slot_layout: tuple[int, int] | None = None
 
     def __post_init__(self):
         if self.kind not in ENCODER_KINDS:
@@ -187,7 +212,8 @@ class Encoder(nn.Module):
         bottom_carry, top_carry = restart(carry["bottom"], keep), restart(carry["top"], keep)
 
         x = jnp.where(present[:, None], normalised_kinematics(obs), 0.0)
-        bottom_carry, v = TypedLSTM(self.hidden, type_names, name="bottom_lstm")(
+        segments = layout_segments(num, self.slot_layout, self.with_ego)
+        bottom_carry, v = TypedLSTM(self.hidden, type_names, segments, name="bottom_lstm")(
             bottom_carry, x, types
         )
         v = jnp.where(present[:, None], v, 0.0)
@@ -198,7 +224,7 @@ class Encoder(nn.Module):
             layer = graph_lib.GRAPH_LAYERS[self.kind]
             v_bar, coeff = layer(self.hidden, impl=self.graph_impl, name="graph")(v, present)
 
-        top_carry, v_tilde = TypedLSTM(self.hidden, type_names, name="top_lstm")(
+        top_carry, v_tilde = TypedLSTM(self.hidden, type_names, segments, name="top_lstm")(
             top_carry, v_bar, types
         )
         emb = jnp.where(present[:, None], jnp.concatenate([v, v_tilde], axis=-1), 0.0)

@@ -283,3 +283,28 @@ def test_other_slot_counts():
         params = fast_params(enc, carry, obs, jnp.zeros(num, bool))
         _, emb = jax.jit(enc.apply)(params, carry, obs, jnp.zeros(num, bool))
         assert emb.shape == (num, 2 * H) and np.all(np.isfinite(emb))
+
+
+@pytest.mark.parametrize("with_ego", [True, False])
+def test_fixed_slot_layout_fast_path_matches_column_types(with_ego):
+    """The per-type block path (slot_layout) gives the generic path's outputs on simulator
+    observations, with the same parameters."""
+    import jaxnav
+
+    env = jaxnav.make("four_way", n_vehicles=5, n_pedestrians=3)
+    obs, st = env.reset(jax.random.key(0))
+    obs2, *_ = env.step(jax.random.key(1), st, 2)
+    a = obs.shape[0]
+    generic = nets.Encoder(kind="st_gat", hidden=8, with_ego=with_ego)
+    fast = nets.Encoder(kind="st_gat", hidden=8, with_ego=with_ego, slot_layout=(5, 3))
+    carry = generic.initial_carry(a)
+    reset = jnp.zeros(a, bool)
+    variables = generic.init(jax.random.key(2), carry, obs, reset)
+    c1, e1 = generic.apply(variables, carry, obs, reset)
+    c2, e2 = fast.apply(variables, carry, obs, reset)
+    np.testing.assert_allclose(np.asarray(e1), np.asarray(e2), rtol=1e-5, atol=1e-6)
+    _, e1b = generic.apply(variables, c1, obs2, reset)
+    _, e2b = fast.apply(variables, c2, obs2, reset)
+    np.testing.assert_allclose(np.asarray(e1b), np.asarray(e2b), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="slot_layout"):
+        nets.Encoder(hidden=8, slot_layout=(4, 3)).apply(variables, carry, obs, reset)

@@ -1,0 +1,170 @@
+#!/usr/bin/env python
+"""Evaluate trained methods on the fixed test scenarios: ``python eval.py --run runs/<name>``.
+
+    python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
+                   [--layout t_junction] [--no-pedestrians] [--manipulate cons2aggr|aggr2cons]
+                   [--render K] [--compare RUN ...] [--batch-size B] [--out DIR]
+
+Prints a table (one row per p(Aggressive); mean ± std over the run's seeds) and merges the
+results into ``<run>/eval.json`` under one key per setting (``four_way|p=0.5|peds|none|n=1000``),
+so evaluations of other settings are kept. ``--render K`` also writes K scenarios as PNG frames
+and GIFs plus a four-frame figure to ``<run>/frames/<setting>/``. ``--compare RUN ...`` puts
+several runs (and ``--run``, if given) side by side, reusing their ``eval.json`` entries when
+the setting and checkpoint match, and draws ``outcomes.png`` (and ``robustness.png`` for several
+p values) into ``--out`` (default: ``comparison/`` next to the first run).
+
+Exit status 2 on bad input (unknown option or value, probability outside [0, 1], a missing or
+damaged run directory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+
+
+def _positive(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _probability(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"p-aggressive values must be numbers, got {text!r}") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"p-aggressive values must be probabilities in [0, 1], got {text!r}")
+    return v
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="eval.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", help="run directory (runs/<name>) to evaluate")
+    ap.add_argument("--episodes", type=_positive, default=1000, help="fixed test scenarios (default 1000)")
+    ap.add_argument("--p-aggressive", type=_probability, nargs="+", default=None, metavar="P",
+                    help="p(Aggressive) values, all evaluated in one vmapped call (default: the training value)")
+    ap.add_argument("--layout", choices=["four_way", "t_junction"], default=None,
+                    help="test layout (default: the training layout); t_junction is the transfer test")
+    ap.add_argument("--no-pedestrians", action="store_true", help="test without pedestrians")
+    ap.add_argument("--manipulate", choices=["none", "cons2aggr", "aggr2cons"], default="none",
+                    help="flip inferred traits with probability 0.5 (paper §VIII-C)")
+    ap.add_argument("--render", type=int, default=0, metavar="K", help="render K scenarios (PNG frames + GIFs)")
+    ap.add_argument("--compare", nargs="+", default=None, metavar="RUN", help="runs to compare side by side")
+    ap.add_argument("--batch-size", type=_positive, default=None, metavar="B",
+                    help="scenarios per compiled call (default: all; results do not depend on it)")
+    ap.add_argument("--out", default=None, help="where --compare writes its charts")
+    return ap
+
+
+def _slug(key: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", key.replace("|", "__"))
+
+
+def _settings(run_dir, args):
+    """The rows (setting fields) an evaluation of ``run_dir`` with ``args`` will produce."""
+    from jaxnav import checkpoint
+    from jaxnav.config import ConfigError, load_config
+    from jaxnav.evaluate import DEFAULT_EVAL_KEY, _env_params
+
+    path = os.path.join(run_dir, "config.yaml")
+    if not os.path.isdir(run_dir):
+        raise checkpoint.CheckpointError(f"no run directory at {run_dir}")
+    if not os.path.exists(path):
+        raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
+    try:
+        cfg = load_config(path)
+    except ConfigError as e:
+        raise checkpoint.CheckpointError(f"{path} is not a valid config: {e}") from e
+    layout = args.layout or cfg.layout
+    ps = args.p_aggressive or [float(_env_params(cfg, layout, True).p_aggressive)]
+    return [dict(layout=layout, p_aggressive=float(p), pedestrians=not args.no_pedestrians,
+                 manipulate=args.manipulate, episodes=args.episodes, greedy=True, eval_key=DEFAULT_EVAL_KEY)
+            for p in ps]
+
+
+def _evaluate(run_dir, args, use_cache):
+    from jaxnav.evaluate import EvalTable, cached_rows, evaluate, write_eval_json
+
+    if use_cache:
+        rows = cached_rows(run_dir, _settings(run_dir, args))
+        if rows is not None:
+            print(f"{run_dir}: using {os.path.join(run_dir, 'eval.json')}", file=sys.stderr)
+            return EvalTable(rows=rows), False
+    table = evaluate(run_dir, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=args.layout,
+                     pedestrians=not args.no_pedestrians, manipulate=args.manipulate, batch_size=args.batch_size)
+    path = write_eval_json(table, run_dir)
+    print(f"{run_dir}: evaluated {args.episodes} scenarios x {len(table.rows)} setting(s) in "
+          f"{table.seconds:.1f} s -> {path}", file=sys.stderr)
+    return table, True
+
+
+def _render(run_dir, args, table):
+    from jaxnav.evaluate import render, setting_key
+
+    row = table.rows[0]
+    out_dir = os.path.join(run_dir, "frames", _slug(setting_key(row)))
+    out = render(run_dir, args.render, out_dir=out_dir, p_aggressive=row["p_aggressive"], layout=args.layout,
+                 pedestrians=not args.no_pedestrians, manipulate=args.manipulate)
+    print(f"{run_dir}: rendered {len(out['gifs'])} scenario(s) ({len(out['frames'])} frames) -> {out_dir}; "
+          f"figure {out['figure']}", file=sys.stderr)
+    for o in out["outcomes"]:
+        print(f"  scenario {o['scenario']}: {o['outcome']} after {o['seconds']:.1f} s", file=sys.stderr)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = parser()
+    args = ap.parse_args(argv)
+    if not args.run and not args.compare:
+        ap.error("give --run RUN and/or --compare RUN ...")
+    if args.render < 0:
+        ap.error("--render K needs K >= 0")
+
+    from jaxnav.checkpoint import CheckpointError
+    from jaxnav.config import ConfigError
+
+    runs = ([args.run] if args.run else []) + list(args.compare or [])
+    runs = list(dict.fromkeys(os.path.normpath(r) for r in runs))
+    try:
+        for r in runs:          # every run directory is checked before anything is compiled
+            _settings(r, args)
+        tables = []
+        for r in runs:
+            table, _ = _evaluate(r, args, use_cache=args.compare is not None)
+            tables.append(table)
+            if args.render:
+                _render(r, args, table)
+    except (CheckpointError, ConfigError, ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+    from jaxnav.evaluate import EvalTable
+
+    combined = EvalTable.concat(tables)
+    print(combined)
+    if args.compare is not None:
+        from jaxnav import plots
+
+        out = args.out or os.path.join(os.path.dirname(os.path.abspath(runs[0])), "comparison")
+        os.makedirs(out, exist_ok=True)
+        written = [plots.outcome_bars(combined, os.path.join(out, "outcomes.png"))]
+        if len({r["p_aggressive"] for r in combined.rows}) > 1:
+            written.append(plots.robustness_curve(combined, os.path.join(out, "robustness.png")))
+        combined.to_json(os.path.join(out, "comparison.json"))
+        print(f"charts: {', '.join(written)}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,406 @@
+"""Evaluation: the metric reduction on hand-made episodes, the fixed scenarios and their sweeps,
+manipulation, transfer, pictures, eval.json and the eval.py command line."""
+
+import importlib.util
+import json
+import os
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from PIL import Image
+
+import jaxnav
+import jaxnav.evaluate as E
+from jaxnav.checkpoint import CheckpointError
+from jaxnav.learn.targets import future_trajectories
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = dict(name="tiny", n_vehicles=4, n_pedestrians=2, hidden=8, horizon=3, num_envs=4, rollout_len=8,
+            num_minibatches=2, update_epochs=1, updates_per_chunk=2, total_env_steps=128,
+            pretrain_env_steps=64, pretrain_num_envs=4, pretrain_rollout_len=8, pretrain_epochs=1,
+            eval_episodes=0)
+PS = [0.5, 0.7, 0.9]
+
+
+def _binomial_ok(frac, p, n, sigmas=4.0):
+    return abs(frac - p) <= sigmas * np.sqrt(p * (1 - p) / n) + 1e-9
+
+
+# ------------------------------------------------------------------------------------------------
+# shared, compiled-once fixtures
+# ------------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    cfg = jaxnav.load_config(overrides={**TINY, "run_dir": str(tmp_path_factory.mktemp("runs"))})
+    return jaxnav.train(cfg, quiet=True)
+
+
+@pytest.fixture(scope="module")
+def sweep(run):
+    """32 scenarios x 3 p values in one compiled call (shape shared with the parked policy)."""
+    return E.evaluate(run, episodes=32, p_aggressive=PS)
+
+
+@pytest.fixture(scope="module")
+def cli():
+    spec = importlib.util.spec_from_file_location("eval_cli", os.path.join(ROOT, "eval.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# ------------------------------------------------------------------------------------------------
+# the pure metric computation on hand-made inputs
+# ------------------------------------------------------------------------------------------------
+
+def _stats(**kw):
+    e = len(kw["goal"])
+    base = {k: np.zeros(e, np.int64) for k in ("steps", "vehicle_steps", "trait_correct", "intention_correct",
+                                               "entered", "entered_aggressive", "ade_count", "fde_count",
+                                               "flip_eligible", "flipped")}
+    base.update(ade_sum=np.zeros(e), fde_sum=np.zeros(e), goal=np.zeros(e, bool), collision=np.zeros(e, bool),
+                timeout=np.zeros(e, bool))
+    base.update({k: np.asarray(v) for k, v in kw.items()})
+    return base
+
+
+def test_reduce_metrics_on_hand_made_episodes():
+    s = _stats(goal=[1, 0, 0, 1], collision=[0, 1, 0, 0], timeout=[0, 0, 1, 0], steps=[100, 20, 250, 50],
+               vehicle_steps=[10, 0, 5, 5], trait_correct=[5, 0, 5, 0], intention_correct=[10, 0, 0, 5],
+               ade_sum=[3.0, 0, 1.0, 0], ade_count=[2, 0, 2, 0], fde_sum=[2.0, 0, 0, 0], fde_count=[1, 0, 0, 1],
+               entered=[3, 1, 0, 0], entered_aggressive=[1, 1, 0, 0])
+    m = E.reduce_metrics(s)
+    assert (m["completion_rate"], m["collision_rate"], m["timeout_rate"]) == (0.5, 0.25, 0.25)
+    assert m["completion_rate"] + m["collision_rate"] + m["timeout_rate"] == 1.0
+    assert m["unfinished_rate"] == 0.0
+    # time to completion only over the two completed episodes: (100 + 50) / 2 steps of 0.1 s
+    assert m["time_to_completion"] == pytest.approx(7.5)
+    # accuracies pool present vehicle-steps: 10 / 20 and 15 / 20
+    assert m["trait_acc"] == pytest.approx(0.5) and m["intention_acc"] == pytest.approx(0.75)
+    assert m["ade"] == pytest.approx(1.0) and m["fde"] == pytest.approx(1.0)
+    assert m["aggr_frac"] == pytest.approx(0.5)
+    assert np.isnan(m["flip_frac"])                       # nothing eligible: nan, not 0
+
+
+def test_reduce_metrics_seed_axis_and_no_completion():
+    s = _stats(goal=[[0, 0], [1, 0]], collision=[[1, 0], [0, 0]], timeout=[[0, 1], [0, 1]],
+               steps=[[30, 250], [80, 250]])
+    m = E.reduce_metrics(s)
+    assert m["completion_rate"].tolist() == [0.0, 0.5]
+    assert np.isnan(m["time_to_completion"][0]) and m["time_to_completion"][1] == pytest.approx(8.0)
+    assert np.isnan(m["trait_acc"]).all()                 # no vehicle ever present
+
+
+def _record(T, N, M, H=None):
+    A = 1 + N + M
+    r = dict(done=np.zeros(T, bool), goal=np.zeros(T, bool), collision=np.zeros(T, bool),
+             timeout=np.zeros(T, bool), present=np.zeros((T, A), bool), new_agent=np.zeros((T, A), bool),
+             trait=np.zeros((T, N), np.int32), trait_correct=np.zeros((T, N), bool),
+             intention_correct=np.zeros((T, N), bool), true_pos=np.zeros((T, A, 2), np.float32))
+    if H:
+        r["mu"] = np.zeros((T, A, H, 2), np.float32)
+    return r
+
+
+def test_episode_stats_counts_only_the_first_episode_and_present_vehicles():
+    T, N, M = 8, 2, 1
+    r = _record(T, N, M)
+    r["present"][:, 0] = True                            # ego
+    r["present"][:, 1] = True                            # vehicle slot 1 throughout
+    r["present"][2:, 2] = True                           # vehicle slot 2 enters at t = 2 ...
+    r["new_agent"][0, :2] = True
+    r["new_agent"][2, 2] = True
+    r["trait"][:, 1] = 1                                 # ... aggressive
+    r["present"][:, 3] = True                            # a pedestrian
+    r["trait_correct"][:, 0] = True                      # slot 1 always right
+    r["trait_correct"][:, 1] = True                      # slot 2 "right" also while absent (t < 2)
+    r["intention_correct"][::2, 0] = True
+    r["done"][3] = r["goal"][3] = True                   # the first episode ends at t = 3 ...
+    r["done"][6] = r["collision"][6] = True              # ... a later collision must not count
+    r["trait_correct"][4:] = False
+    s = jax.tree.map(np.asarray, E.episode_stats(jax.tree.map(jnp.asarray, r)))
+    assert s["goal"] and not s["collision"] and not s["timeout"]
+    assert s["steps"] == 4
+    assert s["vehicle_steps"] == 4 + 2                   # slot 1 at t = 0..3, slot 2 at t = 2, 3
+    assert s["trait_correct"] == 6                       # absent slot-steps are not counted
+    assert s["intention_correct"] == 2                   # t = 0, 2 for slot 1
+    assert s["entered"] == 2 and s["entered_aggressive"] == 1
+    assert s["pedestrian_steps"] == 4
+    m = E.reduce_metrics(jax.tree.map(lambda x: x[None], s))
+    assert m["completion_rate"] == 1.0 and m["time_to_completion"] == pytest.approx(0.4)
+    assert m["trait_acc"] == pytest.approx(1.0) and m["intention_acc"] == pytest.approx(2 / 6)
+
+
+def test_prediction_errors_match_future_trajectories():
+    """Online ADE/FDE == future_trajectories targets over the first episode, ego excluded."""
+    rng = np.random.default_rng(0)
+    T, N, M, H = 30, 3, 1, 4
+    A = 1 + N + M
+    r = _record(T, N, M, H)
+    r["present"] = rng.random((T, A)) < 0.85
+    r["present"][:, 0] = True
+    r["new_agent"] = rng.random((T, A)) < 0.1
+    r["true_pos"] = rng.normal(size=(T, A, 2)).astype(np.float32) * 10
+    r["mu"] = rng.normal(size=(T, A, H, 2)).astype(np.float32) * 10
+    t_end = 21
+    r["done"][t_end] = r["timeout"][t_end] = True
+    r["done"][26] = True
+    s = E.episode_stats(jax.tree.map(jnp.asarray, r))
+    tgt, mask = future_trajectories(jnp.asarray(r["true_pos"])[:, None], jnp.asarray(r["present"])[:, None],
+                                    jnp.asarray(r["new_agent"])[:, None], jnp.asarray(r["done"])[:, None], H)
+    tgt, mask = np.asarray(tgt)[:, 0], np.asarray(mask)[:, 0]              # [T, A, H, 2], [T, A, H]
+    mask = mask & (np.arange(T) <= t_end)[:, None, None] & (np.arange(A) > 0)[None, :, None]
+    err = np.linalg.norm(r["mu"] - tgt, axis=-1)
+    assert mask.sum() > 20 and int(s["ade_count"]) == mask.sum()
+    assert float(s["ade_sum"]) == pytest.approx(err[mask].sum(), rel=1e-5)
+    assert int(s["fde_count"]) == mask[..., -1].sum()
+    assert float(s["fde_sum"]) == pytest.approx(err[..., -1][mask[..., -1]].sum(), rel=1e-5)
+
+
+def test_prediction_errors_of_exact_and_offset_predictions():
+    T, N, M, H = 12, 1, 0, 3
+    r = _record(T, N, M, H)
+    r["present"][:] = True
+    t = np.arange(T, dtype=np.float32)
+    r["true_pos"][:, 1, 0] = 2.0 * t                                        # 2 m per step along x
+    r["true_pos"][:, 0, 1] = 5.0 * t                                        # the ego (never scored)
+    r["mu"][:, 1, :, 0] = 2.0 * (t[:, None] + np.arange(1, H + 1))
+    r["mu"][:, 1, :, 1] = 3.0                                               # 3 m off in y
+    r["done"][-1] = r["timeout"][-1] = True
+    m = E.reduce_metrics(jax.tree.map(lambda x: np.asarray(x)[None], E.episode_stats(jax.tree.map(jnp.asarray, r))))
+    assert m["ade"] == pytest.approx(3.0) and m["fde"] == pytest.approx(3.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# the fixed scenarios
+# ------------------------------------------------------------------------------------------------
+
+def test_sweep_one_row_per_p_and_rates_sum_to_one(sweep, run):
+    assert [r["p_aggressive"] for r in sweep.rows] == PS
+    assert {r["method"] for r in sweep.rows} == {"tiny"}
+    st = sweep.episode_stats
+    assert st["goal"].shape == (3, 1, 32)                  # [P, seeds, episodes]
+    outcomes = st["goal"].astype(int) + st["collision"].astype(int) + st["timeout"].astype(int)
+    assert (outcomes == 1).all()                           # every episode ends exactly once
+    assert ((st["steps"] >= 1) & (st["steps"] <= 250)).all()
+    assert (st["timeout"] == (st["steps"] == 250) & ~st["goal"] & ~st["collision"]).all()
+    for r in sweep.rows:
+        assert r["completion_rate_mean"] + r["collision_rate_mean"] + r["timeout_rate_mean"] == pytest.approx(1.0)
+        assert r["episodes"] == 32 and r["seeds"] == 1 and r["layout"] == "four_way" and r["pedestrians"]
+        for m in ("trait_acc", "intention_acc"):
+            assert 0.0 <= r[f"{m}_mean"] <= 1.0
+        assert np.isfinite(r["ade_mean"]) and r["fde_mean"] >= 0 and r["flip_frac_mean"] is None
+    assert (st["pedestrian_steps"].sum(-1) > 0).all()
+    text = str(sweep)
+    assert "completion" in text and "0.70" in text and len(text.splitlines()) == 2 + 3 + 1
+    assert sweep.seconds > 0
+    # the same p as the training world reproduces the first row: scenarios are fixed
+    again = E.evaluate(run, episodes=32, p_aggressive=PS)
+    assert again.rows == sweep.rows
+
+
+def test_parked_policy_times_out_and_traits_follow_p(run):
+    table = E.evaluate(run, episodes=32, p_aggressive=PS, action_override=0)
+    st = table.episode_stats
+    assert st["timeout"].all() and not st["goal"].any() and not st["collision"].any()
+    assert (st["steps"] == 250).all()
+    fracs = []
+    for i, r in enumerate(table.rows):
+        assert r["timeout_rate_mean"] == 1.0 and r["completion_rate_mean"] == 0.0
+        assert np.isnan(r["time_to_completion_mean"])      # no completed episode
+        n = int(st["entered"][i].sum())
+        assert n > 100
+        assert _binomial_ok(r["aggr_frac_mean"], r["p_aggressive"], n), (r["p_aggressive"], r["aggr_frac_mean"])
+        fracs.append(r["aggr_frac_mean"])
+    assert fracs == sorted(fracs)
+
+
+def test_results_do_not_depend_on_batch_size(run, sweep):
+    small = E.evaluate(run, episodes=32, p_aggressive=PS, batch_size=8)
+    a, b = sweep.episode_stats, small.episode_stats
+    for k in a:
+        if np.issubdtype(a[k].dtype, np.floating):
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-5, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    for ra, rb in zip(sweep.rows, small.rows):
+        for k in ("completion_rate_mean", "collision_rate_mean", "timeout_rate_mean", "time_to_completion_mean",
+                  "trait_acc_mean", "intention_acc_mean", "aggr_frac_mean"):
+            assert ra[k] == rb[k], k
+    # scenario i is the same scenario whatever else is evaluated: the first 8 of 32 == 8 alone
+    first = E.evaluate(run, episodes=8, p_aggressive=PS)
+    np.testing.assert_array_equal(first.episode_stats["steps"], a["steps"][..., :8])
+
+
+def test_without_pedestrians(run):
+    table = E.evaluate(run, episodes=8, p_aggressive=PS, pedestrians=False)   # shapes of the batch test
+    assert all(not r["pedestrians"] for r in table.rows)
+    assert table.episode_stats["pedestrian_steps"].sum() == 0
+    st = table.episode_stats
+    assert ((st["goal"].astype(int) + st["collision"] + st["timeout"]) == 1).all()
+
+
+def test_manipulation_flips_half_of_the_eligible_vehicles(run):
+    table = E.evaluate(run, episodes=32, p_aggressive=[0.5], manipulate="cons2aggr")
+    st = table.episode_stats
+    n = int(st["flip_eligible"].sum())
+    assert n > 100
+    # one flip draw per vehicle slot per scenario (flips persist over the episode), so the
+    # independent trials are the 32 x N slot draws, not the vehicle-steps
+    assert _binomial_ok(table.rows[0]["flip_frac_mean"], 0.5, 32 * run.cfg.n_vehicles)
+    assert st["flipped_other"].sum() == 0                  # inferred aggressive ones are never touched
+    assert table.rows[0]["manipulate"] == "cons2aggr"
+
+
+def test_t_junction_transfer_with_aggr2cons(run):
+    table = E.evaluate(run, episodes=16, layout="t_junction", manipulate="aggr2cons")
+    r = table.rows[0]
+    assert r["layout"] == "t_junction" and r["p_aggressive"] == 0.5
+    assert r["completion_rate_mean"] + r["collision_rate_mean"] + r["timeout_rate_mean"] == pytest.approx(1.0)
+    st = table.episode_stats
+    assert st["flipped_other"].sum() == 0
+    if st["flip_eligible"].sum() > 50:
+        assert _binomial_ok(r["flip_frac_mean"], 0.5, 16 * run.cfg.n_vehicles)
+    # the T-junction world: conservative drivers always yield, aggressive never
+    p = E._env_params(run.cfg, "t_junction", True)
+    assert float(p.p_yield_conservative) == 1.0 and float(p.p_yield_aggressive) == 0.0
+
+
+# ------------------------------------------------------------------------------------------------
+# errors, before anything is compiled
+# ------------------------------------------------------------------------------------------------
+
+@pytest.fixture
+def no_compile(monkeypatch):
+    def boom(*a, **k):
+        raise AssertionError("compiled before the input was checked")
+    monkeypatch.setattr(E, "_compiled", boom)
+
+
+def test_bad_arguments_are_clear_errors(run, no_compile):
+    with pytest.raises(ValueError, match="p_aggressive"):
+        E.evaluate(run, episodes=4, p_aggressive=[0.5, 1.5])
+    with pytest.raises(ValueError, match="p_aggressive"):
+        E.evaluate(run, episodes=4, p_aggressive=-0.1)
+    with pytest.raises(ValueError, match="manipulate"):
+        E.evaluate(run, episodes=4, manipulate="flip")
+    with pytest.raises(ValueError, match="layout"):
+        E.evaluate(run, episodes=4, layout="roundabout")
+    with pytest.raises(ValueError, match="episodes"):
+        E.evaluate(run, episodes=0)
+    with pytest.raises(ValueError, match="batch_size"):
+        E.evaluate(run, episodes=4, batch_size=0)
+    base = jaxnav.load_config(overrides={**TINY, "isi": "none", "tp": "none", "interactivity": False})
+    from jaxnav.learn.run import TrainResult
+    fake = TrainResult(cfg=base, params=run.params, cf_params=None, metrics=[], run_dir="")
+    with pytest.raises(ValueError, match="inferred"):
+        E.evaluate(fake, episodes=4, manipulate="cons2aggr")
+
+
+def test_missing_and_corrupt_runs_are_checkpoint_errors(run, tmp_path, no_compile):
+    missing = str(tmp_path / "nope")
+    with pytest.raises(CheckpointError, match="nope"):
+        E.evaluate(missing, episodes=4)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(CheckpointError, match="config.yaml"):
+        E.evaluate(str(empty), episodes=4)
+    bad = tmp_path / "corrupt"
+    shutil.copytree(run.run_dir, bad)
+    for root, _, files in os.walk(bad / "checkpoints"):
+        for f in files:
+            if "default" in root:
+                (open(os.path.join(root, f), "wb")).write(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match=str(bad)):
+        E.evaluate(str(bad), episodes=4)
+    nockpt = tmp_path / "nockpt"
+    shutil.copytree(run.run_dir, nockpt)
+    shutil.rmtree(nockpt / "checkpoints")
+    with pytest.raises(CheckpointError, match="checkpoints"):
+        E.evaluate(str(nockpt), episodes=4)
+
+
+# ------------------------------------------------------------------------------------------------
+# pictures
+# ------------------------------------------------------------------------------------------------
+
+def test_labels_show_what_the_method_has():
+    present = [True, False]
+    assert E._labels([0.934, 0.1], [1.2, 0.0], present, True, True) == ["0.93 | 1.20", ""]
+    assert E._labels([0.934, 0.1], [1.2, 0.0], present, True, False) == ["0.93", ""]
+    assert E._labels([0.934, 0.1], [1.2, 0.0], present, False, True) == ["1.20", ""]
+
+
+def test_render_writes_frames_gif_and_four_panel_figure(run, tmp_path):
+    out = E.render(run, k=1, out_dir=str(tmp_path / "frames"), every=25)
+    assert len(out["gifs"]) == 1 and os.path.exists(out["gifs"][0])
+    o = out["outcomes"][0]
+    t_end = int(round(o["seconds"] / 0.1)) - 1
+    expected = len(set(range(0, t_end + 1, 25)) | {t_end})
+    assert len(out["frames"]) == expected and all(os.path.exists(f) for f in out["frames"])
+    assert Image.open(out["gifs"][0]).n_frames == expected
+    fig = Image.open(out["figure"])
+    assert fig.size[0] > 3 * fig.size[1]                   # four panels side by side
+    assert np.asarray(fig.convert("L")).std() > 10
+    # frames of a scenario are those of evaluation scenario 0 (same fixed key)
+    assert o["outcome"] in ("completed", "collision", "timeout")
+
+
+# ------------------------------------------------------------------------------------------------
+# eval.json and the command line
+# ------------------------------------------------------------------------------------------------
+
+def test_json_round_trip(sweep, tmp_path):
+    path = sweep.to_json(str(tmp_path / "t.json"))
+    data = json.load(open(path))                           # strict JSON (nan -> null)
+    back = E.EvalTable.from_dict(data)
+    assert len(back) == 3 and back.rows[0]["completion_rate_mean"] == sweep.rows[0]["completion_rate_mean"]
+    assert back.rows[0]["flip_frac_mean"] is None
+    assert E.setting_key(sweep.rows[0]) == "four_way|p=0.5|peds|none|n=32"
+
+
+def test_cli_evaluates_merges_eval_json_and_compares(run, cli, tmp_path, capsys):
+    d = run.run_dir
+    assert cli.main(["--run", d, "--episodes", "32", "--p-aggressive", "0.5", "0.7", "0.9"]) == 0
+    assert "completion" in capsys.readouterr().out
+    data = json.load(open(os.path.join(d, "eval.json")))
+    assert {"four_way|p=0.5|peds|none|n=32", "four_way|p=0.9|peds|none|n=32"} <= set(data)
+    assert cli.main(["--run", d, "--episodes", "8", "--p-aggressive", "0.5", "0.7", "0.9",
+                     "--no-pedestrians"]) == 0
+    data = json.load(open(os.path.join(d, "eval.json")))
+    assert "four_way|p=0.7|no_peds|none|n=8" in data and "four_way|p=0.7|peds|none|n=32" in data
+    # a second method: a copy of the run under another name, compared from eval.json (no evaluation)
+    other = os.path.join(os.path.dirname(d), "tiny_copy")
+    shutil.copytree(d, other, dirs_exist_ok=True)
+    out = tmp_path / "cmp"
+    capsys.readouterr()
+    assert cli.main(["--compare", d, other, "--episodes", "32", "--p-aggressive", "0.5", "0.7", "0.9",
+                     "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "tiny_copy" in cap.out and cap.err.count("using") == 2
+    assert os.path.getsize(out / "outcomes.png") > 1000 and os.path.getsize(out / "robustness.png") > 1000
+    assert len(json.load(open(out / "comparison.json"))["rows"]) == 6
+
+
+def test_cli_bad_input_exits_2(run, cli, tmp_path, capsys, no_compile):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--run", run.run_dir, "--p-aggressive", "1.5"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--run", run.run_dir, "--manipulate", "sideways"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        cli.main([])
+    assert e.value.code == 2
+    capsys.readouterr()
+    assert cli.main(["--run", str(tmp_path / "missing")]) == 2
+    assert "missing" in capsys.readouterr().err
+
+
+def test_package_level_evaluate_is_callable(sweep):
+    assert callable(jaxnav.evaluate) and jaxnav.evaluate.evaluate is E.evaluate
+    assert "evaluate" in jaxnav.__all__
