@@ -29,7 +29,8 @@ METHODS = {
 
 
 def encoder_flops(cfg, with_ego=True):
-    enc = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=with_ego)
+    enc = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=with_ego,
+                       slot_layout=(cfg.n_vehicles, cfg.n_pedestrians))     # as in training
     a = 1 + cfg.n_vehicles + cfg.n_pedestrians
     obs = jnp.zeros((a, 7)).at[:, 6].set(1.0).at[:, 4].set(1.0)
     carry = enc.initial_carry(a)
