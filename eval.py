@@ -71,19 +71,10 @@ def _slug(key: str) -> str:
 
 def _settings(run_dir, args):
     """The rows (setting fields) an evaluation of ``run_dir`` with ``args`` will produce."""
-    from jaxnav import checkpoint
-    from jaxnav.config import ConfigError, load_config
     from jaxnav.evaluate import DEFAULT_EVAL_KEY, _env_params
+    from jaxnav.learn.run import load_run_config
 
-    path = os.path.join(run_dir, "config.yaml")
-    if not os.path.isdir(run_dir):
-        raise checkpoint.CheckpointError(f"no run directory at {run_dir}")
-    if not os.path.exists(path):
-        raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
-    try:
-        cfg = load_config(path)
-    except ConfigError as e:
-        raise checkpoint.CheckpointError(f"{path} is not a valid config: {e}") from e
+    cfg = load_run_config(run_dir)
     layout = args.layout or cfg.layout
     ps = args.p_aggressive or [float(_env_params(cfg, layout, True).p_aggressive)]
     return [dict(layout=layout, p_aggressive=float(p), pedestrians=not args.no_pedestrians,

@@ -121,10 +121,9 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     num = obs.shape[0]
     slot_reset = ob.new_agent | ob.episode_start
     carry = dict(carry)
-    carry["aux"], aux = aux_forward(cfg, networks, params.get("aux"), carry.get("aux"), obs, slot_reset) \
-        if networks.aux_encoder is not None else (None, {})
-    if networks.aux_encoder is None:
-        carry.pop("aux")
+    aux: dict[str, Any] = {}
+    if networks.aux_encoder is not None:
+        carry["aux"], aux = aux_forward(cfg, networks, params["aux"], carry["aux"], obs, slot_reset)
     present = obs[:, 6] > 0.5
     mu_without = jnp.zeros((num, cfg.horizon, 2), jnp.float32)
     w = jnp.zeros((num,), jnp.float32)

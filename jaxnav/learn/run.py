@@ -240,8 +240,9 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     return TrainResult(cfg=cfg, params=params, cf_params=cf_params, metrics=rows, run_dir=run_dir)
 
 
-def load_run(run_dir: str) -> TrainResult:
-    """Load a trained run (config, newest checkpoint, counterfactual params, metrics)."""
+def load_run_config(run_dir: str) -> TrainConfig:
+    """The config of the run in ``run_dir``; a ``CheckpointError`` naming the path if there is
+    no such run directory or its ``config.yaml`` is missing or invalid."""
     from jaxnav.config import load_config
 
     cfg_path = os.path.join(run_dir, "config.yaml")
@@ -250,9 +251,14 @@ def load_run(run_dir: str) -> TrainResult:
     if not os.path.exists(cfg_path):
         raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
     try:
-        cfg = load_config(cfg_path)
+        return load_config(cfg_path)
     except (ConfigError, yaml.YAMLError) as e:
         raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
+
+
+def load_run(run_dir: str) -> TrainResult:
+    """Load a trained run (config, newest checkpoint, counterfactual params, metrics)."""
+    cfg = load_run_config(run_dir)
     trainer = get_trainer(cfg)
     key = jax.random.PRNGKey(cfg.seed)
     k_cf, k_train = jax.random.split(key)

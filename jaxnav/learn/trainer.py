@@ -149,7 +149,8 @@ class Trainer:
         return outs
 
     def _policy_sequence(self, params, carry0, traj, states, context):
-        """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]."""
+        """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]. ``context``
+        ([T, b, D] ego embeddings for shared-encoder methods) may be None."""
         cfg, nw = self.cfg, self.networks
         variables = R.policy_variables(params)
 
@@ -163,26 +164,8 @@ class Trainer:
             c, logits, value = jax.vmap(one)(c, obs, start, st, w, ctx)
             return c, (logits, value)
 
-        if context is None:
-            context = jnp.zeros(traj.obs.shape[:2] + (0,), jnp.float32)
-            fn_ctx = None
-        else:
-            fn_ctx = context
-        if fn_ctx is None:
-            def one_noctx(c, obs, start, st, w, ctx):
-                return one(c, obs, start, st, w, None)
-            one_fn = one_noctx
-        else:
-            one_fn = one
-
-        def body2(c, x):
-            obs, start, st, w, ctx = x
-            c, logits, value = jax.vmap(one_fn)(c, obs, start, st, w, ctx)
-            return c, (logits, value)
-
-        del body
-        _, (logits, values) = jax.lax.scan(body2, carry0, (traj.obs, traj.episode_start, states,
-                                                           traj.interactivity, context))
+        xs = (traj.obs, traj.episode_start, states, traj.interactivity, context)
+        _, (logits, values) = jax.lax.scan(body, carry0, xs)
         return logits, values
 
     # -- losses --------------------------------------------------------------------------------------
