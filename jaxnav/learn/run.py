@@ -88,14 +88,23 @@ def _check_resume(cfg: TrainConfig, run_dir: str):
                           f"'name' or delete the directory to start over")
 
 
+def _zeros_template(fn, *args):
+    """Zero arrays shaped like ``fn(*args)``'s outputs, without running it (restore templates)."""
+    return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), jax.eval_shape(fn, *args))
+
+
+def _restore_counterfactual(cfg: TrainConfig, run_dir: str, key):
+    """The run's saved counterfactual params (raises ``CheckpointError`` if there are none)."""
+    template = _zeros_template(lambda k: get_pretrainer(cfg).init(k).params, key)
+    return jax.tree.map(jnp.asarray, checkpoint.restore(os.path.join(run_dir, "counterfactual"), template))
+
+
 def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
     """Load the run's pre-trained counterfactual predictor, or pre-train and save it."""
     cf_dir = os.path.join(run_dir, "counterfactual")
     pt = get_pretrainer(cfg)
-    template = jax.eval_shape(pt.init, key).params
-    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     if checkpoint.latest_step(cf_dir) is not None:
-        return jax.tree.map(jnp.asarray, checkpoint.restore(cf_dir, template))
+        return _restore_counterfactual(cfg, run_dir, key)
     steps_per_it = cfg.pretrain_num_envs * cfg.pretrain_rollout_len
     bar = _progress(pt.num_iterations * steps_per_it, "pretrain w/o-ego predictor", quiet)
     last = {"done": 0}
@@ -262,15 +271,10 @@ def load_run(run_dir: str) -> TrainResult:
     trainer = get_trainer(cfg)
     key = jax.random.PRNGKey(cfg.seed)
     k_cf, k_train = jax.random.split(key)
-    cf_params = None
-    if cfg.uses_counterfactual:
-        tmpl = jax.eval_shape(get_pretrainer(cfg).init, k_cf).params
-        cf_params = checkpoint.restore(os.path.join(run_dir, "counterfactual"),
-                                       jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), tmpl))
+    cf_params = _restore_counterfactual(cfg, run_dir, k_cf) if cfg.uses_counterfactual else None
     seed_keys = jax.random.split(k_train, cfg.num_seeds)
-    tmpl_runner = jax.eval_shape(trainer.init_seeds, seed_keys, cf_params)
-    tmpl_runner = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), tmpl_runner)
-    restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), tmpl_runner)
+    template = _zeros_template(trainer.init_seeds, seed_keys, cf_params)
+    restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template)
     return TrainResult(cfg=cfg, params=restored.params, cf_params=cf_params,
                        metrics=read_metrics(os.path.join(run_dir, "metrics.csv")), run_dir=run_dir)
 

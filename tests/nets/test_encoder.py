@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxnav import nets
+from tests.nets.helpers import make_obs as _make_obs
 
 H = 8
 N_VEH, N_PED = 3, 2
@@ -18,16 +19,7 @@ T = 4
 
 def make_obs(seed=0, steps=T, absent=(), num_veh=N_VEH, num_ped=N_PED):
     """[steps, A, 7] random obs in the simulator layout; `absent` slots empty at all steps."""
-    rng = np.random.default_rng(seed)
-    num = 1 + num_veh + num_ped
-    obs = np.zeros((steps, num, 7), np.float32)
-    obs[..., :2] = rng.uniform(-60, 60, (steps, num, 2))
-    obs[..., 2:4] = rng.uniform(-10, 10, (steps, num, 2))
-    obs[:, : 1 + num_veh, 4] = 1.0
-    obs[:, 1 + num_veh :, 5] = 1.0
-    obs[..., 6] = 1.0
-    obs[:, list(absent)] = 0.0
-    return obs
+    return _make_obs(seed, steps, absent, num_veh, num_ped)
 
 
 def _scan(enc, params, carry, obs, reset):
