@@ -3,6 +3,10 @@ steps over a batch of intersections, and the compile time. Prints figures; asser
 
     python bench/sim_throughput.py [--batches 256 1024 4096 16384] [--layout four_way] [--chunk 0]
 
+Every step's whole observation, reward and done flags are consumed (summed into the carry), so
+XLA cannot skip any of the work a learner needs; a last line at the largest batch also consumes
+the supervision labels of ``info`` (traits, intentions, noise-free states, new-agent flags).
+
 ``--chunk K`` (default: 0 = whole batch at once) processes the batch as ``lax.map`` over chunks of
 K environments, which keeps each chunk's working set in cache. When highway-env is installed its
 ``intersection-v0`` is timed in the same run, in simulated seconds per wall-clock second.
@@ -23,7 +27,7 @@ from jaxnav.sim import rng
 STEPS = 250
 
 
-def make_rollout(env, params, batch, chunk):
+def make_rollout(env, params, batch, chunk, labels=False):
     def one(key):
         k0, k1 = jax.random.split(key)
         obs, st = env.reset(k0, params)
@@ -32,7 +36,11 @@ def make_rollout(env, params, batch, chunk):
             st, acc = carry
             a = (rng.bits(k, (), stream=99) % 3).astype(jnp.int32)
             obs, st, r, te, tr, info = env.step(k, st, a, params)
-            return (st, acc + r + obs[0, 0]), None
+            acc = acc + r + obs.sum() + te + tr
+            if labels:
+                acc = acc + info["true_agents"].sum() + info["trait"].sum() + info["intention"].sum() \
+                    + info["new_agent"].sum()
+            return (st, acc), None
 
         # per-step keys from the cheap counter-based generator (threefry would dominate here)
         step_keys = rng.bits(k1, (STEPS, 2), stream=98)
@@ -48,12 +56,12 @@ def make_rollout(env, params, batch, chunk):
     return jax.jit(run)
 
 
-def bench_jaxnav(layout, batches, chunk, repeats=2):
+def bench_jaxnav(layout, batches, chunk, repeats=2, labels=False):
     env = jaxnav.make(layout)
     params = env.default_params
     rows = []
     for b in batches:
-        fn = make_rollout(env, params, b, chunk)
+        fn = make_rollout(env, params, b, chunk, labels)
         keys = jax.random.split(jax.random.key(0), b)
         t0 = time.perf_counter()
         compiled = fn.lower(keys).compile()
@@ -67,7 +75,8 @@ def bench_jaxnav(layout, batches, chunk, repeats=2):
             best = min(best, time.perf_counter() - t0)
         sps = b * STEPS / best
         rows.append((b, sps, t_compile))
-        print(f"  batch {b:6d}: {sps / 1e6:6.3f} M env-steps/s  ({sps * L.DT:,.0f} simulated s per s)   compile {t_compile:5.2f} s")
+        what = " + labels" if labels else ""
+        print(f"  batch {b:6d}{what}: {sps / 1e6:6.3f} M env-steps/s  ({sps * L.DT:,.0f} simulated s per s)   compile {t_compile:5.2f} s")
     return rows
 
 
@@ -102,6 +111,7 @@ def main():
     print(f"jaxnav {args.layout} (N=8 vehicles, M=4 pedestrians), {STEPS}-step scan, random actions, "
           f"chunk={args.chunk or 'none'}, devices={jax.devices()}")
     rows = bench_jaxnav(args.layout, args.batches, args.chunk)
+    bench_jaxnav(args.layout, [max(args.batches)], args.chunk, labels=True)
     hw = bench_highway()
     if hw:
         best = max(r[1] for r in rows) * L.DT

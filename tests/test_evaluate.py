@@ -1,6 +1,7 @@
 """Evaluation: the metric reduction on hand-made episodes, the fixed scenarios and their sweeps,
 manipulation, transfer, pictures, eval.json and the eval.py command line."""
 
+import dataclasses
 import importlib.util
 import json
 import os
@@ -244,8 +245,18 @@ def test_without_pedestrians(run):
     assert ((st["goal"].astype(int) + st["collision"] + st["timeout"]) == 1).all()
 
 
+def _leaning(run, trait: int, strength: float = 8.0):
+    """``run`` with the ISI trait logit of class ``trait`` raised by ``strength``: the barely
+    trained head then infers that trait for almost every vehicle."""
+    params = jax.tree.map(lambda x: x, run.params)
+    bias = params["aux"]["isi"]["mlp"]["dense_2"]["bias"]
+    params["aux"]["isi"]["mlp"]["dense_2"]["bias"] = jnp.asarray(bias).at[..., trait].add(strength)
+    return dataclasses.replace(run, params=params)
+
+
 def test_manipulation_flips_half_of_the_eligible_vehicles(run):
-    table = E.evaluate(run, episodes=32, p_aggressive=[0.5], manipulate="cons2aggr")
+    # a head that infers (nearly) everyone conservative makes (nearly) every vehicle eligible
+    table = E.evaluate(_leaning(run, trait=0), episodes=32, p_aggressive=[0.5], manipulate="cons2aggr")
     st = table.episode_stats
     n = int(st["flip_eligible"].sum())
     assert n > 100

@@ -17,6 +17,11 @@ whenever every horizontal vehicle that is coming is conservative and can still s
 ones stay until the ego has completed its turn (in the world without the ego: until the road is
 clear). Lane vectors ``[N]`` are indexed by slot; ``lanes`` is the dict of
 :func:`jaxnav.sim.layout.lane_arrays` as jnp arrays.
+
+Shapes: every per-slot array is ``[N, *b]`` with the batch shape ``b`` trailing (``b = ()`` for
+one environment); per-environment scalars (the ego's, the params) have shape ``b``; the lane
+constants carry trailing singleton axes (``[N, 1, ...]``) so that they broadcast. Reductions over
+slots are over axis 0 (or 1 for pairwise ``[N, N, *b]`` arrays).
 """
 
 from __future__ import annotations
@@ -51,6 +56,13 @@ def idm_acceleration(v, v_desired, gap, approach_rate, s0, T, a_max, b_comf, del
     return a_max * (1.0 - (v / v_desired) ** delta - (s_star / gap) ** 2)
 
 
+def _free_road_term(ratio):
+    """``ratio ** IDM_DELTA``; an integral exponent as multiplications (``pow`` costs ~5x)."""
+    if float(P.IDM_DELTA).is_integer():
+        return jax.lax.integer_pow(ratio, int(P.IDM_DELTA))
+    return ratio ** P.IDM_DELTA
+
+
 def _interaction(v, s0, gap, dv):
     """IDM interaction term (s*/s)^2 for one leader candidate; 0 where ``gap`` >= INF_GAP."""
     s_star = s0 + jnp.maximum(0.0, v * P.IDM_T + v * dv / (2.0 * jnp.sqrt(P.IDM_A_MAX * P.IDM_B_COMF)))
@@ -63,9 +75,16 @@ def can_stop(gap, v, b):
     return (gap > 0.0) & (v * v < 2.0 * b * gap)
 
 
-def positions(veh: VehicleState, lanes) -> jax.Array:
-    """World positions ``[N, 2]`` (m) of the vehicle centres."""
-    return lanes["origin"] + lanes["direction"] * veh.s[:, None]
+def positions(veh: VehicleState, lanes) -> tuple[jax.Array, jax.Array]:
+    """World positions ``(x, y)``, each ``[N, *b]`` (m), of the vehicle centres."""
+    return lanes["origin_x"] + lanes["dir_x"] * veh.s, lanes["origin_y"] + lanes["dir_y"] * veh.s
+
+
+def _by_class(table, trait, intention):
+    """``table[trait, intention]`` for a 2x2 numpy table, as selects (no gather)."""
+    t = [[float(table[i, j]) for j in range(2)] for i in range(2)]
+    agg, not_yield = trait == 1, intention == 1
+    return jnp.where(agg, jnp.where(not_yield, t[1][1], t[1][0]), jnp.where(not_yield, t[0][1], t[0][0]))
 
 
 def sample_drivers(u_trait, u_intent, n_speed, u_gap, params):
@@ -77,8 +96,8 @@ def sample_drivers(u_trait, u_intent, n_speed, u_gap, params):
     trait = (u_trait < params.p_aggressive).astype(jnp.int32)
     p_yield = jnp.where(trait == 1, params.p_yield_aggressive, params.p_yield_conservative)
     intention = (u_intent >= p_yield).astype(jnp.int32)
-    mean = jnp.asarray(P.DESIRED_SPEED_MEAN)[trait, intention]
-    low = jnp.asarray(P.MIN_GAP_LOW)[trait, intention]
+    mean = _by_class(P.DESIRED_SPEED_MEAN, trait, intention)
+    low = _by_class(P.MIN_GAP_LOW, trait, intention)
     v_des = jnp.maximum(mean + P.DESIRED_SPEED_STD * n_speed, 1.0)
     s0 = low + P.MIN_GAP_WIDTH * u_gap
     return trait, intention, v_des, s0
@@ -103,7 +122,7 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
       veh: current vehicles. lanes: static lane constants per slot.
       ego: dict of scalars: ``present``, ``committed``, ``s`` (path coordinate), ``v``,
         ``x`` (world x of its centre) — see :func:`jaxnav.sim.ego.ego_interaction_flags`.
-      ped_conflict: bool ``[N, 2]``: a pedestrian conflicts with slot i's k-th crosswalk.
+      ped_conflict: pair of bool ``[N, *b]``: a pedestrian conflicts with slot i's k-th crosswalk.
     """
     s, v, act = veh.s, veh.v, veh.active
     front = s + HALF_LEN
@@ -111,16 +130,16 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
     vertical = lanes["vertical"]
 
     # --- Follow: nearest vehicle ahead on the same lane ---------------------------------------
-    same = (lane[:, None] == lane[None, :]) & act[None, :] & (s[None, :] > s[:, None])
-    gap_ij = jnp.where(same, s[None, :] - s[:, None] - L.VEHICLE_LENGTH, INF_GAP)
-    follow = _interaction(v[:, None], veh.s0[:, None], gap_ij, v[:, None] - v[None, :]).max(axis=1)
+    same = lanes["same_lane"] & act[None] & (s[None] > s[:, None])
+    gap_ij = jnp.where(same, s[None] - s[:, None] - L.VEHICLE_LENGTH, INF_GAP)
+    follow = _interaction(v[:, None], veh.s0[:, None], gap_ij, v[:, None] - v[None]).max(axis=1)
 
     # --- Yield to pedestrians at each of the lane's two crosswalks ----------------------------
     ped_terms = []
     for k in range(2):
         near = L.CROSSWALK_S[k][0]
         gap = near - front
-        ok = ped_conflict[:, k] & (front < near) & can_stop(gap, v, L.B_HARD)
+        ok = ped_conflict[k] & (front < near) & can_stop(gap, v, L.B_HARD)
         ped_terms.append(_interaction(v, veh.s0, jnp.where(ok, gap, INF_GAP), v))
 
     # --- Vertical lane: stop line ---------------------------------------------------------------
@@ -130,7 +149,7 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
 
     # --- Horizontal lanes: yield to a committed vertical vehicle that hasn't cleared the lane ---
     crossing = act & vertical & veh.committed
-    blocks = crossing[None, :] & (s[None, :] < lanes["vertical_clear_s"][:, None])
+    blocks = crossing[None] & (s[None] < lanes["vertical_clear_s"][:, None])
     vert_gap = _yield_leader(front, v, lanes["vertical_conflict_s"], L.B_HARD,
                              ~vertical & blocks.any(axis=1))
     vert_term = _interaction(v, veh.s0, vert_gap, v)
@@ -150,7 +169,7 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
 
     term = jnp.maximum(jnp.maximum(jnp.maximum(follow, ped_terms[0]), jnp.maximum(ped_terms[1], stop_term)),
                        jnp.maximum(jnp.maximum(vert_term, ego_term), follow_ego))
-    acc = P.IDM_A_MAX * (1.0 - (v / veh.v_des) ** P.IDM_DELTA - term)
+    acc = P.IDM_A_MAX * (1.0 - _free_road_term(v / veh.v_des) - term)
     return jnp.clip(acc, -L.B_MAX, P.IDM_A_MAX)
 
 
@@ -172,12 +191,12 @@ def vertical_decisions(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Array
     eta = (conflict_s - front) / jnp.maximum(v, 0.5)
     coming = horizontal & not_passed & (eta < L.CROSS_HORIZON)
     stoppable = can_stop(conflict_s - front, v, L.B_CROSS_CHECK)
-    all_conservative_stoppable = ~jnp.any(coming & ((veh.trait == 1) | ~stoppable))
-    none_coming = ~jnp.any(coming)
+    all_conservative_stoppable = ~jnp.any(coming & ((veh.trait == 1) | ~stoppable), axis=0)
+    none_coming = ~jnp.any(coming, axis=0)
 
     ego_crossing = ego["present"] & ego["committed"] & (ego["s"] < L.EGO_CLEAR_SOUTH_S)
     ego_gone = ~ego["present"]
-    peds_clear = ~ped_conflict.any(axis=1)
+    peds_clear = ~(ped_conflict[0] | ped_conflict[1])
     ready = act & lanes["vertical"] & veh.stopped & ~veh.committed & peds_clear
     aggressive_go = (veh.trait == 1) & all_conservative_stoppable & ~((veh.intention == 0) & ego_crossing)
     conservative_go = (veh.trait == 0) & ego_gone & none_coming
@@ -204,12 +223,9 @@ def spawn_and_despawn(veh: VehicleState, lanes, u, n_speed, params, dt: float):
       (new VehicleState, new_agent bool [N]).
     """
     active = veh.active & (veh.s < L.LANE_LENGTH)
-    lane = lanes["lane"]
-    same = lane[:, None] == lane[None, :]
     rear = jnp.where(active, veh.s - HALF_LEN, INF_GAP)
-    nearest_rear = jnp.where(same, rear[None, :], INF_GAP).min(axis=1)
-    idx = jnp.arange(lane.shape[0])
-    earlier_free = (same & ~active[None, :] & (idx[None, :] < idx[:, None])).any(axis=1)
+    nearest_rear = jnp.where(lanes["same_lane"], rear[None], INF_GAP).min(axis=1)
+    earlier_free = (lanes["earlier"] & ~active[None]).any(axis=1)
     arrive = u[0] < params.vehicle_spawn_rate * dt
     spawn = ~active & lanes["in_use"] & ~earlier_free & (nearest_rear > 25.0) & arrive
 
@@ -231,25 +247,23 @@ def initial_vehicles(lanes, u, n_speed, params) -> VehicleState:
 
     Horizontal lanes: lead centre ~ U(30, 100) m into the lane, speeds 80-100 % of desired.
     Vertical lane: lead ~ U(10, 45) m (before its stop line), speeds 30-80 % of desired.
-    ``u`` is ``[6, N]`` uniforms. Slots that would start before the lane start stay empty.
+    ``u`` is ``[6, N, *b]`` uniforms. Slots that would start before the lane start stay empty.
     """
-    lane = lanes["lane"]
     vertical = lanes["vertical"]
-    n = lane.shape[0]
-    idx = jnp.arange(n)
-    same = lane[:, None] == lane[None, :]
+    n = u.shape[1]
     # The lowest slot of each lane leads; the lead's position is drawn by that slot.
-    is_lead = ~(same & (idx[None, :] < idx[:, None])).any(axis=1)
     lead_s = jnp.where(vertical, 10.0 + 35.0 * u[0], 30.0 + 70.0 * u[0])
-    lead_of = jnp.where(same & is_lead[None, :], lead_s[None, :], 0.0).sum(axis=1)
     gaps = 18.0 + 27.0 * u[1]
-    behind = (same & (idx[None, :] <= idx[:, None]) & ~is_lead[None, :]).astype(jnp.float32)
-    s = lead_of - behind @ gaps
+    # s_i = (lead position of i's lane) - (gaps of the slots from the lead to i): two constant
+    # [N, N] matrices contracted over slots (a small matmul, cheaper than masked reductions).
+    lead_of = (lanes["same_lane"] & lanes["is_lead"][None]).astype(jnp.float32).reshape(n, n)
+    behind = lanes["behind"].reshape(n, n)
+    s = jnp.tensordot(lead_of, lead_s, axes=(1, 0)) - jnp.tensordot(behind, gaps, axes=(1, 0))
     trait, intention, v_des, s0 = sample_drivers(u[2], u[3], n_speed, u[4], params)
     frac = jnp.where(vertical, 0.3 + 0.5 * u[5], 0.8 + 0.2 * u[5])
     active = lanes["in_use"] & (s > HALF_LEN)
     return VehicleState(
         s=jnp.where(active, s, 0.0), v=jnp.where(active, frac * v_des, 0.0), active=active,
         trait=trait, intention=intention, v_des=v_des, s0=s0,
-        stopped=jnp.zeros(n, bool), committed=jnp.zeros(n, bool),
+        stopped=jnp.zeros(s.shape, bool), committed=jnp.zeros(s.shape, bool),
     )

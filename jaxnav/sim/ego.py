@@ -55,35 +55,41 @@ def aabb_half_extents(cos_h, sin_h):
 
 def pd_acceleration(action, v, prev_error, dt):
     """PD speed tracking. Returns (acceleration m/s^2, speed error m/s)."""
-    target = jnp.asarray(ACTION_SPEEDS, jnp.float32)[action]
+    sp = ACTION_SPEEDS
+    target = jnp.where(action == 0, sp[0], jnp.where(action == 1, sp[1], sp[2])).astype(jnp.float32)
     err = target - v
     acc = KP * err + KD * (err - prev_error) / dt
     return jnp.clip(acc, -B_COMF, A_MAX), err
 
 
-def safety_brake(ex, ey, cos_h, sin_h, v, others_pos, others_ext, others_present, lateral_margin=0.2):
-    """True if any present agent is directly ahead of the ego within the safety distance.
+def safety_brake(ex, ey, cos_h, sin_h, v, others_xy, others_ext, others_present, lateral_margin=0.2):
+    """True (shape ``b``) if any present agent is directly ahead of the ego within the safety
+    distance.
 
-    ``others_ext``: ``[K, 2]`` half extents of each agent along world x, y (m).
-    ``lateral_margin``: scalar or ``[K]`` widening of the ego's corridor (m); walking
+    The ego's pose and speed have the batch shape ``b``; ``others_xy`` = ``(x, y)`` and
+    ``others_ext`` = ``(hx, hy)`` (half extents along world x, y, m) are each ``[K, *b]``.
+    ``lateral_margin``: scalar or ``[K, *b]`` widening of the ego's corridor (m); walking
     pedestrians get a wide one (``PED_CORRIDOR``) because they may step into the ego's path.
     """
-    dx = others_pos[:, 0] - ex
-    dy = others_pos[:, 1] - ey
+    dx = others_xy[0] - ex
+    dy = others_xy[1] - ey
     lon = dx * cos_h + dy * sin_h
     lat = -dx * sin_h + dy * cos_h
     ac, as_ = jnp.abs(cos_h), jnp.abs(sin_h)
-    ext_lon = others_ext[:, 0] * ac + others_ext[:, 1] * as_
-    ext_lat = others_ext[:, 0] * as_ + others_ext[:, 1] * ac
+    ext_lon = others_ext[0] * ac + others_ext[1] * as_
+    ext_lat = others_ext[0] * as_ + others_ext[1] * ac
     reach = HALF_LEN + ext_lon + SAFETY_GAP + SAFETY_HEADWAY * v
     hit = others_present & (lon > 0.0) & (lon < reach) & (jnp.abs(lat) < HALF_WID + ext_lat + lateral_margin)
-    return hit.any()
+    return hit.any(axis=0)
 
 
 def box_overlaps(ex, ey, cos_h, sin_h, centres, half_x, half_y):
-    """Separating-axis test: ego oriented box vs axis-aligned boxes ``[K]`` -> bool ``[K]``."""
-    dx = centres[:, 0] - ex
-    dy = centres[:, 1] - ey
+    """Separating-axis test: ego oriented box vs axis-aligned boxes -> bool ``[K, *b]``.
+
+    ``centres`` = ``(x, y)``, each ``[K, *b]``; ``half_x``/``half_y`` broadcast against them.
+    """
+    dx = centres[0] - ex
+    dy = centres[1] - ey
     ac, as_ = jnp.abs(cos_h), jnp.abs(sin_h)
     sep_x = jnp.abs(dx) > half_x + HALF_LEN * ac + HALF_WID * as_
     sep_y = jnp.abs(dy) > half_y + HALF_LEN * as_ + HALF_WID * ac
@@ -93,9 +99,9 @@ def box_overlaps(ex, ey, cos_h, sin_h, centres, half_x, half_y):
 
 
 def circle_overlaps(ex, ey, cos_h, sin_h, centres, radius):
-    """Ego oriented box vs circles ``[K]`` of ``radius`` -> bool ``[K]``."""
-    dx = centres[:, 0] - ex
-    dy = centres[:, 1] - ey
+    """Ego oriented box vs circles of ``radius`` at ``centres`` = ``(x, y)`` -> bool ``[K, *b]``."""
+    dx = centres[0] - ex
+    dy = centres[1] - ey
     lon = dx * cos_h + dy * sin_h
     lat = -dx * sin_h + dy * cos_h
     qx = jnp.clip(lon, -HALF_LEN, HALF_LEN)

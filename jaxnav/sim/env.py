@@ -9,6 +9,19 @@ Gaussian noise of std ``params.obs_noise_std`` on the first four; empty slots ar
 ``new_agent`` bool ``[A]``, ``collision``/``goal``/``timeout`` bool scalars, ``contact`` bool
 ``[A]`` (the slots the ego's footprint overlaps on this transition), and — added by the
 gymnax base class — ``terminated``, ``truncated`` and ``final_observation``.
+
+Speed on the CPU (``bench/sim_throughput.py``) rests on three rules, each worth 2-3x:
+
+* XLA recomputes "cheap" elementwise producers inside every consumer, so random draws and the
+  moved state pass through :func:`_materialize` (a float divide XLA treats as expensive) and are
+  computed once; without it the observation re-derived the whole step per element.
+* Draws are flat (``[K]``, see :func:`_draw`): a ``[13, 4]`` draw vectorises over 4 lanes only.
+* The observation noise is drawn one step ahead into ``EnvState.obs_noise``, so it is an input of
+  the step, not a producer fused into the observation's assembly.
+
+The core functions (``drivers``, ``pedestrians``, ``ego``, ``rng``) broadcast over trailing batch
+axes ``b``; the environment calls them with ``b = ()`` and batches with ``jax.vmap``, which on the
+CPU is 3x faster than batch-minor arrays (measured while building this).
 """
 
 from __future__ import annotations
@@ -114,21 +127,31 @@ class IntersectionEnv(environment.Environment):
 
     @partial(jax.jit, static_argnames=("self",))
     def _step(self, key, state, action, params):
-        # Two independent draws from one key without a threefry split (see ``rng``).
-        key_step = rng.bits(key, (2,), stream=11)
-        key_reset = rng.bits(key, (2,), stream=12)
-        obs_st, state_st, reward, terminated, info = self.step_env(key_step, state, action, params)
+        return self._core_step(rng.seed(key), state, action, params)
+
+    def _core_step(self, seed, state, action, params):
+        """Step with auto-reset, from the step's 32-bit seed (see ``rng``)."""
+        state_st, cols_st, present_st, reward, terminated, info = self._transition(
+            rng.derive(seed, 11), state, action, params)
         truncated = self.is_truncated(state_st, params)
         done = terminated | truncated
-        obs_re, state_re, true_re = self._reset(key_reset, params)
+        state_re, cols_re, present_re = self._initial_state(rng.derive(seed, 12), params)
         pick = lambda a, b: jax.lax.select(jnp.broadcast_to(done, a.shape), a, b)
         state = jax.tree.map(pick, state_re, state_st)
-        obs = pick(obs_re, obs_st)
+        cols = tuple(pick(a, b) for a, b in zip(cols_re, cols_st))
+        present = pick(present_re, present_st)
+        # The noise was drawn a step ahead (``EnvState.obs_noise``); it serves the returned
+        # observation and the final observation of a finished episode alike: the new episode's
+        # state is independent of it either way.
+        noise = params.obs_noise_std * state_st.obs_noise
+        obs, true = self._observe(noise, cols, present)
+        final_obs, _ = self._observe(noise, cols_st, present_st)
+        state = state.replace(obs_noise=self._draw_noise(rng.derive(seed, 13)))
         info = {
             **info,
             "trait": state.vehicles.trait, "intention": state.vehicles.intention,
-            "true_agents": pick(true_re, info["true_agents"]), "new_agent": state.new_agent,
-            "terminated": terminated, "truncated": truncated, "final_observation": obs_st,
+            "true_agents": true, "new_agent": state.new_agent,
+            "terminated": terminated, "truncated": truncated, "final_observation": final_obs,
         }
         return obs, state, reward, terminated, truncated, info
 
@@ -139,44 +162,57 @@ class IntersectionEnv(environment.Environment):
         return jnp.asarray(False)
 
     # -- internals ---------------------------------------------------------------------------
-    def _lanes(self) -> dict[str, jax.Array]:
-        return {k: jnp.asarray(v) for k, v in self._lanes_np.items()}
+    def _lanes(self, nb: int) -> dict[str, jax.Array]:
+        """Lane constants with ``nb`` trailing singleton axes (to broadcast against the batch)."""
+        return {k: jnp.asarray(v).reshape(v.shape + (1,) * nb) for k, v in self._lanes_np.items()}
 
     def _agent_geometry(self, state: EnvState, params: EnvParams, lanes):
-        """Noise-free positions/velocities ``[A, 4]``, half extents ``[A, 2]``, presence ``[A]``,
-        plus the ego pose tuple."""
+        """Noise-free columns ``(x, y, vx, vy)``, each ``[A, *b]`` (m, m/s), half extents
+        ``(hx, hy)`` ``[A, *b]`` (m), presence ``[A, *b]``, plus the ego pose tuple."""
         ego, veh, peds = state.ego, state.vehicles, state.pedestrians
+        b = ego.s.shape
         ex, ey, ch, sh = E.pose(ego.s)
-        ego_row = jnp.stack([ex, ey, ego.v * ch, ego.v * sh])[None]
-        vpos = drivers.positions(veh, lanes)
-        vvel = lanes["direction"] * veh.v[:, None]
-        ppos = pedestrians.positions(peds)
-        pvel = pedestrians.walk_direction(peds) * peds.speed[:, None]
-        true = jnp.concatenate([ego_row, jnp.concatenate([vpos, vvel], 1), jnp.concatenate([ppos, pvel], 1)], 0)
+        vx, vy = drivers.positions(veh, lanes)
+        px, py = pedestrians.positions(peds)
+        wx, wy = pedestrians.walk_direction(peds)
+        cat = lambda e, v, p: jnp.concatenate([e[None], v, p], axis=0)
+        cols = (cat(ex, vx, px), cat(ey, vy, py),
+                cat(ego.v * ch, lanes["dir_x"] * veh.v, wx * peds.speed),
+                cat(ego.v * sh, lanes["dir_y"] * veh.v, wy * peds.speed))
         hx, hy = E.aabb_half_extents(ch, sh)
-        vext = jnp.where(lanes["vertical"][:, None], jnp.array([E.HALF_WID, E.HALF_LEN]),
-                         jnp.array([E.HALF_LEN, E.HALF_WID]))
-        pext = jnp.full((self.n_pedestrians, 2), L.PEDESTRIAN_RADIUS)
-        ext = jnp.concatenate([jnp.stack([hx, hy])[None], vext, pext], 0)
-        present = jnp.concatenate([jnp.asarray(params.ego, bool)[None], veh.active, peds.active])
-        return true, ext, present, (ex, ey, ch, sh)
+        vert = lanes["vertical"]
+        nb_shape = (self.n_vehicles,) + b
+        vhx = jnp.broadcast_to(jnp.where(vert, E.HALF_WID, E.HALF_LEN), nb_shape)
+        vhy = jnp.broadcast_to(jnp.where(vert, E.HALF_LEN, E.HALF_WID), nb_shape)
+        pr = jnp.full((self.n_pedestrians,) + b, L.PEDESTRIAN_RADIUS)
+        ext = (cat(hx, vhx, pr), cat(hy, vhy, pr))
+        present = cat(jnp.broadcast_to(jnp.asarray(params.ego, bool), b), veh.active, peds.active)
+        return cols, ext, present, (ex, ey, ch, sh)
 
-    def _observe(self, key, true, present, params):
+    def _draw_noise(self, seed):
+        """Standard normals ``[A * 4, *b]`` (flat: see :func:`_draw`) for an observation's noise,
+        scaled at use by ``params.obs_noise_std``."""
+        return _draw(seed, rng.normal_from_seed, [(self.num_agents * 4,)], 9)[0]
+
+    def _observe(self, noise, cols, present):
+        """``(obs [A, 7, *b], true [A, 4, *b])`` with empty slots zeroed; ``noise`` ``[A * 4, *b]``."""
         n = self.num_agents
+        b = present.shape[1:]
         kind = np.zeros((n, 2), np.float32)
         kind[: 1 + self.n_vehicles, 0] = 1.0
         kind[1 + self.n_vehicles:, 1] = 1.0
-        noise = params.obs_noise_std * rng.normal(key, (n, 4), stream=9)
+        kind = jnp.broadcast_to(jnp.asarray(kind.reshape((n, 2) + (1,) * len(b))), (n, 2) + b)
         pres = present.astype(jnp.float32)[:, None]
-        obs = jnp.concatenate([true + noise, jnp.asarray(kind), jnp.ones((n, 1))], axis=1) * pres
-        true = true * pres
-        return obs, true
+        noise = noise.reshape((n, 4) + b)
+        true = jnp.stack(cols, axis=1)
+        obs = jnp.concatenate([true + noise, kind, jnp.ones((n, 1) + b)], axis=1) * pres
+        return obs, true * pres
 
-    def _info(self, state, true, collision, goal, timeout):
+    def _info(self, state, collision, goal, timeout):
+        """The transition's labels, less ``true_agents`` (added with the observation)."""
         return {
             "trait": state.vehicles.trait, "intention": state.vehicles.intention,
-            "true_agents": true, "new_agent": state.new_agent,
-            "collision": collision, "goal": goal, "timeout": timeout,
+            "new_agent": state.new_agent, "collision": collision, "goal": goal, "timeout": timeout,
         }
 
     def reset_env(self, key: jax.Array, params: EnvParams):
@@ -184,28 +220,51 @@ class IntersectionEnv(environment.Environment):
         return obs, state
 
     def _reset(self, key: jax.Array, params: EnvParams):
-        lanes = self._lanes()
-        n, m = self.n_vehicles, self.n_pedestrians
-        veh = drivers.initial_vehicles(lanes, rng.uniform(key, (6, n), 1), rng.normal(key, (n,), 2), params)
-        peds = pedestrians.initial_pedestrians(rng.uniform(key, (7, m), 3), self.layout, params)
-        s, v = E.initial_ego(rng.uniform(key, (2,), 4))
-        k_obs = key
-        ego = EgoState(s=s, v=v, prev_error=jnp.zeros(()))
-        present0 = jnp.concatenate([jnp.asarray(params.ego, bool)[None], veh.active, peds.active])
-        state = EnvState(time=jnp.zeros((), jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
-                         new_agent=present0)
-        true, _, present, _ = self._agent_geometry(state, params, lanes)
-        obs, true = self._observe(k_obs, true, present, params)
+        """``(obs, state, true_agents)``: a fresh episode and its noise-free ``[A, 4]`` states."""
+        s = rng.seed(key)
+        state, cols, present = self._initial_state(s, params)
+        obs, true = self._observe(params.obs_noise_std * state.obs_noise, cols, present)
+        state = state.replace(obs_noise=self._draw_noise(rng.derive(s, 13)))
         return obs, state, true
 
+    def _initial_state(self, seed, params: EnvParams):
+        """A fresh episode: ``(state, columns, present)`` before observation noise."""
+        b = seed.shape
+        lanes = self._lanes(len(b))
+        n, m = self.n_vehicles, self.n_pedestrians
+        u_veh, u_ped, u_ego = _draw(seed, rng.uniform_from_seed, [(6, n), (6, m), (2,)], 1)
+        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], 2)
+        veh = drivers.initial_vehicles(lanes, u_veh, z_veh, params)
+        peds = pedestrians.initial_pedestrians(u_ped, self.layout, params)
+        s, v = E.initial_ego(u_ego)
+        ego = EgoState(s=s, v=v, prev_error=jnp.zeros(b))
+        veh, peds, ego = _materialize((veh, peds, ego))
+        ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
+        present0 = jnp.concatenate([ego_on[None], veh.active, peds.active])
+        state = EnvState(time=jnp.zeros(b, jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
+                         new_agent=present0, obs_noise=self._draw_noise(rng.derive(seed, 9)))
+        cols, _, present, _ = self._agent_geometry(state, params, lanes)
+        return state, cols, present
+
     def step_env(self, key: jax.Array, state: EnvState, action, params: EnvParams):
-        lanes = self._lanes()
+        """One transition without auto-reset: ``obs, state, reward, terminated, info``."""
+        s = rng.seed(key)
+        state, cols, present, reward, terminated, info = self._transition(rng.derive(s, 11), state, action, params)
+        obs, info["true_agents"] = self._observe(params.obs_noise_std * state.obs_noise, cols, present)
+        state = state.replace(obs_noise=self._draw_noise(rng.derive(s, 13)))
+        return obs, state, reward, terminated, info
+
+    def _transition(self, seed, state: EnvState, action, params: EnvParams):
+        """The dynamics: ``(state, columns, present, reward, terminated, info)``; the caller
+        fills ``info["true_agents"]`` from the columns."""
+        b = seed.shape
+        lanes = self._lanes(len(b))
         n, m = self.n_vehicles, self.n_pedestrians
         dt = L.DT
         ego, veh, peds = state.ego, state.vehicles, state.pedestrians
-        ego_on = jnp.asarray(params.ego, bool)
+        ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
 
-        true, ext, present, (ex, ey, ch, sh) = self._agent_geometry(state, params, lanes)
+        cols, ext, present, (ex, ey, ch, sh) = self._agent_geometry(state, params, lanes)
         flags = E.ego_interaction_flags(ego.s, ego.v, ex, ego_on)
 
         # --- surrounding vehicles (IIDM) ---------------------------------------------------------
@@ -214,16 +273,18 @@ class IntersectionEnv(environment.Environment):
         go = drivers.vertical_decisions(veh, lanes, flags, ped_conf)
 
         # --- pedestrians --------------------------------------------------------------------------
-        ppos = true[1 + n:, :2]
-        p_blocked = pedestrians.blocked(peds, ppos, true[: 1 + n, :2], ext[: 1 + n], present[: 1 + n],
+        k = 1 + n
+        p_blocked = pedestrians.blocked(peds, (cols[0][k:], cols[1][k:]), (cols[0][:k], cols[1][:k]),
+                                        (ext[0][:k], ext[1][:k]), present[:k],
                                         veh.s, veh.v, veh.active, lanes)
 
         # --- ego: PD on the target speed, safety brake ---------------------------------------------
         a_pd, err = E.pd_acceleration(action, ego.v, ego.prev_error, dt)
         # a walking pedestrian may step into the ego's path: a wider corridor; one that stands
         # waiting for the ego does not stop it (else both would wait for each other)
-        margin = jnp.concatenate([jnp.full((n,), 0.2), jnp.where(p_blocked, 0.2, E.PED_CORRIDOR)])
-        brake = E.safety_brake(ex, ey, ch, sh, ego.v, true[1:, :2], ext[1:], present[1:], margin)
+        margin = jnp.concatenate([jnp.full((n,) + b, 0.2), jnp.where(p_blocked, 0.2, E.PED_CORRIDOR)])
+        brake = E.safety_brake(ex, ey, ch, sh, ego.v, (cols[0][1:], cols[1][1:]), (ext[0][1:], ext[1][1:]),
+                               present[1:], margin)
         a_ego = jnp.where(brake, -E.EMERGENCY_BRAKE, a_pd)
         v_ego = jnp.clip(ego.v + a_ego * dt, 0.0, E.V_MAX)
         s_ego = ego.s + 0.5 * (ego.v + v_ego) * dt
@@ -235,33 +296,69 @@ class IntersectionEnv(environment.Environment):
         front = veh.s + drivers.HALF_LEN
         at_line = lanes["vertical"] & ~veh.committed & (veh.v < 0.5) & (front > L.VERTICAL_STOP_S - 2.0)
         veh = veh.replace(stopped=veh.stopped | (veh.active & at_line))
-        peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, rng.uniform(key, (6, m), 5),
-                                                     self.layout, params, dt)
-
-        veh, veh_new = drivers.spawn_and_despawn(veh, lanes, rng.uniform(key, (5, n), 6),
-                                                 rng.normal(key, (n,), 7), params, dt)
-        new_agent = jnp.concatenate([jnp.zeros((1,), bool), veh_new, ped_new])
+        u_ped, u_veh = _draw(seed, rng.uniform_from_seed, [(5, m), (4, n)], 5)
+        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], 7)
+        peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, u_ped, self.layout, params, dt)
+        veh, veh_new = drivers.spawn_and_despawn(veh, lanes, u_veh, z_veh, params, dt)
+        veh, peds, new_ego, veh_new, ped_new = _materialize((veh, peds, new_ego, veh_new, ped_new))
+        new_agent = jnp.concatenate([jnp.zeros((1,) + b, bool), veh_new, ped_new])
         time = state.time + 1
-        state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent)
-        true, _, present, (nx, ny, nch, nsh) = self._agent_geometry(state, params, lanes)
+        state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent,
+                         obs_noise=state.obs_noise)
+        cols, _, present, (nx, ny, nch, nsh) = self._agent_geometry(state, params, lanes)
 
         # --- outcome on the moved world (agents that entered this step, far away at their lane or
         # sidewalk starts, are excluded; vehicles that left were past their lane end) -------------
         vhx = jnp.where(lanes["vertical"], E.HALF_WID, E.HALF_LEN)
         vhy = jnp.where(lanes["vertical"], E.HALF_LEN, E.HALF_WID)
-        hit_v = E.box_overlaps(nx, ny, nch, nsh, true[1:1 + n, :2], vhx, vhy) & veh.active & ~veh_new
-        hit_p = E.circle_overlaps(nx, ny, nch, nsh, true[1 + n:, :2], L.PEDESTRIAN_RADIUS) & peds.active & ~ped_new
-        collision = ego_on & (hit_v.any() | hit_p.any())
+        hit_v = E.box_overlaps(nx, ny, nch, nsh, (cols[0][1:k], cols[1][1:k]), vhx, vhy) & veh.active & ~veh_new
+        hit_p = E.circle_overlaps(nx, ny, nch, nsh, (cols[0][k:], cols[1][k:]), L.PEDESTRIAN_RADIUS) \
+            & peds.active & ~ped_new
+        collision = ego_on & (hit_v.any(axis=0) | hit_p.any(axis=0))
         goal = ego_on & (new_ego.s >= L.EGO_GOAL_S) & ~collision
         terminated = collision | goal
         timeout = (time >= params.max_steps) & ~terminated
 
-        obs, true = self._observe(key, true, present, params)
         reward = jnp.where(ego_on, REWARD_GOAL * goal + REWARD_COLLISION * collision
                            + REWARD_SPEED * jnp.abs(new_ego.v) / 4.5, 0.0)
-        info = self._info(state, true, collision, goal, timeout)
-        info["contact"] = jnp.concatenate([jnp.zeros((1,), bool), hit_v, hit_p]) & ego_on
-        return obs, state, reward.astype(jnp.float32), terminated, info
+        info = self._info(state, collision, goal, timeout)
+        info["contact"] = jnp.concatenate([jnp.zeros((1,) + b, bool), hit_v, hit_p]) & ego_on
+        return state, cols, present, reward.astype(jnp.float32), terminated, info
+
+
+def _draw(seed, sampler, shapes, stream):
+    """Arrays of ``shapes`` (each ``[*shape, *seed.shape]``) from one flat draw
+    ``sampler(seed, (K,), stream)``, stored once (see :func:`_materialize`) and then split.
+
+    A flat draw vectorises over its whole length; one shaped like ``[13, 4]`` only over the last
+    axis (4-5x slower on the CPU). One draw per phase also means one loop instead of several.
+    """
+    sizes = [int(np.prod(sh)) for sh in shapes]
+    flat = _materialize(sampler(seed, (sum(sizes),), stream))
+    out, start = [], 0
+    for sh, k in zip(shapes, sizes):
+        out.append(flat[start:start + k].reshape(tuple(sh) + seed.shape))
+        start += k
+    return out
+
+
+def _materialize(tree):
+    """A fusion barrier for XLA's CPU backend: each leaf is computed once and stored.
+
+    XLA recomputes "cheap" elementwise producers inside every consumer fusion, which here made
+    the observation re-derive the whole step per element. A float divide is "expensive", so a
+    value passed through ``x / (0 * x + 1)`` is stored instead; the divisor is built from ``x``
+    itself (division by a broadcast would be rewritten as a cheap multiply). Exact for every
+    finite ``x`` (the simulator's values all are); integers and bools go through float32 (exact
+    for small integers).
+    """
+    def barrier(x):
+        if jnp.issubdtype(x.dtype, jnp.floating):
+            return x / (x * 0.0 + 1.0)
+        f = x.astype(jnp.float32)
+        f = f / (f * 0.0 + 1.0)
+        return f > 0.5 if x.dtype == jnp.bool_ else f.astype(x.dtype)
+    return jax.tree.map(barrier, tree)
 
 
 def make(name: str = "four_way", **kwargs: Any) -> IntersectionEnv:

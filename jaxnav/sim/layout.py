@@ -181,20 +181,37 @@ LAYOUTS = {"four_way": FOUR_WAY, "t_junction": T_JUNCTION}
 
 
 def lane_arrays(layout: Layout, n_vehicles: int) -> dict[str, np.ndarray]:
-    """Per-slot static lane constants as numpy arrays of shape ``[N]`` (or ``[N, 2]``)."""
+    """Per-slot static lane constants as numpy arrays of shape ``[N]`` (pairwise: ``[N, N]``).
+
+    ``origin``/``direction``/``band``/``crosswalks`` (``[N, 2]``) also come split per component
+    (``origin_x``, ``dir_x``, ``band_lo``, ``cw0``, ...), which is what the simulator's core uses.
+    Pairwise constants, row i and column j: ``same_lane`` (slots i and j share a lane),
+    ``earlier`` (``j < i`` on the same lane), ``behind`` (``j <= i`` on the same lane and j is not
+    the lane's lead slot); ``is_lead`` ``[N]`` marks each lane's lowest slot.
+    """
     idx = layout.slot_lanes(n_vehicles)
     lanes = [LANES[i] for i in idx]
+    origin = np.array([l.origin for l in lanes], np.float32).reshape(-1, 2)
+    direction = np.array([l.direction for l in lanes], np.float32).reshape(-1, 2)
+    band = np.array([l.band for l in lanes], np.float32).reshape(-1, 2)
+    crosswalks = np.array([l.crosswalks for l in lanes], np.int32).reshape(-1, 2)
+    same = idx[:, None] == idx[None, :]
+    order = np.arange(len(idx))
+    earlier = same & (order[None, :] < order[:, None])
+    is_lead = ~earlier.any(axis=1)
     return dict(
         lane=idx,
         in_use=np.array([i in layout.lanes_in_use for i in idx], bool),
-        origin=np.array([l.origin for l in lanes], np.float32),
-        direction=np.array([l.direction for l in lanes], np.float32),
+        origin=origin, direction=direction,
+        origin_x=origin[:, 0], origin_y=origin[:, 1], dir_x=direction[:, 0], dir_y=direction[:, 1],
         vertical=np.array([l.vertical for l in lanes], bool),
         ego_conflict_s=np.array([l.ego_conflict_s for l in lanes], np.float32),
         vertical_conflict_s=np.array([l.vertical_conflict_s for l in lanes], np.float32),
         vertical_clear_s=np.array([l.vertical_clear_s for l in lanes], np.float32),
-        crosswalks=np.array([l.crosswalks for l in lanes], np.int32),
-        band=np.array([l.band for l in lanes], np.float32),
+        crosswalks=crosswalks, cw0=crosswalks[:, 0], cw1=crosswalks[:, 1],
+        band=band, band_lo=band[:, 0], band_hi=band[:, 1],
+        same_lane=same, earlier=earlier, is_lead=is_lead,
+        behind=(same & (order[None, :] <= order[:, None]) & ~is_lead[None, :]).astype(np.float32),
     )
 
 

@@ -2,11 +2,16 @@
 
 ``jax.random``'s threefry costs ~100 integer operations per 32-bit word on the CPU, and one
 step draws ~300 words (spawns, noise, and the auto-reset's fresh episode): it dominated the step.
-Here the raw words of the step's key are mixed with a per-draw counter by the murmur3 32-bit
-finaliser (6 integer operations per word). Streams are distinguished by ``stream`` so that the
-draws of one step are independent; a new key (the caller's split) gives a new sequence.
-Statistically this is ample for a traffic simulator (uniformity and independence are tested),
-not for cryptography.
+Here a 32-bit *seed* per environment, derived once from its key (murmur3's finaliser), is XOR-ed
+with a per-draw constant (the hashed counter, folded at compile time) and mixed by one round of
+Wellons' ``lowbias32`` (5 integer operations per word). Streams are
+distinguished by ``stream`` so that the draws of one step are independent; a new key (the
+caller's split) gives a new sequence. Statistically this is ample for a traffic simulator
+(uniformity and independence are tested), not for cryptography.
+
+Batch shapes trail: a key array of batch shape ``b`` (typed keys ``[*b]`` or raw ``uint32
+[*b, 2]``) gives a seed of shape ``b`` and draws of shape ``[*shape, *b]`` — the batch-minor
+layout of the simulator's core (see :mod:`jaxnav.sim.env`). For one key, ``b = ()``.
 """
 
 from __future__ import annotations
@@ -26,28 +31,76 @@ def _fmix32(h):
     return h ^ (h >> 16)
 
 
-def _seed(key) -> jax.Array:
+def _fmix32_np(h):
+    """The same finaliser in numpy, for compile-time constants."""
+    with np.errstate(over="ignore"):
+        h = np.asarray(h).astype(np.uint32)
+        h ^= h >> np.uint32(16)
+        h *= np.uint32(0x85EBCA6B)
+        h ^= h >> np.uint32(13)
+        h *= np.uint32(0xC2B2AE35)
+        return h ^ (h >> np.uint32(16))
+
+
+def seed(key) -> jax.Array:
+    """uint32 seed of batch shape ``b`` from a typed key ``[*b]`` or raw key data ``[*b, 2]``."""
     data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    data = data.astype(jnp.uint32).reshape(-1)
-    return _fmix32(data[0] ^ _fmix32(data[-1] + _GOLDEN))
+    data = jnp.asarray(data).astype(jnp.uint32)
+    return _fmix32(data[..., 0] ^ _fmix32(data[..., -1] + _GOLDEN))
+
+
+def derive(s: jax.Array, stream: int) -> jax.Array:
+    """An independent seed (same shape) for sub-stream ``stream`` of seed ``s``."""
+    return _fmix32(s ^ jnp.uint32(_fmix32_np((stream * 0x01000193 + 0x2545F491) & 0xFFFFFFFF)))
+
+
+def _lowbias32(h):
+    """C. Wellons' ``lowbias32`` integer hash: a bijection with near-ideal avalanche."""
+    h = h ^ (h >> 16)
+    h = h * jnp.uint32(0x7FEB352D)
+    h = h ^ (h >> 15)
+    h = h * jnp.uint32(0x846CA68B)
+    return h ^ (h >> 16)
+
+
+def bits_from_seed(s: jax.Array, shape, stream: int) -> jax.Array:
+    """uint32 words ``[*shape, *s.shape]`` from seed ``s`` and the integer ``stream`` id."""
+    shape = tuple(shape)
+    n = int(np.prod(shape)) if shape else 1
+    # the counter hash is a compile-time constant
+    with np.errstate(over="ignore"):
+        counter = np.arange(n, dtype=np.uint32) + np.uint32((stream * 0x10000) & 0xFFFFFFFF)
+        ch = _fmix32_np(counter * _GOLDEN)
+    ch = jnp.asarray(ch.reshape(shape + (1,) * s.ndim))
+    return _lowbias32(s ^ ch)
 
 
 def bits(key, shape, stream: int) -> jax.Array:
-    """uint32 words of ``shape`` from ``key`` and the integer ``stream`` id."""
-    n = int(np.prod(shape)) if len(shape) else 1
-    counter = jnp.arange(n, dtype=jnp.uint32) + jnp.uint32((stream * 0x10000) & 0xFFFFFFFF)
-    h = _fmix32(_seed(key) ^ _fmix32(counter * _GOLDEN))
-    return _fmix32(h + jnp.uint32(0x6A09E667)).reshape(shape)
+    """uint32 words of ``[*shape, *b]`` from ``key`` (batch shape ``b``) and ``stream``."""
+    return bits_from_seed(seed(key), shape, stream)
+
+
+def to_uniform(words) -> jax.Array:
+    """float32 uniforms in [0, 1) (24-bit resolution) from uint32 words."""
+    return (words >> 8).astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
 
 
 def uniform(key, shape, stream: int) -> jax.Array:
-    """float32 uniforms in [0, 1) (24-bit resolution)."""
-    return (bits(key, shape, stream) >> 8).astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+    """float32 uniforms in [0, 1) of ``[*shape, *b]``."""
+    return to_uniform(bits(key, shape, stream))
+
+
+def uniform_from_seed(s, shape, stream: int) -> jax.Array:
+    return to_uniform(bits_from_seed(s, shape, stream))
 
 
 def normal(key, shape, stream: int) -> jax.Array:
     """float32 standard normals by the inverse CDF (``sqrt(2) erfinv(2u - 1)``)."""
     return normal_from_bits(bits(key, shape, stream))
+
+
+def normal_from_seed(s, shape, stream: int) -> jax.Array:
+    return normal_from_bits(bits_from_seed(s, shape, stream))
 
 
 def normal_from_bits(words) -> jax.Array:

@@ -66,9 +66,14 @@ class EnvState(environment.EnvState):
     """Full simulator state. ``time`` (int32 steps since reset) comes from gymnax's ``EnvState``.
 
     ``new_agent`` ``[A]`` marks slots that took a new agent on the step that produced this state.
+    ``obs_noise`` ``[A * 4]``: standard normals for the noise of the *next* observation, drawn one
+    step ahead (the step that uses them stores the next draw). Drawing ahead keeps the noise an
+    input of the step, which XLA's CPU backend then computes once in one vectorised loop instead
+    of inside the observation's assembly; the noise stays independent of the state it perturbs.
     """
 
     ego: EgoState
     vehicles: VehicleState
     pedestrians: PedestrianState
     new_agent: jax.Array
+    obs_noise: jax.Array
