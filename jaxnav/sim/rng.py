@@ -23,23 +23,37 @@ import numpy as np
 _GOLDEN = np.uint32(0x9E3779B9)
 
 
-def _fmix32(h):
+def _xmx(h, m1: int, shift: int, m2: int):
+    """``h ^= h >> 16; h *= m1; h ^= h >> shift; h *= m2; h ^= h >> 16`` on uint32 (jnp or,
+    for compile-time constants, numpy): the shape of murmur3's finaliser and of ``lowbias32``."""
+    if isinstance(h, np.ndarray):
+        u = np.uint32
+        with np.errstate(over="ignore"):
+            h = h ^ (h >> u(16))
+            h = h * u(m1)
+            h = h ^ (h >> u(shift))
+            h = h * u(m2)
+            return h ^ (h >> u(16))
     h = h ^ (h >> 16)
-    h = h * jnp.uint32(0x85EBCA6B)
-    h = h ^ (h >> 13)
-    h = h * jnp.uint32(0xC2B2AE35)
+    h = h * jnp.uint32(m1)
+    h = h ^ (h >> shift)
+    h = h * jnp.uint32(m2)
     return h ^ (h >> 16)
+
+
+def _fmix32(h):
+    """murmur3's 32-bit finaliser."""
+    return _xmx(h, 0x85EBCA6B, 13, 0xC2B2AE35)
 
 
 def _fmix32_np(h):
     """The same finaliser in numpy, for compile-time constants."""
-    with np.errstate(over="ignore"):
-        h = np.asarray(h).astype(np.uint32)
-        h ^= h >> np.uint32(16)
-        h *= np.uint32(0x85EBCA6B)
-        h ^= h >> np.uint32(13)
-        h *= np.uint32(0xC2B2AE35)
-        return h ^ (h >> np.uint32(16))
+    return _fmix32(np.asarray(h).astype(np.uint32))
+
+
+def _lowbias32(h):
+    """C. Wellons' ``lowbias32`` integer hash: a bijection with near-ideal avalanche."""
+    return _xmx(h, 0x7FEB352D, 15, 0x846CA68B)
 
 
 def seed(key) -> jax.Array:
@@ -52,15 +66,6 @@ def seed(key) -> jax.Array:
 def derive(s: jax.Array, stream: int) -> jax.Array:
     """An independent seed (same shape) for sub-stream ``stream`` of seed ``s``."""
     return _fmix32(s ^ jnp.uint32(_fmix32_np((stream * 0x01000193 + 0x2545F491) & 0xFFFFFFFF)))
-
-
-def _lowbias32(h):
-    """C. Wellons' ``lowbias32`` integer hash: a bijection with near-ideal avalanche."""
-    h = h ^ (h >> 16)
-    h = h * jnp.uint32(0x7FEB352D)
-    h = h ^ (h >> 15)
-    h = h * jnp.uint32(0x846CA68B)
-    return h ^ (h >> 16)
 
 
 def bits_from_seed(s: jax.Array, shape, stream: int) -> jax.Array:

@@ -190,3 +190,33 @@ def test_params_vmap_and_jit_skip_validation(env):
     params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (2,)), p)
     obs, st = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 2), params)
     assert obs.shape == (2, 13, 7)
+
+
+def test_fusion_barrier_and_flat_draws_are_exact():
+    from jaxnav.sim import rng
+    from jaxnav.sim.env import _draw, _materialize
+    tree = dict(f=jnp.array([-3.5, 0.0, 1e-30, 1e4, 123.456], jnp.float32),
+                i=jnp.array([-7, 0, 3, 1 << 20], jnp.int32), b=jnp.array([True, False, True]))
+    out = jax.jit(_materialize)(tree)
+    for k in tree:
+        assert out[k].dtype == tree[k].dtype
+        np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(tree[k]))
+    # one flat draw split into pieces gives the same numbers as the flat sequence
+    seed = rng.seed(jax.random.key(5))
+    a, b = _draw(seed, rng.uniform_from_seed, [(3, 4), (2,)], 1)
+    flat = np.asarray(rng.uniform_from_seed(seed, (14,), 1))
+    assert a.shape == (3, 4) and b.shape == (2,)
+    np.testing.assert_array_equal(np.asarray(a).ravel(), flat[:12])
+    np.testing.assert_array_equal(np.asarray(b), flat[12:])
+
+
+def test_noise_is_drawn_one_step_ahead(env):
+    """The state carries the standard normals of the next observation's noise."""
+    p = env.default_params
+    obs, st = env.reset(jax.random.key(3), p)
+    assert st.obs_noise.shape == (13 * 4,)
+    obs2, st2, *_, info = env.step(jax.random.key(4), st, 1, p)
+    pres = np.asarray(obs2[:, 6]) == 1
+    noise = (np.asarray(obs2[:, :4]) - np.asarray(info["true_agents"]))[pres]
+    np.testing.assert_allclose(noise, p.obs_noise_std * np.asarray(st.obs_noise).reshape(13, 4)[pres], atol=1e-5)
+    assert not np.array_equal(np.asarray(st2.obs_noise), np.asarray(st.obs_noise))
