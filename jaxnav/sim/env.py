@@ -135,11 +135,12 @@ class IntersectionEnv(environment.Environment):
             rng.derive(seed, 11), state, action, params)
         truncated = self.is_truncated(state_st, params)
         done = terminated | truncated
-        state_re, cols_re, present_re = self._initial_state(rng.derive(seed, 12), params)
+        state_re, _, _ = self._initial_state(rng.derive(seed, 12), params)
         pick = lambda a, b: jax.lax.select(jnp.broadcast_to(done, a.shape), a, b)
         state = jax.tree.map(pick, state_re, state_st)
-        cols = tuple(pick(a, b) for a, b in zip(cols_re, cols_st))
-        present = pick(present_re, present_st)
+        # the returned observation's columns from the selected state: one geometry, not a select
+        # between the fresh episode's and the moved world's
+        cols, _, present, _ = self._agent_geometry(state, params, self._lanes(len(seed.shape)))
         # The noise was drawn a step ahead (``EnvState.obs_noise``); it serves the returned
         # observation and the final observation of a finished episode alike: the new episode's
         # state is independent of it either way.
