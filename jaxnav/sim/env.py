@@ -38,7 +38,7 @@ from jaxnav.sim import drivers, pedestrians, rng
 from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
 from jaxnav.sim.params import EnvParams, validate_params
-from jaxnav.sim.state import EgoState, EnvState, PedestrianState, VehicleState
+from jaxnav.sim.state import EgoState, EnvState
 
 OBS_FEATURES = ("x", "y", "vx", "vy", "is_vehicle", "is_pedestrian", "present")
 NUM_ACTIONS = len(E.ACTION_SPEEDS)
