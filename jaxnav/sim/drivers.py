@@ -256,8 +256,7 @@ def initial_vehicles(lanes, u, n_speed, params) -> VehicleState:
     gaps = 18.0 + 27.0 * u[1]
     # s_i = (lead position of i's lane) - (gaps of the slots from the lead to i): two constant
     # [N, N] matrices contracted over slots (a small matmul, cheaper than masked reductions).
-    lead_of = (lanes["same_lane"] & lanes["is_lead"][None]).astype(jnp.float32).reshape(n, n)
-    behind = lanes["behind"].reshape(n, n)
+    lead_of, behind = lanes["lead_of"].reshape(n, n), lanes["behind"].reshape(n, n)
     s = jnp.tensordot(lead_of, lead_s, axes=(1, 0)) - jnp.tensordot(behind, gaps, axes=(1, 0))
     trait, intention, v_des, s0 = sample_drivers(u[2], u[3], n_speed, u[4], params)
     frac = jnp.where(vertical, 0.3 + 0.5 * u[5], 0.8 + 0.2 * u[5])

@@ -135,7 +135,7 @@ class IntersectionEnv(environment.Environment):
             rng.derive(seed, 11), state, action, params)
         truncated = self.is_truncated(state_st, params)
         done = terminated | truncated
-        state_re, _, _ = self._initial_state(rng.derive(seed, 12), params)
+        state_re = self._initial_state(rng.derive(seed, 12), params)
         pick = lambda a, b: jax.lax.select(jnp.broadcast_to(done, a.shape), a, b)
         state = jax.tree.map(pick, state_re, state_st)
         # the returned observation's columns from the selected state: one geometry, not a select
@@ -147,7 +147,7 @@ class IntersectionEnv(environment.Environment):
         noise = params.obs_noise_std * state_st.obs_noise
         obs, true = self._observe(noise, cols, present)
         final_obs, _ = self._observe(noise, cols_st, present_st)
-        state = state.replace(obs_noise=self._draw_noise(rng.derive(seed, 13)))
+        state = self._with_next_noise(state, seed)
         info = {
             **info,
             "trait": state.vehicles.trait, "intention": state.vehicles.intention,
@@ -195,6 +195,10 @@ class IntersectionEnv(environment.Environment):
         scaled at use by ``params.obs_noise_std``."""
         return _draw(seed, rng.normal_from_seed, [(self.num_agents * 4,)], 9)[0]
 
+    def _with_next_noise(self, state, seed):
+        """``state`` carrying a fresh draw for the next observation's noise (``obs_noise``)."""
+        return state.replace(obs_noise=self._draw_noise(rng.derive(seed, 13)))
+
     def _observe(self, noise, cols, present):
         """``(obs [A, 7, *b], true [A, 4, *b])`` with empty slots zeroed; ``noise`` ``[A * 4, *b]``."""
         n = self.num_agents
@@ -223,13 +227,13 @@ class IntersectionEnv(environment.Environment):
     def _reset(self, key: jax.Array, params: EnvParams):
         """``(obs, state, true_agents)``: a fresh episode and its noise-free ``[A, 4]`` states."""
         s = rng.seed(key)
-        state, cols, present = self._initial_state(s, params)
+        state = self._initial_state(s, params)
+        cols, _, present, _ = self._agent_geometry(state, params, self._lanes(len(s.shape)))
         obs, true = self._observe(params.obs_noise_std * state.obs_noise, cols, present)
-        state = state.replace(obs_noise=self._draw_noise(rng.derive(s, 13)))
-        return obs, state, true
+        return obs, self._with_next_noise(state, s), true
 
     def _initial_state(self, seed, params: EnvParams):
-        """A fresh episode: ``(state, columns, present)`` before observation noise."""
+        """A fresh episode's state (its ``obs_noise`` serves the episode's first observation)."""
         b = seed.shape
         lanes = self._lanes(len(b))
         n, m = self.n_vehicles, self.n_pedestrians
@@ -242,18 +246,15 @@ class IntersectionEnv(environment.Environment):
         veh, peds, ego = _materialize((veh, peds, ego))
         ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
         present0 = jnp.concatenate([ego_on[None], veh.active, peds.active])
-        state = EnvState(time=jnp.zeros(b, jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
-                         new_agent=present0, obs_noise=self._draw_noise(rng.derive(seed, 9)))
-        cols, _, present, _ = self._agent_geometry(state, params, lanes)
-        return state, cols, present
+        return EnvState(time=jnp.zeros(b, jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
+                        new_agent=present0, obs_noise=self._draw_noise(rng.derive(seed, 9)))
 
     def step_env(self, key: jax.Array, state: EnvState, action, params: EnvParams):
         """One transition without auto-reset: ``obs, state, reward, terminated, info``."""
         s = rng.seed(key)
         state, cols, present, reward, terminated, info = self._transition(rng.derive(s, 11), state, action, params)
         obs, info["true_agents"] = self._observe(params.obs_noise_std * state.obs_noise, cols, present)
-        state = state.replace(obs_noise=self._draw_noise(rng.derive(s, 13)))
-        return obs, state, reward, terminated, info
+        return obs, self._with_next_noise(state, s), reward, terminated, info
 
     def _transition(self, seed, state: EnvState, action, params: EnvParams):
         """The dynamics: ``(state, columns, present, reward, terminated, info)``; the caller
@@ -306,13 +307,12 @@ class IntersectionEnv(environment.Environment):
         time = state.time + 1
         state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent,
                          obs_noise=state.obs_noise)
-        cols, _, present, (nx, ny, nch, nsh) = self._agent_geometry(state, params, lanes)
+        cols, ext, present, (nx, ny, nch, nsh) = self._agent_geometry(state, params, lanes)
 
         # --- outcome on the moved world (agents that entered this step, far away at their lane or
         # sidewalk starts, are excluded; vehicles that left were past their lane end) -------------
-        vhx = jnp.where(lanes["vertical"], E.HALF_WID, E.HALF_LEN)
-        vhy = jnp.where(lanes["vertical"], E.HALF_LEN, E.HALF_WID)
-        hit_v = E.box_overlaps(nx, ny, nch, nsh, (cols[0][1:k], cols[1][1:k]), vhx, vhy) & veh.active & ~veh_new
+        hit_v = E.box_overlaps(nx, ny, nch, nsh, (cols[0][1:k], cols[1][1:k]), ext[0][1:k], ext[1][1:k]) \
+            & veh.active & ~veh_new
         hit_p = E.circle_overlaps(nx, ny, nch, nsh, (cols[0][k:], cols[1][k:]), L.PEDESTRIAN_RADIUS) \
             & peds.active & ~ped_new
         collision = ego_on & (hit_v.any(axis=0) | hit_p.any(axis=0))

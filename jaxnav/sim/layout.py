@@ -187,7 +187,8 @@ def lane_arrays(layout: Layout, n_vehicles: int) -> dict[str, np.ndarray]:
     (``origin_x``, ``dir_x``, ``band_lo``, ``cw0``, ...), which is what the simulator's core uses.
     Pairwise constants, row i and column j: ``same_lane`` (slots i and j share a lane),
     ``earlier`` (``j < i`` on the same lane), ``behind`` (``j <= i`` on the same lane and j is not
-    the lane's lead slot); ``is_lead`` ``[N]`` marks each lane's lowest slot.
+    the lane's lead slot), ``lead_of`` (j is the lowest, leading slot of i's lane); the last two
+    are float32, to be contracted with per-slot values.
     """
     idx = layout.slot_lanes(n_vehicles)
     lanes = [LANES[i] for i in idx]
@@ -210,7 +211,8 @@ def lane_arrays(layout: Layout, n_vehicles: int) -> dict[str, np.ndarray]:
         vertical_clear_s=np.array([l.vertical_clear_s for l in lanes], np.float32),
         crosswalks=crosswalks, cw0=crosswalks[:, 0], cw1=crosswalks[:, 1],
         band=band, band_lo=band[:, 0], band_hi=band[:, 1],
-        same_lane=same, earlier=earlier, is_lead=is_lead,
+        same_lane=same, earlier=earlier,
+        lead_of=(same & is_lead[None, :]).astype(np.float32),
         behind=(same & (order[None, :] <= order[:, None]) & ~is_lead[None, :]).astype(np.float32),
     )
 
