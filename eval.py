@@ -3,7 +3,8 @@
 
     python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
                    [--layout t_junction] [--no-pedestrians] [--manipulate cons2aggr|aggr2cons]
-                   [--render K] [--compare RUN ...] [--batch-size B] [--out DIR]
+                   [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
+                   [--policy always_go always_wait gap planner_informed planner_blind ...]
 
 Prints a table (one row per p(Aggressive); mean ± std over the run's seeds) and merges the
 results into ``<run>/eval.json`` under one key per setting (``four_way|p=0.5|peds|none|n=1000``),
@@ -11,7 +12,13 @@ so evaluations of other settings are kept. ``--render K`` also writes K scenario
 and GIFs plus a four-frame figure to ``<run>/frames/<setting>/``. ``--compare RUN ...`` puts
 several runs (and ``--run``, if given) side by side, reusing their ``eval.json`` entries when
 the setting and checkpoint match, and draws ``outcomes.png`` (and ``robustness.png`` for several
-p values) into ``--out`` (default: ``comparison/`` next to the first run).
+p values) into ``--out`` (default: ``comparison/`` next to the first run). ``--from-step N``
+evaluates checkpoint ``N`` of ``--run`` instead of the newest (e.g. the older one an error names
+when the newest is damaged); its ``eval.json`` rows record ``checkpoint_step`` ``N``.
+``--policy NAME ...`` adds scripted policies and privileged planners
+(:mod:`jaxnav.evaluate.policies`) as rows on the same scenarios, in the world of the first run
+(or the layout's defaults without one); ``--horizon``, ``--copies`` and ``--critical-gap`` set
+their parameters.
 
 Exit status 2 on bad input (unknown option or value, probability outside [0, 1], a missing or
 damaged run directory).
@@ -32,6 +39,16 @@ def _positive(text):
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _step(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}")
     return v
 
 
@@ -62,6 +79,19 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=_positive, default=None, metavar="B",
                     help="scenarios per compiled call (default: all; results do not depend on it)")
     ap.add_argument("--out", default=None, help="where --compare writes its charts")
+    ap.add_argument("--from-step", type=_step, default=None, metavar="N",
+                    help="evaluate checkpoint N of --run instead of the newest (e.g. when the newest is damaged)")
+    from jaxnav.evaluate.policies import POLICIES, PolicyOptions
+
+    defaults = PolicyOptions()
+    ap.add_argument("--policy", nargs="+", choices=POLICIES, default=None, metavar="NAME",
+                    help=f"scripted policies / planners to add as rows: {', '.join(POLICIES)}")
+    ap.add_argument("--horizon", type=float, default=defaults.horizon_s, metavar="S",
+                    help=f"planner lookahead in seconds (default {defaults.horizon_s})")
+    ap.add_argument("--copies", type=_positive, default=defaults.copies, metavar="K",
+                    help=f"planner_blind: copies with redrawn internal states (default {defaults.copies})")
+    ap.add_argument("--critical-gap", type=float, default=defaults.critical_gap_s, metavar="S",
+                    help=f"gap policy: critical time gap in seconds (default {defaults.critical_gap_s})")
     return ap
 
 
@@ -71,40 +101,57 @@ def _slug(key: str) -> str:
 
 def _settings(run_dir, args):
     """The rows (setting fields) an evaluation of ``run_dir`` with ``args`` will produce."""
-    from jaxnav.evaluate import DEFAULT_EVAL_KEY, _env_params
+    from jaxnav.evaluate import DEFAULT_EVAL_KEY, eval_env_params
     from jaxnav.learn.run import load_run_config
 
     cfg = load_run_config(run_dir)
     layout = args.layout or cfg.layout
-    ps = args.p_aggressive or [float(_env_params(cfg, layout, True).p_aggressive)]
+    ps = args.p_aggressive or [float(eval_env_params(cfg, layout, True).p_aggressive)]
     return [dict(layout=layout, p_aggressive=float(p), pedestrians=not args.no_pedestrians,
                  manipulate=args.manipulate, episodes=args.episodes, greedy=True, eval_key=DEFAULT_EVAL_KEY)
             for p in ps]
 
 
-def _evaluate(run_dir, args, use_cache):
+def _load(run_dir, step):
+    """The run in ``run_dir`` at checkpoint ``step``; anything wrong is a ``CheckpointError``
+    naming the path (as ``jaxnav.evaluate`` does for the newest checkpoint)."""
+    from jaxnav.checkpoint import CheckpointError
+    from jaxnav.learn.run import load_run
+
+    try:
+        return load_run(run_dir, step=step)
+    except (CheckpointError, ValueError):
+        raise
+    except Exception as e:  # orbax and friends raise many types for damaged directories
+        raise CheckpointError(f"could not load the run in {run_dir}: {type(e).__name__}: {e}") from e
+
+
+def _evaluate(run_dir, args, use_cache, source=None):
+    """Evaluate ``source`` (a loaded TrainResult; default: the newest checkpoint of ``run_dir``)."""
     from jaxnav.evaluate import EvalTable, cached_rows, evaluate, write_eval_json
 
-    if use_cache:
+    if use_cache and source is None:
         rows = cached_rows(run_dir, _settings(run_dir, args))
         if rows is not None:
             print(f"{run_dir}: using {os.path.join(run_dir, 'eval.json')}", file=sys.stderr)
             return EvalTable(rows=rows), False
-    table = evaluate(run_dir, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=args.layout,
-                     pedestrians=not args.no_pedestrians, manipulate=args.manipulate, batch_size=args.batch_size)
+    table = evaluate(run_dir if source is None else source, episodes=args.episodes, p_aggressive=args.p_aggressive,
+                     layout=args.layout, pedestrians=not args.no_pedestrians, manipulate=args.manipulate,
+                     batch_size=args.batch_size)
     path = write_eval_json(table, run_dir)
     print(f"{run_dir}: evaluated {args.episodes} scenarios x {len(table.rows)} setting(s) in "
           f"{table.seconds:.1f} s -> {path}", file=sys.stderr)
     return table, True
 
 
-def _render(run_dir, args, table):
+def _render(run_dir, args, table, source=None):
     from jaxnav.evaluate import render, setting_key
 
     row = table.rows[0]
     out_dir = os.path.join(run_dir, "frames", _slug(setting_key(row)))
-    out = render(run_dir, args.render, out_dir=out_dir, p_aggressive=row["p_aggressive"], layout=args.layout,
-                 pedestrians=not args.no_pedestrians, manipulate=args.manipulate)
+    out = render(run_dir if source is None else source, args.render, out_dir=out_dir,
+                 p_aggressive=row["p_aggressive"], layout=args.layout, pedestrians=not args.no_pedestrians,
+                 manipulate=args.manipulate)
     print(f"{run_dir}: rendered {len(out['gifs'])} scenario(s) ({len(out['frames'])} frames) -> {out_dir}; "
           f"figure {out['figure']}", file=sys.stderr)
     for o in out["outcomes"]:
@@ -112,13 +159,44 @@ def _render(run_dir, args, table):
     return out
 
 
+def _policies(run_dir, args):
+    """Tables of the scripted policies of ``args.policy`` on the same scenarios, in the world of
+    ``run_dir`` (its evaluation world and slot counts) or the layout's defaults."""
+    from jaxnav.evaluate import eval_env_params
+    from jaxnav.evaluate.policies import PolicyOptions, evaluate_policy
+    from jaxnav.learn.run import load_run_config
+    from jaxnav.sim import make
+
+    options = PolicyOptions(critical_gap_s=args.critical_gap, horizon_s=args.horizon, copies=args.copies)
+    if run_dir is not None:
+        cfg = load_run_config(run_dir)
+        layout = args.layout or cfg.layout
+        env_params, n, m = eval_env_params(cfg, layout, not args.no_pedestrians), cfg.n_vehicles, cfg.n_pedestrians
+    else:
+        layout = args.layout or "four_way"
+        n, m = 8, 4
+        env_params = make(layout, n_vehicles=n, n_pedestrians=m).default_params
+    tables = []
+    for name in args.policy:
+        t = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout,
+                            pedestrians=not args.no_pedestrians, env_params=env_params, batch_size=args.batch_size,
+                            n_vehicles=n, n_pedestrians=m, options=options)
+        print(f"{name}: {args.episodes} scenarios x {len(t.rows)} setting(s) in {t.seconds:.1f} s", file=sys.stderr)
+        tables.append(t)
+    return tables
+
+
 def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
-    if not args.run and not args.compare:
-        ap.error("give --run RUN and/or --compare RUN ...")
+    if not args.run and not args.compare and not args.policy:
+        ap.error("give --run RUN, --compare RUN ... and/or --policy NAME ...")
+    if args.horizon <= 0 or args.critical_gap <= 0:
+        ap.error("--horizon and --critical-gap must be > 0")
     if args.render < 0:
         ap.error("--render K needs K >= 0")
+    if args.from_step is not None and not args.run:
+        ap.error("--from-step N evaluates a checkpoint of --run RUN; give --run")
 
     from jaxnav.checkpoint import CheckpointError
     from jaxnav.config import ConfigError
@@ -128,12 +206,16 @@ def main(argv=None) -> int:
     try:
         for r in runs:          # every run directory is checked before anything is compiled
             _settings(r, args)
+        # --from-step: --run's checkpoint N, loaded once here (the others: their newest checkpoint)
+        chosen = {runs[0]: _load(runs[0], args.from_step)} if args.from_step is not None else {}
         tables = []
         for r in runs:
-            table, _ = _evaluate(r, args, use_cache=args.compare is not None)
+            table, _ = _evaluate(r, args, use_cache=args.compare is not None, source=chosen.get(r))
             tables.append(table)
             if args.render:
-                _render(r, args, table)
+                _render(r, args, table, source=chosen.get(r))
+        if args.policy:
+            tables.extend(_policies(runs[0] if runs else None, args))
     except (CheckpointError, ConfigError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

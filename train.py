@@ -3,7 +3,13 @@
 
 Writes ``runs/<name>/`` (config.yaml, metrics.csv, checkpoints/, counterfactual/,
 learning_curve.png) and resumes from the newest checkpoint when run again with the same config.
-``--fresh`` deletes an existing run directory of the same name first.
+``--fresh`` deletes an existing run directory of the same name first. ``--from-step N`` resumes
+from the older checkpoint ``N`` instead (e.g. the one an error names when the newest is damaged):
+the later checkpoints and the metrics rows after ``N`` are discarded. The ``key=value``
+overrides may stand anywhere among the options.
+
+Exit status 2 on bad input (unknown option, config key or value, a run directory of another
+config, a missing or damaged checkpoint to resume from).
 """
 
 from __future__ import annotations
@@ -12,16 +18,45 @@ import argparse
 import sys
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def _step(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}")
+    return v
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="train.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/default.yaml",
                     help="YAML config (default: configs/default.yaml, the full method sized for a 2-core CPU)")
     ap.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--no-eval", action="store_true", help="skip the short evaluation at the end")
+    ap.add_argument("--from-step", type=_step, default=None, metavar="N",
+                    help="resume from checkpoint N instead of the newest; the later checkpoints and metrics "
+                         "rows are discarded")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. lr_policy=3e-4 env.p_aggressive=0.7")
-    args = ap.parse_args(argv)
+    return ap
 
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; the ``key=value`` overrides may stand before, between or after the
+    options (``--quiet lr_policy=3e-4 --fresh total_env_steps=1e5``). Exits 2 on bad input."""
+    ap = parser()
+    args = ap.parse_intermixed_args(argv)
+    if args.from_step is not None and args.fresh:
+        ap.error("--from-step resumes from a checkpoint; it cannot be combined with --fresh")
+    return args
+
+
+def main(argv=None):
+    args = parse_args(argv)
+
+    from jaxnav.checkpoint import CheckpointError
     from jaxnav.config import ConfigError, load_config
 
     try:
@@ -30,10 +65,11 @@ def main(argv=None):
         print(f"error: {e}", file=sys.stderr)
         return 2
     import jaxnav
+    from jaxnav.learn.run import train
 
     try:
-        result = jaxnav.train(cfg, resume=not args.fresh, quiet=args.quiet)
-    except ConfigError as e:
+        result = train(cfg, resume=not args.fresh, quiet=args.quiet, from_step=args.from_step)
+    except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

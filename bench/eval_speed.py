@@ -29,7 +29,7 @@ from jaxnav.learn.trainer import Trainer  # noqa: E402
 
 def untrained_result(cfg, num_seeds: int = 1) -> TrainResult:
     cf = None
-    if cfg.uses_counterfactual:
+    if cfg.method.counterfactual:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
     tr = Trainer(cfg)
     runner = tr.init_seeds(jax.random.split(jax.random.PRNGKey(0), num_seeds), cf)

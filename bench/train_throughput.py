@@ -44,10 +44,10 @@ def encoder_flops(cfg, with_ego=True):
 def bench(cfg, updates):
     tr = Trainer(cfg)
     cf = None
-    if cfg.uses_counterfactual:
+    if cfg.method.counterfactual:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
     runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
-    upd = jax.jit(lambda r: tr._update(r, None))
+    upd = tr.update_fn()
     t0 = time.perf_counter()
     compiled = upd.lower(runner).compile()
     t_compile = time.perf_counter() - t0
@@ -80,8 +80,8 @@ def main():
         cfg = base_cfg.replace(**METHODS[name])
         sps, tc = bench(cfg, args.updates)
         # encoder passes per env-step: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
-        n_fwd = (1 if cfg.uses_aux_encoder else 0) + (1 if cfg.uses_counterfactual else 0)
-        n_fwd += 3 * cfg.aux_epochs * (1 if cfg.uses_aux_encoder else 0)
+        n_fwd = (1 if cfg.method.aux_encoder else 0) + (1 if cfg.method.counterfactual else 0)
+        n_fwd += 3 * cfg.aux_epochs * (1 if cfg.method.aux_encoder else 0)
         gflops = sps * n_fwd * fl / 1e9
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024
         print(f"  {name:5s}: {sps:8,.0f} env-steps/s   compile {tc:5.1f} s   peak RSS so far {peak:.2f} GB   "

@@ -10,26 +10,16 @@ the training stack (:mod:`jaxnav.learn`) and the evaluation tools (:mod:`jaxnav.
 """
 
 from jaxnav.config import ConfigError, TrainConfig, load_config
+from jaxnav.evaluate import evaluate  # the function; the package's names: from jaxnav.evaluate import ...
 from jaxnav.sim import EnvParams, make
 
 
-def train(cfg, resume: bool = True, quiet: bool = False, on_chunk=None):
-    """Train ``cfg`` (see :func:`jaxnav.learn.run.train`); returns a ``TrainResult``."""
+def train(cfg, resume: bool = True, quiet: bool = False, on_chunk=None, **kwargs):
+    """Train ``cfg`` (see :func:`jaxnav.learn.run.train`, which takes the keyword arguments);
+    returns a ``TrainResult``."""
     from jaxnav.learn.run import train as _train
 
-    return _train(cfg, resume=resume, quiet=quiet, on_chunk=on_chunk)
-
-
-def evaluate(result, episodes: int = 1000, p_aggressive=None, layout=None, pedestrians: bool = True,
-             manipulate: str = "none", key=None, batch_size=None, seeds=None, greedy: bool = True, **kwargs):
-    """Evaluate a ``TrainResult`` or run directory on fixed scenarios (see
-    :func:`jaxnav.evaluate.evaluate`); returns an ``EvalTable``. Once :mod:`jaxnav.evaluate` is
-    imported, ``jaxnav.evaluate`` is that module, which is callable with the same arguments."""
-    from jaxnav.evaluate import evaluate as _evaluate
-
-    return _evaluate(result, episodes=episodes, p_aggressive=p_aggressive, layout=layout,
-                     pedestrians=pedestrians, manipulate=manipulate, key=key, batch_size=batch_size,
-                     seeds=seeds, greedy=greedy, **kwargs)
+    return _train(cfg, resume=resume, quiet=quiet, on_chunk=on_chunk, **kwargs)
 
 
 __all__ = ["ConfigError", "EnvParams", "TrainConfig", "evaluate", "load_config", "make", "train"]

@@ -15,13 +15,12 @@ from typing import Any, Literal, get_args, get_origin
 
 import yaml
 
+from jaxnav.methods import ISI_VARIANTS, TP_MODES, MethodSpec, method_spec
 from jaxnav.sim.params import EnvParams, validate_params
 
-ISI_CHOICES = ("none", "a", "b", "c", "d", "e", "gt")
-ENCODER_CHOICES = ("st_gat", "st_gcn", "st_sage", "lstm")
-TP_CHOICES = ("none", "weighted", "equal")
-ALGO_CHOICES = ("ppo", "a2c")
-LAYOUT_CHOICES = ("four_way", "t_junction")
+# the method choices come from the methods table (one row per ISI variant)
+IsiChoice = Literal[tuple(ISI_VARIANTS)]
+TpChoice = Literal[TP_MODES]
 
 
 class ConfigError(ValueError):
@@ -39,9 +38,9 @@ class TrainConfig:
     name: str = "default"
     # --- method (design §4: variants are config values) ---------------------------------------
     algo: Literal["ppo", "a2c"] = "ppo"
-    isi: Literal["none", "a", "b", "c", "d", "e", "gt"] = "a"
+    isi: IsiChoice = "a"
     encoder: Literal["st_gat", "st_gcn", "st_sage", "lstm"] = "st_gat"
-    tp: Literal["none", "weighted", "equal"] = "weighted"
+    tp: TpChoice = "weighted"
     interactivity: bool = True
     # --- environment ----------------------------------------------------------------------------
     layout: Literal["four_way", "t_junction"] = "four_way"
@@ -90,42 +89,10 @@ class TrainConfig:
         return max(1, self.total_env_steps // self.steps_per_update)
 
     @property
-    def uses_aux_encoder(self) -> bool:
-        """An auxiliary graph encoder exists (ISI head and/or with-ego TP head)."""
-        return self.isi in ("a", "b", "c", "d", "e") or self.tp != "none"
-
-    @property
-    def uses_isi_head(self) -> bool:
-        return self.isi in ("a", "b", "c", "d", "e")
-
-    @property
-    def shared_encoder(self) -> bool:
-        """The policy reads the auxiliary encoder (ISI b, d, e)."""
-        return self.isi in ("b", "d", "e")
-
-    @property
-    def uses_counterfactual(self) -> bool:
-        return self.interactivity
-
-    @property
-    def policy_sees_states(self) -> bool:
-        return self.isi != "none"
-
-    def train_states(self) -> str:
-        """Which internal states the policy reads while training: 'gt', 'inferred' or 'none'."""
-        if self.isi in ("a", "b", "e", "gt"):
-            return "gt"
-        if self.isi in ("c", "d"):
-            return "inferred"
-        return "none"
-
-    def test_states(self) -> str:
-        """Which internal states the policy reads at test time."""
-        if self.isi == "gt":
-            return "gt"
-        if self.isi == "none":
-            return "none"
-        return "inferred"
+    def method(self) -> MethodSpec:
+        """The method's wiring (:mod:`jaxnav.methods`): what the policy reads, what is shared,
+        which optimisers step, the auxiliary weight."""
+        return method_spec(self.isi, self.tp, self.interactivity, self.coupled_aux_weight)
 
     def env_params(self) -> EnvParams:
         """The training world's :class:`EnvParams` (layout defaults + ``env`` overrides)."""
@@ -238,8 +205,6 @@ def _check(cfg: TrainConfig) -> None:
     if cfg.interactivity and cfg.tp == "none":
         raise ConfigError("config key 'interactivity': true needs a with-ego trajectory predictor "
                           "(tp: weighted or equal)")
-    if cfg.algo == "a2c" and cfg.isi in ("b", "d", "e"):
-        pass  # allowed: A2C with a shared encoder is just another combination
 
 
 def from_dict(d: dict) -> TrainConfig:

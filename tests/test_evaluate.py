@@ -2,10 +2,12 @@
 manipulation, transfer, pictures, eval.json and the eval.py command line."""
 
 import dataclasses
+import importlib
 import importlib.util
 import json
 import os
 import shutil
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -14,9 +16,12 @@ import pytest
 from PIL import Image
 
 import jaxnav
-import jaxnav.evaluate as E
 from jaxnav.checkpoint import CheckpointError
+from jaxnav.evaluate.render import slot_labels
 from jaxnav.learn.targets import future_trajectories
+
+# the package (``import jaxnav.evaluate as E`` would bind the function ``jaxnav.evaluate``)
+E = importlib.import_module("jaxnav.evaluate")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = dict(name="tiny", n_vehicles=4, n_pedestrians=2, hidden=8, horizon=3, num_envs=4, rollout_len=8,
@@ -180,6 +185,7 @@ def test_prediction_errors_of_exact_and_offset_predictions():
 # the fixed scenarios
 # ------------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_sweep_one_row_per_p_and_rates_sum_to_one(sweep, run):
     assert [r["p_aggressive"] for r in sweep.rows] == PS
     assert {r["method"] for r in sweep.rows} == {"tiny"}
@@ -204,6 +210,7 @@ def test_sweep_one_row_per_p_and_rates_sum_to_one(sweep, run):
     assert again.rows == sweep.rows
 
 
+@pytest.mark.slow
 def test_parked_policy_times_out_and_traits_follow_p(run):
     table = E.evaluate(run, episodes=32, p_aggressive=PS, action_override=0)
     st = table.episode_stats
@@ -220,6 +227,7 @@ def test_parked_policy_times_out_and_traits_follow_p(run):
     assert fracs == sorted(fracs)
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_batch_size(run, sweep):
     small = E.evaluate(run, episodes=32, p_aggressive=PS, batch_size=8)
     a, b = sweep.episode_stats, small.episode_stats
@@ -237,6 +245,7 @@ def test_results_do_not_depend_on_batch_size(run, sweep):
     np.testing.assert_array_equal(first.episode_stats["steps"], a["steps"][..., :8])
 
 
+@pytest.mark.slow
 def test_without_pedestrians(run):
     table = E.evaluate(run, episodes=8, p_aggressive=PS, pedestrians=False)   # shapes of the batch test
     assert all(not r["pedestrians"] for r in table.rows)
@@ -254,6 +263,7 @@ def _leaning(run, trait: int, strength: float = 8.0):
     return dataclasses.replace(run, params=params)
 
 
+@pytest.mark.slow
 def test_manipulation_flips_half_of_the_eligible_vehicles(run):
     # a head that infers (nearly) everyone conservative makes (nearly) every vehicle eligible
     table = E.evaluate(_leaning(run, trait=0), episodes=32, p_aggressive=[0.5], manipulate="cons2aggr")
@@ -267,6 +277,7 @@ def test_manipulation_flips_half_of_the_eligible_vehicles(run):
     assert table.rows[0]["manipulate"] == "cons2aggr"
 
 
+@pytest.mark.slow
 def test_t_junction_transfer_with_aggr2cons(run):
     table = E.evaluate(run, episodes=16, layout="t_junction", manipulate="aggr2cons")
     r = table.rows[0]
@@ -277,7 +288,7 @@ def test_t_junction_transfer_with_aggr2cons(run):
     if st["flip_eligible"].sum() > 50:
         assert _binomial_ok(r["flip_frac_mean"], 0.5, 16 * run.cfg.n_vehicles)
     # the T-junction world: conservative drivers always yield, aggressive never
-    p = E._env_params(run.cfg, "t_junction", True)
+    p = E.eval_env_params(run.cfg, "t_junction", True)
     assert float(p.p_yield_conservative) == 1.0 and float(p.p_yield_aggressive) == 0.0
 
 
@@ -289,9 +300,11 @@ def test_t_junction_transfer_with_aggr2cons(run):
 def no_compile(monkeypatch):
     def boom(*a, **k):
         raise AssertionError("compiled before the input was checked")
-    monkeypatch.setattr(E, "_compiled", boom)
+    monkeypatch.setattr(sys.modules["jaxnav.evaluate.api"], "compiled_method", boom)
+    monkeypatch.setattr(sys.modules["jaxnav.evaluate.render"], "compiled_method_trace", boom)
 
 
+@pytest.mark.slow
 def test_bad_arguments_are_clear_errors(run, no_compile):
     with pytest.raises(ValueError, match="p_aggressive"):
         E.evaluate(run, episodes=4, p_aggressive=[0.5, 1.5])
@@ -312,6 +325,7 @@ def test_bad_arguments_are_clear_errors(run, no_compile):
         E.evaluate(fake, episodes=4, manipulate="cons2aggr")
 
 
+@pytest.mark.slow
 def test_missing_and_corrupt_runs_are_checkpoint_errors(run, tmp_path, no_compile):
     missing = str(tmp_path / "nope")
     with pytest.raises(CheckpointError, match="nope"):
@@ -341,11 +355,12 @@ def test_missing_and_corrupt_runs_are_checkpoint_errors(run, tmp_path, no_compil
 
 def test_labels_show_what_the_method_has():
     present = [True, False]
-    assert E._labels([0.934, 0.1], [1.2, 0.0], present, True, True) == ["0.93 | 1.20", ""]
-    assert E._labels([0.934, 0.1], [1.2, 0.0], present, True, False) == ["0.93", ""]
-    assert E._labels([0.934, 0.1], [1.2, 0.0], present, False, True) == ["1.20", ""]
+    assert slot_labels([0.934, 0.1], [1.2, 0.0], present, True, True) == ["0.93 | 1.20", ""]
+    assert slot_labels([0.934, 0.1], [1.2, 0.0], present, True, False) == ["0.93", ""]
+    assert slot_labels([0.934, 0.1], [1.2, 0.0], present, False, True) == ["1.20", ""]
 
 
+@pytest.mark.slow
 def test_render_writes_frames_gif_and_four_panel_figure(run, tmp_path):
     out = E.render(run, k=1, out_dir=str(tmp_path / "frames"), every=25)
     assert len(out["gifs"]) == 1 and os.path.exists(out["gifs"][0])
@@ -365,6 +380,7 @@ def test_render_writes_frames_gif_and_four_panel_figure(run, tmp_path):
 # eval.json and the command line
 # ------------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_json_round_trip(sweep, tmp_path):
     path = sweep.to_json(str(tmp_path / "t.json"))
     data = json.load(open(path))                           # strict JSON (nan -> null)
@@ -374,6 +390,7 @@ def test_json_round_trip(sweep, tmp_path):
     assert E.setting_key(sweep.rows[0]) == "four_way|p=0.5|peds|none|n=32"
 
 
+@pytest.mark.slow
 def test_cli_evaluates_merges_eval_json_and_compares(run, cli, tmp_path, capsys):
     d = run.run_dir
     assert cli.main(["--run", d, "--episodes", "32", "--p-aggressive", "0.5", "0.7", "0.9"]) == 0
@@ -397,6 +414,7 @@ def test_cli_evaluates_merges_eval_json_and_compares(run, cli, tmp_path, capsys)
     assert len(json.load(open(out / "comparison.json"))["rows"]) == 6
 
 
+@pytest.mark.slow
 def test_cli_bad_input_exits_2(run, cli, tmp_path, capsys, no_compile):
     with pytest.raises(SystemExit) as e:
         cli.main(["--run", run.run_dir, "--p-aggressive", "1.5"])
@@ -412,6 +430,10 @@ def test_cli_bad_input_exits_2(run, cli, tmp_path, capsys, no_compile):
     assert "missing" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_package_level_evaluate_is_callable(sweep):
-    assert callable(jaxnav.evaluate) and jaxnav.evaluate.evaluate is E.evaluate
+    import jaxnav.evaluate.table  # noqa: F401  (importing a submodule later must not rebind it)
+
+    assert jaxnav.evaluate is E.evaluate and E.__name__ == "jaxnav.evaluate" and E.__path__
+    assert not isinstance(jaxnav.evaluate, type(E))
     assert "evaluate" in jaxnav.__all__

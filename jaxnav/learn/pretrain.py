@@ -17,6 +17,8 @@ from flax import struct
 from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.learn import targets
+from jaxnav.learn.keys import raw_key
+from jaxnav.sim import driver
 from jaxnav.sim import make as make_env
 
 
@@ -25,10 +27,7 @@ class PretrainState:
     params: dict            # {"encoder", "head"}
     opt_state: optax.OptState
     env_state: object
-    obs: jax.Array          # [B, A, 7]
-    true_pos: jax.Array     # [B, A, 2]
-    new_agent: jax.Array    # [B, A]
-    episode_start: jax.Array
+    ob: driver.Observation  # [B]: the current observations and their labels
     carry: dict             # encoder carry [B, ...]
     key: jax.Array
     iteration: jax.Array
@@ -50,9 +49,7 @@ class Pretrainer:
         self.chunk = jax.jit(self._chunk)
 
     def init(self, key) -> PretrainState:
-        from jaxnav.learn.trainer import _raw
-
-        key = _raw(key)
+        key = raw_key(key)
         cfg, a = self.cfg, self.env.num_agents
         k_enc, k_head, k_env, key = jax.random.split(key, 4)
         obs0 = jnp.zeros((a, 7), jnp.float32)
@@ -62,16 +59,10 @@ class Pretrainer:
         head_p = self.head.init(k_head, emb, obs0)["params"]
         params = {"encoder": enc_p, "head": head_p}
 
-        def one(k):
-            obs, st, true = self.env._reset(k, self.env_params)
-            return obs, st, true[:, :2], st.new_agent
-
-        obs, st, true, new = jax.vmap(one)(jax.random.split(k_env, cfg.pretrain_num_envs))
+        st, ob = driver.reset(self.env, jax.random.split(k_env, cfg.pretrain_num_envs), self.env_params)
         carry = jax.vmap(lambda _: self.encoder.initial_carry(a))(jnp.arange(cfg.pretrain_num_envs))
-        return PretrainState(params=params, opt_state=self.tx.init(params), env_state=st, obs=obs,
-                             true_pos=true, new_agent=new,
-                             episode_start=jnp.ones((cfg.pretrain_num_envs,), bool), carry=carry, key=key,
-                             iteration=jnp.zeros((), jnp.int32))
+        return PretrainState(params=params, opt_state=self.tx.init(params), env_state=st, ob=ob, carry=carry,
+                             key=key, iteration=jnp.zeros((), jnp.int32))
 
     def _predict_sequence(self, params, carry0, obs, reset):
         def one(c, o, r):
@@ -88,18 +79,11 @@ class Pretrainer:
         key, k_roll, k_mb = jax.random.split(s.key, 3)
         b = cfg.pretrain_num_envs
 
-        # COLLECT TRAJECTORIES (no ego: the action is ignored)
-        def body(c, k):
-            st, obs, true, new, start = c
-            obs2, st2, _, te, tr, info = jax.vmap(self.env.step, in_axes=(0, 0, None, None))(
-                jax.random.split(k, b), st, 0, self.env_params)
-            done = te | tr
-            out = (obs, true, new, start, done)
-            return (st2, obs2, info["true_agents"][..., :2], info["new_agent"], done), out
-
-        (st, obs, true, new, start), (o, tp, na, es, dn) = jax.lax.scan(
-            body, (s.env_state, s.obs, s.true_pos, s.new_agent, s.episode_start),
-            jax.random.split(k_roll, cfg.pretrain_rollout_len))
+        # COLLECT TRAJECTORIES (no ego: the action is ignored; each step key goes to the simulator)
+        keys = driver.step_keys(k_roll, cfg.pretrain_rollout_len, b)
+        (st, ob, _, _), (o, tp, na, es, dn) = driver.drive(
+            self.env, _no_action, self.env_params, s.env_state, s.ob, jnp.zeros((b,)), (keys, keys),
+            record=lambda ob, a, ex, r: (ob.obs, ob.true_pos, ob.new_agent, ob.episode_start, r.done))
         reset = na | es[..., None]
         tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.horizon)
         tmask = tmask & (jnp.arange(o.shape[2]) > 0)[:, None]
@@ -131,12 +115,17 @@ class Pretrainer:
         carry, mu = self._predict_sequence(params, s.carry, o, reset)
         sq = jnp.sum(jnp.square(jnp.where(tmask[..., None], mu - tgt, 0.0)), -1)
         ade = jnp.sum(jnp.sqrt(sq + 1e-12) * tmask) / jnp.maximum(tmask.sum(), 1)
-        s = PretrainState(params=params, opt_state=opt_state, env_state=st, obs=obs, true_pos=true,
-                          new_agent=new, episode_start=start, carry=carry, key=key, iteration=s.iteration + 1)
+        s = PretrainState(params=params, opt_state=opt_state, env_state=st, ob=ob, carry=carry, key=key,
+                          iteration=s.iteration + 1)
         return s, {"cf_tp_loss": loss.mean(), "cf_ade": ade}
 
     def _chunk(self, s: PretrainState):
         return jax.lax.scan(self._iteration, s, None, length=self.iterations_per_chunk)
+
+
+def _no_action(carry, ob, key):
+    """The driver policy of a world without the ego: action 0, ignored by the simulator."""
+    return carry, jnp.zeros((), jnp.int32), None
 
 
 def pretrain_counterfactual(cfg: TrainConfig, key, progress=None, pretrainer: Pretrainer | None = None):

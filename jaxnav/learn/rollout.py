@@ -9,9 +9,11 @@ One *act* step (paper Algorithm 1 lines 5-9 / Algorithm 2) for one environment:
 5. the recurrent policy on the distance-ordered scene with the internal states of the phase
    (training: ground truth for ISI a/b/e/GT, inferred for c/d; testing: inferred, GT for GT).
 
-``rollout`` scans that step over ``T`` steps for ``B`` environments and returns a time-major
-:class:`Transition` batch. Params layout: ``{"actor", "critic", "aux"}`` (trainable) and the
-frozen counterfactual params ``{"encoder", "head"}`` passed separately.
+What the policy reads in each phase comes from the method's spec (:mod:`jaxnav.methods`).
+:func:`make_policy` wraps :func:`act` as a policy function for the simulator's one driver
+(:func:`jaxnav.sim.driver.drive`); ``rollout`` drives it ``T`` steps over ``B`` environments and
+returns a time-major :class:`Transition` batch. Params layout: ``{"actor", "critic", "aux"}``
+(trainable) and the frozen counterfactual params ``{"encoder", "head"}`` passed separately.
 """
 
 from __future__ import annotations
@@ -25,23 +27,11 @@ from flax import struct
 from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.learn.variants import Networks, inferred_states, manipulate_states, one_hot_states
+from jaxnav.sim import driver
+from jaxnav.sim.driver import Observation, observe
 
-
-@struct.dataclass
-class Observation:
-    """What the agent has at a step, for one or a batch of environments.
-
-    ``obs`` ``[A, 7]``; labels of that observation (training-time supervision / GT variants):
-    ``trait``, ``intention`` ``[N]``; ``true_pos`` ``[A, 2]``; ``new_agent`` ``[A]``;
-    ``episode_start`` scalar bool.
-    """
-
-    obs: jax.Array
-    trait: jax.Array
-    intention: jax.Array
-    true_pos: jax.Array
-    new_agent: jax.Array
-    episode_start: jax.Array
+__all__ = ["Observation", "Transition", "act", "aux_forward", "cf_forward", "initial_carry", "make_policy",
+           "observe", "policy_variables", "reset_envs", "rollout"]
 
 
 @struct.dataclass
@@ -132,7 +122,8 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
         mask = present & (jnp.arange(num) > 0)
         w = jax.lax.stop_gradient(nets.interactivity(aux["mu"], mu_without, mask))
 
-    source = cfg.train_states() if phase == "train" else cfg.test_states()
+    spec = cfg.method
+    source = spec.states(phase)
     k_pol, k_man = jax.random.split(key)
     if source == "gt":
         states = one_hot_states(ob.trait, ob.intention)
@@ -141,11 +132,11 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
         states = manipulate_states(states, k_man if manipulate_key is None else manipulate_key, manipulate)
     else:
         states = jnp.zeros((n, 4), jnp.float32)
-    context = aux["emb"][0] if cfg.shared_encoder else None
+    context = aux["emb"][0] if spec.shared_encoder else None
     pcarry, logits, value = networks.policy.apply(
         policy_variables(params), carry["policy"], obs, ob.episode_start,
-        internal_state=states if cfg.policy_sees_states else None,
-        interactivity=w if cfg.interactivity else None, context=context)
+        internal_state=states if spec.policy_sees_states else None,
+        interactivity=w if spec.counterfactual else None, context=context)
     carry["policy"] = pcarry
     action = jnp.where(greedy, jnp.argmax(logits), jax.random.categorical(k_pol, logits)).astype(jnp.int32)
     logp = jax.nn.log_softmax(logits)[action]
@@ -162,62 +153,48 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     return carry, action, extras
 
 
-def observation_from(obs, info, episode_start) -> Observation:
-    """Build an :class:`Observation` from ``env.step``'s outputs (its labels describe ``obs``)."""
-    return Observation(obs=obs, trait=info["trait"], intention=info["intention"],
-                       true_pos=info["true_agents"][:, :2], new_agent=info["new_agent"],
-                       episode_start=episode_start)
+def make_policy(cfg: TrainConfig, networks: Networks, params, cf_params, phase: str = "train",
+                manipulate: str = "none", greedy: bool = False, manipulate_key=None):
+    """:func:`act` as a driver policy ``policy(carry, ob, key) -> (carry, action, extras)``."""
+
+    def policy(carry, ob, key):
+        return act(cfg, networks, params, cf_params, carry, ob, key, phase, manipulate, greedy, manipulate_key)
+
+    return policy
+
+
+def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Transition:
+    return Transition(obs=ob.obs, slot_reset=ex["slot_reset"], episode_start=ob.episode_start,
+                      action=action, logp=ex["logp"], value=ex["value"], reward=result.reward, done=result.done,
+                      goal=result.goal, collision=result.collision, timeout=result.timeout,
+                      trait=ob.trait, intention=ob.intention, true_pos=ob.true_pos,
+                      new_agent=ob.new_agent, states_in=ex["states"], interactivity=ex["w"],
+                      mu_without=ex["mu_without"], trait_correct=ex["trait_correct"],
+                      intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"])
 
 
 def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",
             manipulate="none", greedy=False, steps=None):
-    """Scan ``steps`` (default ``cfg.rollout_len``) act+env steps over a batch of environments.
+    """Drive ``steps`` (default ``cfg.rollout_len``) act+env steps over a batch of environments.
 
     ``runner_env`` is a dict with ``env_state`` ``[B]``, ``ob`` (:class:`Observation` ``[B]``) and
     ``carry`` ``[B]``. ``env_params`` may be batched ``[B]`` (vmapped) or shared (a pytree of
-    scalars). Returns (new runner_env, :class:`Transition` ``[T, B]``).
+    scalars). Step ``t`` of environment ``i`` uses ``split(split(key, steps)[t], B)[i]``, split
+    into the policy's and the simulator's key. Returns (new runner_env, :class:`Transition`
+    ``[T, B]``).
     """
     steps = cfg.rollout_len if steps is None else steps
     batch = runner_env["ob"].obs.shape[0]
-    params_axes = 0 if jnp.ndim(env_params.p_aggressive) > 0 else None
-
-    def one_env(env_state, ob, carry, k, p):
-        k_act, k_env = jax.random.split(k)
-        carry, action, ex = act(cfg, networks, params, cf_params, carry, ob, k_act, phase, manipulate, greedy)
-        obs2, state2, reward, term, trunc, info = env.step(k_env, env_state, action, p)
-        done = term | trunc
-        tr = Transition(obs=ob.obs, slot_reset=ex["slot_reset"], episode_start=ob.episode_start,
-                        action=action, logp=ex["logp"], value=ex["value"], reward=reward, done=done,
-                        goal=info["goal"], collision=info["collision"], timeout=info["timeout"],
-                        trait=ob.trait, intention=ob.intention, true_pos=ob.true_pos,
-                        new_agent=ob.new_agent, states_in=ex["states"], interactivity=ex["w"],
-                        mu_without=ex["mu_without"], trait_correct=ex["trait_correct"],
-                        intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"])
-        ob2 = observation_from(obs2, info, done)
-        return state2, ob2, carry, tr
-
-    step_batch = jax.vmap(one_env, in_axes=(0, 0, 0, 0, params_axes))
-
-    def body(c, k):
-        env_state, ob, carry = c
-        env_state, ob, carry, tr = step_batch(env_state, ob, carry, jax.random.split(k, batch), env_params)
-        return (env_state, ob, carry), tr
-
-    (env_state, ob, carry), traj = jax.lax.scan(
-        body, (runner_env["env_state"], runner_env["ob"], runner_env["carry"]), jax.random.split(key, steps))
+    policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
+    (env_state, ob, carry, _), traj = driver.drive(
+        env, policy, env_params, runner_env["env_state"], runner_env["ob"], runner_env["carry"],
+        driver.step_keys(key, steps, batch), record=_transition)
     return {"env_state": env_state, "ob": ob, "carry": carry}, traj
 
 
 def reset_envs(cfg, env, networks, env_params, key, batch):
-    """Reset ``batch`` environments; returns a runner_env dict (see :func:`rollout`)."""
-    params_axes = 0 if jnp.ndim(env_params.p_aggressive) > 0 else None
-
-    def one(k, p):
-        obs, st, true = env._reset(k, p)     # noise-free positions come with the reset
-        ob = Observation(obs=obs, trait=st.vehicles.trait, intention=st.vehicles.intention,
-                         true_pos=true[:, :2], new_agent=st.new_agent, episode_start=jnp.asarray(True))
-        return st, ob
-
-    st, ob = jax.vmap(one, in_axes=(0, params_axes))(jax.random.split(key, batch), env_params)
+    """Reset ``batch`` environments (keys ``split(key, batch)``); returns a runner_env dict
+    (see :func:`rollout`)."""
+    st, ob = driver.reset(env, jax.random.split(key, batch), env_params)
     carry = jax.vmap(lambda _: initial_carry(cfg, networks, env.num_agents))(jnp.arange(batch))
     return {"env_state": st, "ob": ob, "carry": carry}

@@ -2,7 +2,8 @@
 
 Creates ``runs/<name>/`` with ``config.yaml``, ``metrics.csv``, ``checkpoints/``,
 ``counterfactual/`` (the frozen pre-trained w/o-ego predictor) and ``learning_curve.png``;
-shows a progress bar; checkpoints after every chunk; resumes from the newest checkpoint.
+shows a progress bar; checkpoints after every chunk; resumes from the newest checkpoint (or
+from an older one: ``train(cfg, from_step=N)``).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import csv
 import dataclasses
 import functools
 import os
+import re
 import sys
 import time
 
@@ -37,6 +39,8 @@ class TrainResult:
     cf_params: dict
     metrics: list[dict]
     run_dir: str
+    #: the checkpoint (update count) ``params`` come from
+    step: int | None = None
 
     def seed_params(self, seed: int = 0) -> dict:
         return jax.tree.map(lambda x: x[seed], self.params)
@@ -46,14 +50,20 @@ class TrainResult:
 _NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1)
 
 
+def compiled_config(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with the keys that do not change compiled code normalised, so configs that
+    compute the same share one :class:`Trainer` / compiled evaluation."""
+    return cfg.replace(**_NOT_COMPILED)
+
+
 def get_trainer(cfg: TrainConfig) -> Trainer:
     """One :class:`Trainer` per computation per process, so repeated runs (other names, run
     directories, lengths or seeds) reuse the compiled chunks."""
-    return _trainer(cfg.replace(**_NOT_COMPILED))
+    return _trainer(compiled_config(cfg))
 
 
 def get_pretrainer(cfg: TrainConfig):
-    return _pretrainer(cfg.replace(**_NOT_COMPILED))
+    return _pretrainer(compiled_config(cfg))
 
 
 @functools.lru_cache(maxsize=16)
@@ -135,12 +145,22 @@ def _write_metrics(path: str, rows: list[dict]):
     os.replace(tmp, path)
 
 
+_INT = re.compile(r"[+-]?[0-9]+")
+
+
+def _number(text: str) -> int | float:
+    # ints were written by str(int) (update, env_steps); floats by repr(float), which always has
+    # a '.', an exponent, 'nan' or 'inf': both read back to values that write the same text
+    return int(text) if _INT.fullmatch(text) else float(text)
+
+
 def read_metrics(path: str) -> list[dict]:
-    """Rows of a run's ``metrics.csv`` as dicts of floats."""
+    """Rows of a run's ``metrics.csv`` as dicts of numbers: ints for the integer columns
+    (``update``, ``env_steps``), floats for the rest, so rewriting them gives the same text."""
     if not os.path.exists(path):
         return []
-    with open(path) as f:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    with open(path, newline="") as f:
+        return [{k: _number(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
 def _rows(cfg: TrainConfig, metrics, first_update: int) -> list[dict]:
@@ -164,7 +184,25 @@ def _rows(cfg: TrainConfig, metrics, first_update: int) -> list[dict]:
     return rows
 
 
-def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=None) -> TrainResult:
+def _use_older_hint(e: checkpoint.CheckpointError, run_dir: str) -> checkpoint.CheckpointError:
+    """``e`` (the newest checkpoint is damaged) with how to use the older intact ones."""
+    if not e.intact_steps:
+        return e
+    n = e.intact_steps[0]
+    return checkpoint.CheckpointError(
+        f"{e}. To resume training from checkpoint {n}: train.py with the same config and --from-step {n} "
+        f"(jaxnav.train(cfg, from_step={n})); the later checkpoints and their metrics rows are discarded. "
+        f"To evaluate it: eval.py --run {run_dir} --from-step {n} (jaxnav.learn.run.load_run(run_dir, step={n})).",
+        step=e.step, intact_steps=e.intact_steps)
+
+
+def _check_step(name: str, step) -> None:
+    if step is not None and (isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0):
+        raise ValueError(f"{name} must be a checkpoint step (an update count >= 0) or None, got {step!r}")
+
+
+def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=None,
+          from_step: int | None = None) -> TrainResult:
     """Train ``cfg`` (all seeds side by side), writing ``runs/<name>/``; resumes if possible.
 
     Args:
@@ -173,9 +211,23 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
       quiet: no progress bar.
       on_chunk: optional callback ``(updates_done, rows)`` after each chunk (e.g. to stop early
         by raising ``KeyboardInterrupt`` in tests).
+      from_step: resume from this checkpoint instead of the newest (e.g. when the newest is
+        damaged): once it is restored, the later checkpoints are deleted and the metrics rows
+        after it dropped, and training goes on from it. Needs ``resume``.
+
+    Raises:
+      jaxnav.checkpoint.CheckpointError: the checkpoint to resume from is missing or damaged
+        (for a damaged newest one, the message names the older intact checkpoints).
+      jaxnav.ConfigError: ``runs/<name>`` holds a run of a different config.
     """
     run_dir = os.path.join(cfg.run_dir, cfg.name)
     ckpt_dir = os.path.join(run_dir, "checkpoints")
+    if from_step is not None:
+        _check_step("from_step", from_step)
+        if not resume:
+            raise ValueError("from_step resumes from a checkpoint; it cannot be combined with resume=False")
+        if not checkpoint.all_steps(ckpt_dir):
+            raise checkpoint.CheckpointError(f"from_step={from_step}: there are no checkpoints in {ckpt_dir}")
     if resume:
         _check_resume(cfg, run_dir)
     elif os.path.exists(run_dir):
@@ -187,7 +239,7 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
 
     key = jax.random.PRNGKey(cfg.seed)
     k_cf, k_train = jax.random.split(key)
-    cf_params = _counterfactual(cfg, run_dir, k_cf, quiet) if cfg.uses_counterfactual else None
+    cf_params = _counterfactual(cfg, run_dir, k_cf, quiet) if cfg.method.counterfactual else None
 
     trainer = get_trainer(cfg)
     seed_keys = jax.random.split(k_train, cfg.num_seeds)
@@ -196,10 +248,19 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     rows: list[dict] = []
     done = 0
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
-        restored = checkpoint.restore(ckpt_dir, runner)
+        try:
+            restored = checkpoint.restore(ckpt_dir, runner, step=from_step)
+        except checkpoint.CheckpointError as e:
+            raise _use_older_hint(e, run_dir) from e.__cause__
         runner = jax.tree.map(jnp.asarray, restored)
         done = int(np.asarray(runner.update).reshape(-1)[0])
         rows = [r for r in read_metrics(metrics_path) if r["update"] <= done]
+        if from_step is not None:
+            # the run goes on from here: what came after is dropped before anything new is saved
+            # (a checkpoint step cannot be overwritten); each later step is removed atomically
+            # and the metrics file replaced atomically
+            checkpoint.discard_after(ckpt_dir, from_step)
+            _write_metrics(metrics_path, rows)
 
     total = cfg.num_updates
     bar = _progress(total * cfg.steps_per_update * cfg.num_seeds, f"train {cfg.name}", quiet)
@@ -246,7 +307,7 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     except Exception as e:  # plotting must never lose a finished run
         print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
     params = jax.tree.map(np.asarray, runner.params)
-    return TrainResult(cfg=cfg, params=params, cf_params=cf_params, metrics=rows, run_dir=run_dir)
+    return TrainResult(cfg=cfg, params=params, cf_params=cf_params, metrics=rows, run_dir=run_dir, step=done)
 
 
 def load_run_config(run_dir: str) -> TrainConfig:
@@ -265,16 +326,27 @@ def load_run_config(run_dir: str) -> TrainConfig:
         raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
 
 
-def load_run(run_dir: str) -> TrainResult:
-    """Load a trained run (config, newest checkpoint, counterfactual params, metrics)."""
+def load_run(run_dir: str, step: int | None = None) -> TrainResult:
+    """Load a trained run: config, checkpoint ``step`` (default: the newest), counterfactual
+    params and the metrics rows up to that checkpoint.
+
+    Raises :class:`jaxnav.checkpoint.CheckpointError` naming the path when the directory, its
+    config or the checkpoint is missing or damaged; for a damaged newest checkpoint the message
+    names the older intact ones (load one with ``step=N``)."""
+    _check_step("step", step)
     cfg = load_run_config(run_dir)
     trainer = get_trainer(cfg)
     key = jax.random.PRNGKey(cfg.seed)
     k_cf, k_train = jax.random.split(key)
-    cf_params = _restore_counterfactual(cfg, run_dir, k_cf) if cfg.uses_counterfactual else None
+    cf_params = _restore_counterfactual(cfg, run_dir, k_cf) if cfg.method.counterfactual else None
     seed_keys = jax.random.split(k_train, cfg.num_seeds)
     template = _zeros_template(trainer.init_seeds, seed_keys, cf_params)
-    restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template)
-    return TrainResult(cfg=cfg, params=restored.params, cf_params=cf_params,
-                       metrics=read_metrics(os.path.join(run_dir, "metrics.csv")), run_dir=run_dir)
+    try:
+        restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template, step=step)
+    except checkpoint.CheckpointError as e:
+        raise _use_older_hint(e, run_dir) from e.__cause__
+    done = int(np.asarray(restored.update).reshape(-1)[0])
+    metrics = [r for r in read_metrics(os.path.join(run_dir, "metrics.csv")) if r["update"] <= done]
+    return TrainResult(cfg=cfg, params=restored.params, cf_params=cf_params, metrics=metrics, run_dir=run_dir,
+                       step=done)
 

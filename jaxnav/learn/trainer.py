@@ -6,14 +6,18 @@ the same computation in compiled *chunks* of ``cfg.updates_per_chunk`` updates s
 bars, ``metrics.csv`` and checkpoints happen between chunks (Stoix style); ``jaxnav.train``
 (:mod:`jaxnav.learn.run`) drives it.
 
-One update::
+One update (:meth:`Trainer.update`) is four named steps, each a method with its own docstring::
 
-    COLLECT TRAJECTORIES   rollout of cfg.rollout_len steps x cfg.num_envs environments
-    CALCULATE TARGETS      GAE advantages; future-trajectory targets with masks
-    UPDATE AUXILIARY       (separate-encoder methods) cfg.aux_epochs passes of CE + TP loss
-    UPDATE NETWORK         cfg.update_epochs x cfg.num_minibatches recurrent PPO minibatches
-                           (whole sequences, minibatches over environments); shared-encoder
-                           methods add the supervised losses here; ISI(e) uses one optimiser.
+    _collect            rollout of cfg.rollout_len steps x cfg.num_envs environments
+    _targets            GAE advantages; future-trajectory targets with masks
+    _update_auxiliary   (separate-encoder methods) cfg.aux_epochs passes of CE + TP loss
+    _update_policy      cfg.update_epochs x cfg.num_minibatches recurrent PPO minibatches
+                        (whole sequences, minibatches over environments); shared-encoder
+                        methods add the supervised losses here; a joint optimiser (ISI(e))
+                        steps all params on the coupled loss.
+
+How a method is wired (optimiser groups, shared encoder, auxiliary weight) is read from its
+:class:`jaxnav.methods.MethodSpec` (``cfg.method``).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from flax import struct
 from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.learn import losses, rollout as R, targets
+from jaxnav.learn.keys import raw_key
 from jaxnav.learn.variants import Networks, build_networks, inferred_states
 from jaxnav.sim import make as make_env
 
@@ -57,6 +62,7 @@ class Trainer:
         self.cfg = cfg
         self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
         self.env_params = cfg.env_params()
+        self.spec = cfg.method
         self.networks: Networks = build_networks(cfg)
         self.txs = self._optimisers()
         self.chunk = jax.jit(self._chunk)
@@ -66,7 +72,7 @@ class Trainer:
     # -- optimisers ------------------------------------------------------------------------------
     def _optimisers(self):
         cfg = self.cfg
-        if cfg.isi == "e":
+        if self.spec.optimiser_groups == ("all",):
             return {"all": _adam(cfg.lr_policy, cfg.max_grad_norm)}
         txs = {"actor": _adam(cfg.lr_policy, cfg.max_grad_norm), "critic": _adam(cfg.lr_value, cfg.max_grad_norm)}
         if self.networks.aux_encoder is not None:
@@ -105,7 +111,7 @@ class Trainer:
                 if cf_params is not None:
                     # §VII-A: the with-ego head starts from the pre-trained w/o-ego head.
                     aux["tp"] = jax.tree.map(jnp.array, cf_params["head"])
-            ctx = emb[0] if cfg.shared_encoder else None
+            ctx = emb[0] if self.spec.shared_encoder else None
             params["aux"] = aux
         pol = nw.policy.init(k_pol, nw.policy.initial_carry(), obs, jnp.asarray(True),
                              internal_state=jnp.zeros((n, 4)), interactivity=jnp.zeros((a,)), context=ctx)
@@ -115,7 +121,7 @@ class Trainer:
 
     def init(self, key, cf_params=None) -> Runner:
         """A fresh :class:`Runner` for one seed from a raw or typed PRNG key."""
-        key = _raw(key)
+        key = raw_key(key)
         k_par, k_env, k_run = jax.random.split(key, 3)
         params = self.init_params(k_par, cf_params)
         if "all" in self.txs:
@@ -151,13 +157,13 @@ class Trainer:
     def _policy_sequence(self, params, carry0, traj, states, context):
         """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]. ``context``
         ([T, b, D] ego embeddings for shared-encoder methods) may be None."""
-        cfg, nw = self.cfg, self.networks
+        nw, spec = self.networks, self.spec
         variables = R.policy_variables(params)
 
         def one(c, obs, start, st, w, ctx):
             return nw.policy.apply(variables, c, obs, start,
-                                   internal_state=st if cfg.policy_sees_states else None,
-                                   interactivity=w if cfg.interactivity else None, context=ctx)
+                                   internal_state=st if spec.policy_sees_states else None,
+                                   interactivity=w if spec.counterfactual else None, context=ctx)
 
         def body(c, x):
             obs, start, st, w, ctx = x
@@ -184,7 +190,7 @@ class Trainer:
             a = mu.shape[-3]
             mask = tmask & (jnp.arange(a) > 0)[:, None]
             weights = None
-            if cfg.tp == "weighted":
+            if self.spec.tp == "weighted":
                 w = nets.interactivity(mu, traj.mu_without)            # [T, b, A]
                 valid = mask.any(-1)
                 mean_w = jnp.sum(jnp.where(valid, w, 0.0)) / jnp.maximum(valid.sum(), 1)
@@ -197,15 +203,15 @@ class Trainer:
         return total, info
 
     def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask):
-        cfg = self.cfg
+        cfg, spec = self.cfg, self.spec
         info = {}
         context = None
         states = traj.states_in
         aux_total = jnp.zeros(())
-        if cfg.shared_encoder:
+        if spec.shared_encoder:
             out = self._aux_sequence(params["aux"], carry0["aux"], traj)
             context = out["emb"][:, :, 0]
-            if cfg.train_states() == "inferred":
+            if spec.states("train") == "inferred":
                 states = inferred_states(out["trait_logits"], out["intention_logits"])
             aux_total, info = self._aux_loss(out, traj, tgt, tmask)
         logits, values = self._policy_sequence(params, carry0["policy"], traj, states, context)
@@ -215,85 +221,100 @@ class Trainer:
         else:
             l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, cfg.ent_coef)
             l_v = losses.a2c_value_loss(values, ret)
-        aux_w = cfg.coupled_aux_weight if cfg.isi == "e" else 1.0
-        total = l_pi + cfg.vf_coef * l_v + aux_w * aux_total
+        total = l_pi + cfg.vf_coef * l_v + spec.aux_weight * aux_total
         return total, {**info, **i_pi, "value_loss": l_v}
 
     # -- one update ----------------------------------------------------------------------------------
-    def _update(self, runner: Runner, _):
-        cfg, nw = self.cfg, self.networks
+    def update(self, runner: Runner, _=None):
+        """One update: :meth:`_collect`, :meth:`_targets`, :meth:`_update_auxiliary` (separate
+        encoder only) and :meth:`_update_policy`. Returns (runner, scalar metrics)."""
         key, k_roll, k_last, k_aux, k_ppo = jax.random.split(runner.key, 5)
-        carry0 = runner.env["carry"]
+        carry0 = runner.env["carry"]            # the segment's initial recurrent state
+        env_out, traj = self._collect(runner, k_roll)
+        data = self._targets(runner, env_out, traj, k_last)
+        params, opt_state, aux_info = runner.params, runner.opt_state, {}
+        if self.spec.separate_aux_update:
+            params, opt_state, aux_info = self._update_auxiliary(params, opt_state, carry0, data, k_aux)
+        params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo)
+        metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info}
+        runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
+                        key=key, update=runner.update + 1)
+        return runner, metrics
 
-        # COLLECT TRAJECTORIES
-        env_out, traj = R.rollout(cfg, self.env, nw, runner.params, runner.cf_params, self.env_params,
-                                  runner.env, k_roll)
+    def _collect(self, runner: Runner, key):
+        """COLLECT TRAJECTORIES: ``cfg.rollout_len`` act+env steps of the ``cfg.num_envs``
+        environments through the simulator's driver. Returns (runner env after the segment,
+        :class:`~jaxnav.learn.rollout.Transition` ``[T, B]``)."""
+        return R.rollout(self.cfg, self.env, self.networks, runner.params, runner.cf_params, self.env_params,
+                         runner.env, key)
 
-        # CALCULATE TARGETS
+    def _targets(self, runner: Runner, env_out, traj, key):
+        """CALCULATE TARGETS: GAE advantages and returns ``[T, B]`` (bootstrapped from the value
+        of the observation after the segment) and the future-trajectory targets ``[T, B, A, T_f, 2]``
+        with their mask. Returns the update's data tuple ``(traj, adv, ret, tgt, tmask)``."""
+        cfg, nw = self.cfg, self.networks
         act_last = jax.vmap(lambda c, ob, k: R.act(cfg, nw, runner.params, runner.cf_params, c, ob, k))
-        _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(k_last, cfg.num_envs))
+        _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(key, cfg.num_envs))
         adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], cfg.gamma, cfg.gae_lambda)
         present = traj.obs[..., 6] > 0.5
         tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.horizon)
-        data = (traj, adv, ret, tgt, tmask)
+        return traj, adv, ret, tgt, tmask
 
-        def minibatches(k, n_mb):
-            perm = jax.random.permutation(k, cfg.num_envs)
-            idx = perm.reshape(n_mb, -1)
-            take_t = lambda x: jnp.take(x, idx, axis=1).swapaxes(0, 1)     # [n_mb, T, b, ...]
-            take_b = lambda x: jnp.take(x, idx, axis=0)                    # [n_mb, b, ...]
-            return jax.tree.map(take_b, carry0), jax.tree.map(take_t, data)
+    def _minibatches(self, carry0, data, key, n_mb):
+        """Split the segment over environments into ``n_mb`` random minibatches of whole
+        sequences: (initial carries ``[n_mb, b, ...]``, data ``[n_mb, T, b, ...]``)."""
+        perm = jax.random.permutation(key, self.cfg.num_envs)
+        idx = perm.reshape(n_mb, -1)
+        take_t = lambda x: jnp.take(x, idx, axis=1).swapaxes(0, 1)     # [n_mb, T, b, ...]
+        take_b = lambda x: jnp.take(x, idx, axis=0)                    # [n_mb, b, ...]
+        return jax.tree.map(take_b, carry0), jax.tree.map(take_t, data)
 
-        params, opt_state = runner.params, runner.opt_state
-        aux_info = {}
+    def _update_auxiliary(self, params, opt_state, carry0, data, key):
+        """UPDATE AUXILIARY (separate encoder): ``cfg.aux_epochs`` passes over minibatches of the
+        supervised losses (ISI cross-entropy + TP), stepping only the ``aux`` params. Returns
+        (params, opt_state, mean metrics)."""
+        cfg = self.cfg
 
-        # UPDATE AUXILIARY (separate encoder: the supervised losses train only the aux params)
-        if nw.aux_encoder is not None and not cfg.shared_encoder:
-            def aux_epoch(c, k):
-                def aux_mb(c2, mb):
-                    p, o = c2
-                    c0, (tr, _, _, tg, tm) = mb
+        def aux_epoch(c, k):
+            def aux_mb(c2, mb):
+                p, o = c2
+                c0, (tr, _, _, tg, tm) = mb
 
-                    def loss_fn(aux_p):
-                        out = self._aux_sequence(aux_p, c0["aux"], tr)
-                        return self._aux_loss(out, tr, tg, tm)
+                def loss_fn(aux_p):
+                    out = self._aux_sequence(aux_p, c0["aux"], tr)
+                    return self._aux_loss(out, tr, tg, tm)
 
-                    (l, inf), g = jax.value_and_grad(loss_fn, has_aux=True)(p["aux"])
-                    p, o = self._apply(p, o, {"aux": g}, ["aux"])
-                    return (p, o), inf
+                (_, inf), g = jax.value_and_grad(loss_fn, has_aux=True)(p["aux"])
+                p, o = self._apply(p, o, {"aux": g}, ["aux"])
+                return (p, o), inf
 
-                return jax.lax.scan(aux_mb, c, minibatches(k, cfg.num_minibatches))
+            return jax.lax.scan(aux_mb, c, self._minibatches(carry0, data, k, cfg.num_minibatches))
 
-            (params, opt_state), aux_info = jax.lax.scan(aux_epoch, (params, opt_state),
-                                                        jax.random.split(k_aux, cfg.aux_epochs))
-            aux_info = jax.tree.map(jnp.mean, aux_info)
+        (params, opt_state), info = jax.lax.scan(aux_epoch, (params, opt_state), jax.random.split(key, cfg.aux_epochs))
+        return params, opt_state, jax.tree.map(jnp.mean, info)
 
-        # UPDATE NETWORK
-        if cfg.isi == "e":
-            groups = ["all"]
-        else:
-            groups = ["actor", "critic"] + (["aux"] if cfg.shared_encoder else [])
+    def _update_policy(self, params, opt_state, carry0, data, key):
+        """UPDATE NETWORK: recurrent PPO (``cfg.update_epochs`` x ``cfg.num_minibatches``) or A2C
+        (one full-batch step) on :meth:`_ppo_loss`, stepping the spec's optimiser groups.
+        Returns (params, opt_state, mean metrics)."""
+        cfg = self.cfg
+        groups = list(self.spec.optimiser_groups)
         epochs, n_mb = (cfg.update_epochs, cfg.num_minibatches) if cfg.algo == "ppo" else (1, 1)
 
         def ppo_epoch(c, k):
             def ppo_mb(c2, mb):
                 p, o = c2
                 c0, (tr, a, r, tg, tm) = mb
-                (l, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm)
+                (_, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm)
                 if "all" not in groups:
                     g = {k_: g[k_] for k_ in groups}
                 p, o = self._apply(p, o, g, groups)
                 return (p, o), inf
 
-            return jax.lax.scan(ppo_mb, c, minibatches(k, n_mb))
+            return jax.lax.scan(ppo_mb, c, self._minibatches(carry0, data, k, n_mb))
 
-        (params, opt_state), ppo_info = jax.lax.scan(ppo_epoch, (params, opt_state), jax.random.split(k_ppo, epochs))
-        ppo_info = jax.tree.map(jnp.mean, ppo_info)
-
-        metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info}
-        runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
-                        key=key, update=runner.update + 1)
-        return runner, metrics
+        (params, opt_state), info = jax.lax.scan(ppo_epoch, (params, opt_state), jax.random.split(key, epochs))
+        return params, opt_state, jax.tree.map(jnp.mean, info)
 
     def _rollout_metrics(self, traj):
         n_ep = traj.done.sum()
@@ -313,18 +334,11 @@ class Trainer:
         return m
 
     def _chunk(self, runner: Runner):
-        return jax.lax.scan(self._update, runner, None, length=self.cfg.updates_per_chunk)
+        return jax.lax.scan(self.update, runner, None, length=self.cfg.updates_per_chunk)
 
     def update_fn(self):
         """One update as a jitted function (for tests and benchmarks)."""
-        return jax.jit(lambda r: self._update(r, None))
-
-
-def _raw(key):
-    """Typed PRNG keys -> raw uint32[2] keys (orbax stores plain arrays)."""
-    if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key):
-        return jax.random.key_data(key)
-    return jnp.asarray(key, jnp.uint32)
+        return jax.jit(lambda r: self.update(r, None))
 
 
 def make_train(cfg: TrainConfig, cf_params=None):
@@ -332,14 +346,14 @@ def make_train(cfg: TrainConfig, cf_params=None):
     ``cfg.num_updates`` updates in one compiled scan (``jax.vmap(train)`` over keys trains seeds
     side by side). ``cf_params`` are the frozen pre-trained counterfactual params (required when
     ``cfg.interactivity``; see :mod:`jaxnav.learn.pretrain`)."""
-    if cfg.uses_counterfactual and cf_params is None:
+    if cfg.method.counterfactual and cf_params is None:
         raise ValueError("this method uses interactivity: pass the pre-trained counterfactual params "
                          "(jaxnav.learn.pretrain.pretrain_counterfactual)")
     trainer = Trainer(cfg)
 
     def train(key):
         runner = trainer.init(key, cf_params)
-        return jax.lax.scan(trainer._update, runner, None, length=cfg.num_updates)
+        return jax.lax.scan(trainer.update, runner, None, length=cfg.num_updates)
 
     return train
 

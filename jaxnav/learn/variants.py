@@ -1,27 +1,7 @@
-"""Which networks a method has and how they are wired (design §4: variants are config values).
+"""The networks of a method, built from its :class:`jaxnav.methods.MethodSpec`, and the
+internal-state features the policy reads (ground truth, inferred, manipulated).
 
-======================  ================  ===============  ==================================
-method (paper name)     policy reads      encoder          losses / optimisers
-======================  ================  ===============  ==================================
-Base                    obs               --               PPO
-Base+ISI(a)             obs + GT states   separate         PPO | CE (own optimiser)
-  (test: inferred)
-Base+ISI(b)             obs + GT states   shared           PPO + CE both reach the encoder
-  (test: inferred)      + ego embedding
-Base+ISI(c)             obs + inferred    separate         PPO | CE
-Base+ISI(d)             obs + inferred    shared           PPO + CE both reach the encoder
-                        + ego embedding
-Base+ISI(e)             as (b)            shared           one optimiser on PPO + 0.1 (CE+TP)
-Base+ISI(GT)            obs + GT states   (TP only)        PPO
-                        (test: GT)
-+TP / +TP(E)            --                the aux encoder  + weighted / equal-weight TP loss
-+IS                     + interactivity   + frozen w/o-ego encoder and TP head (pre-trained)
-======================  ================  ===============  ==================================
-
-"Shared" means the policy's input includes the ego row's embedding from the auxiliary graph
-encoder, so policy gradients reach that encoder; "separate" means the encoder serves only the
-auxiliary heads and the policy keeps its own LSTM. Inferred states enter the policy as
-probabilities with ``stop_gradient`` (the policy loss never trains the inference head).
+Which method has which part, and what each part reads, is the table in :mod:`jaxnav.methods`.
 """
 
 from __future__ import annotations
@@ -48,17 +28,17 @@ class Networks:
 
 
 def build_networks(cfg: TrainConfig) -> Networks:
-    h = cfg.hidden
+    """The flax modules ``cfg.method`` has (sizes from ``cfg``)."""
+    h, spec = cfg.hidden, cfg.method
     slots = (cfg.n_vehicles, cfg.n_pedestrians)        # the simulator's fixed slot layout
-    aux = nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=True, slot_layout=slots) if cfg.uses_aux_encoder else None
+    encoder = lambda with_ego: nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=with_ego, slot_layout=slots)
     return Networks(
         policy=nets.Policy(hidden=h),
-        aux_encoder=aux,
-        isi_head=nets.InternalStateHead(hidden=h) if cfg.uses_isi_head else None,
-        tp_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if cfg.tp != "none" else None,
-        cf_encoder=nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=False, slot_layout=slots)
-        if cfg.uses_counterfactual else None,
-        cf_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if cfg.uses_counterfactual else None,
+        aux_encoder=encoder(True) if spec.aux_encoder else None,
+        isi_head=nets.InternalStateHead(hidden=h) if spec.isi_head else None,
+        tp_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if spec.tp_head else None,
+        cf_encoder=encoder(False) if spec.counterfactual else None,
+        cf_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if spec.counterfactual else None,
     )
 
 

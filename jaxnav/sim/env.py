@@ -32,6 +32,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 from gymnax.environments import environment, spaces
 
 from jaxnav.sim import drivers, pedestrians, rng
@@ -45,6 +46,57 @@ NUM_ACTIONS = len(E.ACTION_SPEEDS)
 REWARD_GOAL = 2.0
 REWARD_COLLISION = -2.0
 REWARD_SPEED = 0.01   # times |v_ego| / 4.5 m/s per step
+
+
+class Stream:
+    """Ids of the random streams of the counter-based RNG (:mod:`jaxnav.sim.rng`).
+
+    A step's key becomes one 32-bit seed; sub-seeds are ``rng.derive(seed, id)`` and draws are
+    ``sampler(seed, shape, id)``, so each id below names one independent stream.
+    """
+
+    RESET_UNIFORM = 1      # draw: a fresh episode's vehicles, pedestrians and ego
+    RESET_NORMAL = 2       # draw: a fresh episode's desired-speed noise
+    STEP_UNIFORM = 5       # draw: a step's pedestrian and vehicle spawns
+    STEP_NORMAL = 7        # draw: the desired-speed noise of vehicles spawned in a step
+    OBS_NOISE = 9          # draw (and derive, at a reset): the observation noise
+    TRANSITION = 11        # derive: the seed of a step's dynamics
+    AUTO_RESET = 12        # derive: the seed of the episode that replaces a finished one
+    NEXT_NOISE = 13        # derive: the seed of the next observation's noise
+
+
+@struct.dataclass
+class Geometry:
+    """Noise-free kinematics of every slot, each array ``[A, *b]`` (slot 0 the ego, 1..N
+    vehicles, N+1..N+M pedestrians; ``b`` the trailing batch axes).
+
+    ``x, y`` (m) and ``vx, vy`` (m/s) are the observation's columns; ``hx, hy`` (m) are the
+    half extents of each slot's axis-aligned box (a pedestrian's radius); ``present`` marks the
+    slots that hold an agent. The ego's pose is kept apart: ``ego_x, ego_y`` (m) and the cosine
+    and sine of its heading, each ``[*b]``.
+    """
+
+    x: jax.Array
+    y: jax.Array
+    vx: jax.Array
+    vy: jax.Array
+    hx: jax.Array
+    hy: jax.Array
+    present: jax.Array
+    ego_x: jax.Array
+    ego_y: jax.Array
+    ego_cos: jax.Array
+    ego_sin: jax.Array
+
+    @property
+    def columns(self):
+        """``(x, y, vx, vy)``, the observation's kinematic columns."""
+        return (self.x, self.y, self.vx, self.vy)
+
+    def rows(self, start: int, stop: int | None = None):
+        """``(positions (x, y), half extents (hx, hy), present)`` of slots ``start:stop``."""
+        sl = slice(start, stop)
+        return (self.x[sl], self.y[sl]), (self.hx[sl], self.hy[sl]), self.present[sl]
 
 
 class IntersectionEnv(environment.Environment):
@@ -112,6 +164,19 @@ class IntersectionEnv(environment.Environment):
         params = self.default_params if params is None else validate_params(params)
         return super().reset(key, params)
 
+    def reset_with_labels(self, key: jax.Array, params: EnvParams | None = None):
+        """``obs, state, labels``: a fresh episode with the labels of its first observation.
+
+        ``labels`` holds the keys that ``step``'s ``info`` carries for the returned observation:
+        ``trait``, ``intention`` int32 ``[N]``, ``true_agents`` float32 ``[A, 4]`` (noise-free
+        x, y, vx, vy) and ``new_agent`` bool ``[A]`` (every present slot). This is the reset
+        that learners and evaluation use (see :mod:`jaxnav.sim.driver`)."""
+        params = self.default_params if params is None else validate_params(params)
+        obs, state, true = self._reset(key, params)
+        labels = {"trait": state.vehicles.trait, "intention": state.vehicles.intention,
+                  "true_agents": true, "new_agent": state.new_agent}
+        return obs, state, labels
+
     def step(self, key: jax.Array, state: EnvState, action, params: EnvParams | None = None):
         """``obs, state, reward, terminated, truncated, info``; auto-resets when done.
 
@@ -131,22 +196,22 @@ class IntersectionEnv(environment.Environment):
 
     def _core_step(self, seed, state, action, params):
         """Step with auto-reset, from the step's 32-bit seed (see ``rng``)."""
-        state_st, cols_st, present_st, reward, terminated, info = self._transition(
-            rng.derive(seed, 11), state, action, params)
+        state_st, geo_st, reward, terminated, info = self._transition(
+            rng.derive(seed, Stream.TRANSITION), state, action, params)
         truncated = self.is_truncated(state_st, params)
         done = terminated | truncated
-        state_re = self._initial_state(rng.derive(seed, 12), params)
+        state_re = self._initial_state(rng.derive(seed, Stream.AUTO_RESET), params)
         pick = lambda a, b: jax.lax.select(jnp.broadcast_to(done, a.shape), a, b)
         state = jax.tree.map(pick, state_re, state_st)
         # the returned observation's columns from the selected state: one geometry, not a select
         # between the fresh episode's and the moved world's
-        cols, _, present, _ = self._agent_geometry(state, params, self._lanes(len(seed.shape)))
+        geo = self._agent_geometry(state, params, self._lanes(len(seed.shape)))
         # The noise was drawn a step ahead (``EnvState.obs_noise``); it serves the returned
         # observation and the final observation of a finished episode alike: the new episode's
         # state is independent of it either way.
         noise = params.obs_noise_std * state_st.obs_noise
-        obs, true = self._observe(noise, cols, present)
-        final_obs, _ = self._observe(noise, cols_st, present_st)
+        obs, true = self._observe(noise, geo)
+        final_obs, _ = self._observe(noise, geo_st)
         state = self._with_next_noise(state, seed)
         info = {
             **info,
@@ -167,9 +232,8 @@ class IntersectionEnv(environment.Environment):
         """Lane constants with ``nb`` trailing singleton axes (to broadcast against the batch)."""
         return {k: jnp.asarray(v).reshape(v.shape + (1,) * nb) for k, v in self._lanes_np.items()}
 
-    def _agent_geometry(self, state: EnvState, params: EnvParams, lanes):
-        """Noise-free columns ``(x, y, vx, vy)``, each ``[A, *b]`` (m, m/s), half extents
-        ``(hx, hy)`` ``[A, *b]`` (m), presence ``[A, *b]``, plus the ego pose tuple."""
+    def _agent_geometry(self, state: EnvState, params: EnvParams, lanes) -> Geometry:
+        """The :class:`Geometry` of ``state``: every slot's position, velocity, box and presence."""
         ego, veh, peds = state.ego, state.vehicles, state.pedestrians
         b = ego.s.shape
         ex, ey, ch, sh = E.pose(ego.s)
@@ -177,31 +241,33 @@ class IntersectionEnv(environment.Environment):
         px, py = pedestrians.positions(peds)
         wx, wy = pedestrians.walk_direction(peds)
         cat = lambda e, v, p: jnp.concatenate([e[None], v, p], axis=0)
-        cols = (cat(ex, vx, px), cat(ey, vy, py),
-                cat(ego.v * ch, lanes["dir_x"] * veh.v, wx * peds.speed),
-                cat(ego.v * sh, lanes["dir_y"] * veh.v, wy * peds.speed))
+        x, y = cat(ex, vx, px), cat(ey, vy, py)
+        vel_x = cat(ego.v * ch, lanes["dir_x"] * veh.v, wx * peds.speed)
+        vel_y = cat(ego.v * sh, lanes["dir_y"] * veh.v, wy * peds.speed)
         hx, hy = E.aabb_half_extents(ch, sh)
         vert = lanes["vertical"]
         nb_shape = (self.n_vehicles,) + b
         vhx = jnp.broadcast_to(jnp.where(vert, E.HALF_WID, E.HALF_LEN), nb_shape)
         vhy = jnp.broadcast_to(jnp.where(vert, E.HALF_LEN, E.HALF_WID), nb_shape)
         pr = jnp.full((self.n_pedestrians,) + b, L.PEDESTRIAN_RADIUS)
-        ext = (cat(hx, vhx, pr), cat(hy, vhy, pr))
         present = cat(jnp.broadcast_to(jnp.asarray(params.ego, bool), b), veh.active, peds.active)
-        return cols, ext, present, (ex, ey, ch, sh)
+        return Geometry(x=x, y=y, vx=vel_x, vy=vel_y, hx=cat(hx, vhx, pr), hy=cat(hy, vhy, pr),
+                        present=present, ego_x=ex, ego_y=ey, ego_cos=ch, ego_sin=sh)
 
     def _draw_noise(self, seed):
         """Standard normals ``[A * 4, *b]`` (flat: see :func:`_draw`) for an observation's noise,
         scaled at use by ``params.obs_noise_std``."""
-        return _draw(seed, rng.normal_from_seed, [(self.num_agents * 4,)], 9)[0]
+        return _draw(seed, rng.normal_from_seed, [(self.num_agents * 4,)], Stream.OBS_NOISE)[0]
 
     def _with_next_noise(self, state, seed):
         """``state`` carrying a fresh draw for the next observation's noise (``obs_noise``)."""
-        return state.replace(obs_noise=self._draw_noise(rng.derive(seed, 13)))
+        return state.replace(obs_noise=self._draw_noise(rng.derive(seed, Stream.NEXT_NOISE)))
 
-    def _observe(self, noise, cols, present):
-        """``(obs [A, 7, *b], true [A, 4, *b])`` with empty slots zeroed; ``noise`` ``[A * 4, *b]``."""
+    def _observe(self, noise, geo: Geometry):
+        """``(obs [A, 7, *b], true [A, 4, *b])`` of ``geo`` with empty slots zeroed; ``noise``
+        ``[A * 4, *b]`` (already scaled)."""
         n = self.num_agents
+        present = geo.present
         b = present.shape[1:]
         kind = np.zeros((n, 2), np.float32)
         kind[: 1 + self.n_vehicles, 0] = 1.0
@@ -209,7 +275,7 @@ class IntersectionEnv(environment.Environment):
         kind = jnp.broadcast_to(jnp.asarray(kind.reshape((n, 2) + (1,) * len(b))), (n, 2) + b)
         pres = present.astype(jnp.float32)[:, None]
         noise = noise.reshape((n, 4) + b)
-        true = jnp.stack(cols, axis=1)
+        true = jnp.stack(geo.columns, axis=1)
         obs = jnp.concatenate([true + noise, kind, jnp.ones((n, 1) + b)], axis=1) * pres
         return obs, true * pres
 
@@ -228,8 +294,8 @@ class IntersectionEnv(environment.Environment):
         """``(obs, state, true_agents)``: a fresh episode and its noise-free ``[A, 4]`` states."""
         s = rng.seed(key)
         state = self._initial_state(s, params)
-        cols, _, present, _ = self._agent_geometry(state, params, self._lanes(len(s.shape)))
-        obs, true = self._observe(params.obs_noise_std * state.obs_noise, cols, present)
+        geo = self._agent_geometry(state, params, self._lanes(len(s.shape)))
+        obs, true = self._observe(params.obs_noise_std * state.obs_noise, geo)
         return obs, self._with_next_noise(state, s), true
 
     def _initial_state(self, seed, params: EnvParams):
@@ -237,8 +303,8 @@ class IntersectionEnv(environment.Environment):
         b = seed.shape
         lanes = self._lanes(len(b))
         n, m = self.n_vehicles, self.n_pedestrians
-        u_veh, u_ped, u_ego = _draw(seed, rng.uniform_from_seed, [(6, n), (6, m), (2,)], 1)
-        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], 2)
+        u_veh, u_ped, u_ego = _draw(seed, rng.uniform_from_seed, [(6, n), (6, m), (2,)], Stream.RESET_UNIFORM)
+        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], Stream.RESET_NORMAL)
         veh = drivers.initial_vehicles(lanes, u_veh, z_veh, params)
         peds = pedestrians.initial_pedestrians(u_ped, self.layout, params)
         s, v = E.initial_ego(u_ego)
@@ -247,18 +313,27 @@ class IntersectionEnv(environment.Environment):
         ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
         present0 = jnp.concatenate([ego_on[None], veh.active, peds.active])
         return EnvState(time=jnp.zeros(b, jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
-                        new_agent=present0, obs_noise=self._draw_noise(rng.derive(seed, 9)))
+                        new_agent=present0, obs_noise=self._draw_noise(rng.derive(seed, Stream.OBS_NOISE)))
+
+    def simulate(self, key: jax.Array, state: EnvState, action, params: EnvParams):
+        """One transition of the true state, without observation or auto-reset: ``(state,
+        reward, terminated, info)`` with ``info``'s ``collision``, ``goal``, ``timeout``,
+        ``contact`` and labels. For lookahead planners that roll copies of the world forward
+        (:mod:`jaxnav.evaluate.policies`); the observation noise is not redrawn."""
+        s = rng.seed(key)
+        state, _, reward, terminated, info = self._transition(rng.derive(s, Stream.TRANSITION), state, action, params)
+        return state, reward, terminated, info
 
     def step_env(self, key: jax.Array, state: EnvState, action, params: EnvParams):
         """One transition without auto-reset: ``obs, state, reward, terminated, info``."""
         s = rng.seed(key)
-        state, cols, present, reward, terminated, info = self._transition(rng.derive(s, 11), state, action, params)
-        obs, info["true_agents"] = self._observe(params.obs_noise_std * state.obs_noise, cols, present)
+        state, geo, reward, terminated, info = self._transition(rng.derive(s, Stream.TRANSITION), state, action, params)
+        obs, info["true_agents"] = self._observe(params.obs_noise_std * state.obs_noise, geo)
         return obs, self._with_next_noise(state, s), reward, terminated, info
 
     def _transition(self, seed, state: EnvState, action, params: EnvParams):
-        """The dynamics: ``(state, columns, present, reward, terminated, info)``; the caller
-        fills ``info["true_agents"]`` from the columns."""
+        """The dynamics: ``(state, geometry of the moved world, reward, terminated, info)``; the
+        caller fills ``info["true_agents"]`` from the geometry."""
         b = seed.shape
         lanes = self._lanes(len(b))
         n, m = self.n_vehicles, self.n_pedestrians
@@ -266,7 +341,8 @@ class IntersectionEnv(environment.Environment):
         ego, veh, peds = state.ego, state.vehicles, state.pedestrians
         ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
 
-        cols, ext, present, (ex, ey, ch, sh) = self._agent_geometry(state, params, lanes)
+        geo = self._agent_geometry(state, params, lanes)
+        ex, ey, ch, sh = geo.ego_x, geo.ego_y, geo.ego_cos, geo.ego_sin
         flags = E.ego_interaction_flags(ego.s, ego.v, ex, ego_on)
 
         # --- surrounding vehicles (IIDM) ---------------------------------------------------------
@@ -275,18 +351,16 @@ class IntersectionEnv(environment.Environment):
         go = drivers.vertical_decisions(veh, lanes, flags, ped_conf)
 
         # --- pedestrians --------------------------------------------------------------------------
-        k = 1 + n
-        p_blocked = pedestrians.blocked(peds, (cols[0][k:], cols[1][k:]), (cols[0][:k], cols[1][:k]),
-                                        (ext[0][:k], ext[1][:k]), present[:k],
-                                        veh.s, veh.v, veh.active, lanes)
+        k = 1 + n                       # first pedestrian slot
+        ped_pos, _, _ = geo.rows(k)
+        p_blocked = pedestrians.blocked(peds, ped_pos, *geo.rows(0, k), veh.s, veh.v, veh.active, lanes)
 
         # --- ego: PD on the target speed, safety brake ---------------------------------------------
         a_pd, err = E.pd_acceleration(action, ego.v, ego.prev_error, dt)
         # a walking pedestrian may step into the ego's path: a wider corridor; one that stands
         # waiting for the ego does not stop it (else both would wait for each other)
         margin = jnp.concatenate([jnp.full((n,) + b, 0.2), jnp.where(p_blocked, 0.2, E.PED_CORRIDOR)])
-        brake = E.safety_brake(ex, ey, ch, sh, ego.v, (cols[0][1:], cols[1][1:]), (ext[0][1:], ext[1][1:]),
-                               present[1:], margin)
+        brake = E.safety_brake(ex, ey, ch, sh, ego.v, *geo.rows(1), margin)
         a_ego = jnp.where(brake, -E.EMERGENCY_BRAKE, a_pd)
         v_ego = jnp.clip(ego.v + a_ego * dt, 0.0, E.V_MAX)
         s_ego = ego.s + 0.5 * (ego.v + v_ego) * dt
@@ -298,8 +372,8 @@ class IntersectionEnv(environment.Environment):
         front = veh.s + drivers.HALF_LEN
         at_line = lanes["vertical"] & ~veh.committed & (veh.v < 0.5) & (front > L.VERTICAL_STOP_S - 2.0)
         veh = veh.replace(stopped=veh.stopped | (veh.active & at_line))
-        u_ped, u_veh = _draw(seed, rng.uniform_from_seed, [(5, m), (4, n)], 5)
-        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], 7)
+        u_ped, u_veh = _draw(seed, rng.uniform_from_seed, [(5, m), (4, n)], Stream.STEP_UNIFORM)
+        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], Stream.STEP_NORMAL)
         peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, u_ped, self.layout, params, dt)
         veh, veh_new = drivers.spawn_and_despawn(veh, lanes, u_veh, z_veh, params, dt)
         veh, peds, new_ego, veh_new, ped_new = _materialize((veh, peds, new_ego, veh_new, ped_new))
@@ -307,14 +381,15 @@ class IntersectionEnv(environment.Environment):
         time = state.time + 1
         state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent,
                          obs_noise=state.obs_noise)
-        cols, ext, present, (nx, ny, nch, nsh) = self._agent_geometry(state, params, lanes)
+        moved = self._agent_geometry(state, params, lanes)
+        nx, ny, nch, nsh = moved.ego_x, moved.ego_y, moved.ego_cos, moved.ego_sin
+        veh_pos, (veh_hx, veh_hy), _ = moved.rows(1, k)
+        ped_pos, _, _ = moved.rows(k)
 
         # --- outcome on the moved world (agents that entered this step, far away at their lane or
         # sidewalk starts, are excluded; vehicles that left were past their lane end) -------------
-        hit_v = E.box_overlaps(nx, ny, nch, nsh, (cols[0][1:k], cols[1][1:k]), ext[0][1:k], ext[1][1:k]) \
-            & veh.active & ~veh_new
-        hit_p = E.circle_overlaps(nx, ny, nch, nsh, (cols[0][k:], cols[1][k:]), L.PEDESTRIAN_RADIUS) \
-            & peds.active & ~ped_new
+        hit_v = E.box_overlaps(nx, ny, nch, nsh, veh_pos, veh_hx, veh_hy) & veh.active & ~veh_new
+        hit_p = E.circle_overlaps(nx, ny, nch, nsh, ped_pos, L.PEDESTRIAN_RADIUS) & peds.active & ~ped_new
         collision = ego_on & (hit_v.any(axis=0) | hit_p.any(axis=0))
         goal = ego_on & (new_ego.s >= L.EGO_GOAL_S) & ~collision
         terminated = collision | goal
@@ -324,7 +399,7 @@ class IntersectionEnv(environment.Environment):
                            + REWARD_SPEED * jnp.abs(new_ego.v) / 4.5, 0.0)
         info = self._info(state, collision, goal, timeout)
         info["contact"] = jnp.concatenate([jnp.zeros((1,) + b, bool), hit_v, hit_p]) & ego_on
-        return state, cols, present, reward.astype(jnp.float32), terminated, info
+        return state, moved, reward.astype(jnp.float32), terminated, info
 
 
 def _draw(seed, sampler, shapes, stream):

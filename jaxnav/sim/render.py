@@ -19,7 +19,8 @@ from jaxnav.sim import layout as L
 _COLOURS = {"ego": "#1f5fd6", "aggressive": "#d62728", "conservative": "#2ca02c", "ped": "#ff9f1c"}
 
 
-def _mpl():
+def pyplot():
+    """``(matplotlib.pyplot, matplotlib.patches)`` on the non-interactive Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -30,7 +31,7 @@ def _mpl():
 
 
 def _draw_road(ax, layout: L.Layout):
-    _, patches = _mpl()
+    _, patches = pyplot()
     ext = 32.0
     w = L.ROAD_HALF_WIDTH
     ax.set_facecolor("#cfd8cf")
@@ -63,7 +64,7 @@ def _draw_road(ax, layout: L.Layout):
 
 
 def _box(ax, x, y, heading, colour, zorder=3):
-    _, patches = _mpl()
+    _, patches = pyplot()
     c, s = math.cos(heading), math.sin(heading)
     hl, hw = L.VEHICLE_LENGTH / 2, L.VEHICLE_WIDTH / 2
     corners = np.array([[hl, hw], [hl, -hw], [-hl, -hw], [-hl, hw]])
@@ -101,7 +102,7 @@ def draw_state(ax, state, layout: L.Layout | str = "four_way", n_vehicles: int |
             ax.text(x + 1.5, y + 2.3, labels[i], fontsize=7, zorder=6, clip_on=True,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.75, lw=0))
     peds = {k: np.asarray(getattr(state.pedestrians, k)) for k in ("p", "crosswalk", "direction", "lateral", "active")}
-    _, patches = _mpl()
+    _, patches = pyplot()
     for j in range(peds["p"].shape[0]):
         if not peds["active"][j]:
             continue
@@ -120,7 +121,7 @@ def render_state(state, path: str | None = None, layout: L.Layout | str = "four_
                  labels: Sequence[str] | None = None, title: str | None = None, ego_present: bool = True,
                  size: float = 5.0) -> np.ndarray:
     """Render one state; write a PNG to ``path`` if given. Returns the RGB image ``[H, W, 3]`` uint8."""
-    plt, _ = _mpl()
+    plt, _ = pyplot()
     fig, ax = plt.subplots(figsize=(size, size), dpi=100)
     draw_state(ax, state, layout, labels=labels, title=title, ego_present=ego_present)
     fig.tight_layout()

@@ -15,7 +15,7 @@ def test_defaults_are_the_full_method():
     cfg = load_config()
     assert (cfg.isi, cfg.tp, cfg.interactivity, cfg.encoder, cfg.algo) == ("a", "weighted", True, "st_gat", "ppo")
     assert cfg.lr_policy == 1e-4 and cfg.lr_value == 1e-3 and cfg.lr_aux == 1e-3
-    assert cfg.train_states() == "gt" and cfg.test_states() == "inferred"
+    assert cfg.method.states("train") == "gt" and cfg.method.states("test") == "inferred"
 
 
 @pytest.mark.parametrize("path", sorted(glob.glob(os.path.join(ROOT, "configs", "**", "*.yaml"), recursive=True)))

@@ -14,6 +14,8 @@ from jaxnav.learn.trainer import make_train
 from jaxnav.learn.variants import manipulate_states
 from tests.learn.conftest import tiny
 
+pytestmark = pytest.mark.slow   # trains or compiles whole runs (see pyproject markers)
+
 VARIANTS = {
     "none": dict(isi="none", tp="none", interactivity=False),
     "a": dict(isi="a", tp="none", interactivity=False),
@@ -132,7 +134,7 @@ def test_variant_wiring(variant):
     present = np.asarray(traj.vehicle_present)
     st = np.asarray(traj.states_in)
     gt = np.concatenate([np.eye(2)[np.asarray(traj.trait)], np.eye(2)[np.asarray(traj.intention)]], -1)
-    source = cfg.train_states()
+    source = cfg.method.states("train")
     if source == "gt":
         np.testing.assert_allclose(st[present], gt[present])
     elif source == "inferred":
@@ -149,7 +151,7 @@ def test_variant_wiring(variant):
     norms = {g: float(optax_global_norm(grads[g])) for g in grads}
     assert norms["actor"] > 0 and norms["critic"] >= 0
     if "aux" in grads:
-        if cfg.shared_encoder:
+        if cfg.method.shared_encoder:
             assert norms["aux"] > 0, "shared encoder: the policy loss must reach it"
         else:
             assert norms["aux"] == 0, "separate encoder: the policy loss must not reach it"
@@ -173,8 +175,8 @@ def optax_global_norm(tree):
 def test_other_algorithms_and_encoders_update(over, cf_params):
     cfg = tiny(**over)
     tr = get_trainer(cfg)
-    cf = cf_params if cfg.uses_counterfactual and cfg.encoder == "st_gat" else None
-    if cfg.uses_counterfactual and cf is None:
+    cf = cf_params if cfg.method.counterfactual and cfg.encoder == "st_gat" else None
+    if cfg.method.counterfactual and cf is None:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
     runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(4))
     new_runner, metrics = tr.update_fn()(runner)

@@ -1,0 +1,95 @@
+"""Headroom: does the world pose the paper's problem? Scripted policies, privileged planners, the
+value of internal states, and how identifiable those states are.
+
+    python bench/headroom.py [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
+                             [--layouts four_way t_junction] [--no-identify] [--json out.json]
+
+For each layout and p(Aggressive), on the fixed evaluation scenarios
+(:func:`jaxnav.evaluate.scenario_keys`): completion / collision / timeout of ``always_go``,
+``always_wait``, ``gap``, ``planner_blind`` and ``planner_informed``
+(:mod:`jaxnav.evaluate.policies`), and the *value of internal states* = informed − blind
+completion. Then *identifiability* (:mod:`jaxnav.learn.identify`): the ISI network trained purely
+supervised on rollouts of the scripted ``gap`` ego, its trait / intention accuracy on held-out
+scenarios, overall and within 30 m of the intersection centre. Prints tables and the seconds
+each took (the planners' cost per scenario included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_informed")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--p-aggressive", type=float, nargs="+", default=[0.5, 0.7, 0.9])
+    ap.add_argument("--layouts", nargs="+", default=["four_way", "t_junction"])
+    ap.add_argument("--policies", nargs="+", default=list(ORDER))
+    ap.add_argument("--no-identify", action="store_true", help="skip the supervised identifiability run")
+    ap.add_argument("--identify-iterations", type=int, default=None)
+    ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    args = ap.parse_args(argv)
+
+    import jaxnav
+    from jaxnav.evaluate import scenario_keys
+    from jaxnav.evaluate.policies import evaluate_policy
+
+    out = {"episodes": args.episodes, "layouts": {}}
+    for layout in args.layouts:
+        env = jaxnav.make(layout)
+        res = {}
+        print(f"\n== {layout}: {args.episodes} fixed scenarios ==")
+        print(f"{'policy':18s} " + "  ".join(f"p={p:.1f}: comp  coll  tout" for p in args.p_aggressive)
+              + "   s/scenario")
+        for name in args.policies:
+            t0 = time.perf_counter()
+            table = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout)
+            secs = time.perf_counter() - t0
+            rows = [{k: r[f"{k}_rate_mean"] for k in ("completion", "collision", "timeout")} for r in table.rows]
+            res[name] = {"rows": rows, "seconds": secs}
+            cells = "  ".join(f"     {r['completion']:.3f} {r['collision']:.3f} {r['timeout']:.3f}" for r in rows)
+            per = secs / (args.episodes * len(args.p_aggressive))
+            print(f"{name:18s} {cells}   {per * 1e3:.1f} ms", flush=True)
+        if "planner_informed" in res and "planner_blind" in res:
+            value = [i["completion"] - b["completion"] for i, b in
+                     zip(res["planner_informed"]["rows"], res["planner_blind"]["rows"])]
+            res["value_of_internal_states"] = value
+            print("value of internal states (informed - blind completion): "
+                  + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
+        if not args.no_identify:
+            from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi
+
+            cfg = IdentifyConfig() if args.identify_iterations is None else IdentifyConfig(
+                iterations=args.identify_iterations)
+            t0 = time.perf_counter()
+            params, hist = train_isi(env, env.default_params, cfg)
+            t_train = time.perf_counter() - t0
+            acc = heldout_accuracy(env, env.default_params, params, scenario_keys(args.episodes), cfg)
+            res["identifiability"] = {**acc, "train_seconds": t_train,
+                                      "train_env_steps": cfg.iterations * cfg.num_envs * cfg.rollout_len,
+                                      "final_train_trait_acc": float(np.asarray(hist[1])[-1]),
+                                      "final_train_intention_acc": float(np.asarray(hist[2])[-1])}
+            print(f"identifiability (ISI trained supervised on {cfg.ego_policy}-ego rollouts, "
+                  f"{res['identifiability']['train_env_steps']:,} steps in {t_train:.0f} s; held-out, p=0.5): "
+                  f"trait {acc['trait_acc']:.3f} (within {cfg.near_m:.0f} m: {acc['trait_acc_near']:.3f}), "
+                  f"intention {acc['intention_acc']:.3f} (within {cfg.near_m:.0f} m: {acc['intention_acc_near']:.3f})",
+                  flush=True)
+        out["layouts"][layout] = res
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+        print(f"-> {args.json}")
+
+
+if __name__ == "__main__":
+    main()

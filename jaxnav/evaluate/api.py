@@ -1,0 +1,203 @@
+"""``evaluate(result, ...)``: a trained method on the fixed scenarios, one table row per
+setting; the argument checks and the run loading it shares with :func:`~jaxnav.evaluate.render`.
+
+Metrics are computed per seed, then reported as mean and std over seeds (see
+:mod:`jaxnav.evaluate.metrics`). All values of ``p_aggressive`` are evaluated in one compiled
+call, vmapped over a batch of :class:`jaxnav.EnvParams` (as well as over scenarios).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxnav import checkpoint
+from jaxnav.evaluate.metrics import METRICS, reduce_metrics
+from jaxnav.evaluate.scenarios import (LAYOUTS, MANIPULATIONS, batched_params, compiled_method, eval_env_params,
+                                       eval_key, scenario_keys)
+from jaxnav.evaluate.table import EvalTable
+
+
+def check_p(p_aggressive) -> list[float] | None:
+    if p_aggressive is None:
+        return None
+    values = np.atleast_1d(np.asarray(p_aggressive, dtype=np.float64)).ravel() \
+        if not isinstance(p_aggressive, (list, tuple)) else np.asarray([float(v) for v in p_aggressive])
+    if values.size == 0:
+        raise ValueError("p_aggressive must hold at least one probability")
+    bad = [float(v) for v in values if not (np.isfinite(v) and 0.0 <= v <= 1.0)]
+    if bad:
+        raise ValueError(f"p_aggressive values must be probabilities in [0, 1], got {bad}")
+    return [float(v) for v in values]
+
+
+def check_args(episodes, layout, manipulate, batch_size, action_override):
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if layout is not None and layout not in LAYOUTS:
+        raise ValueError(f"unknown layout {layout!r}; choose one of {list(LAYOUTS)}")
+    if manipulate not in MANIPULATIONS:
+        raise ValueError(f"unknown manipulate {manipulate!r}; choose one of {list(MANIPULATIONS)}")
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
+                                   or batch_size < 1):
+        raise ValueError(f"batch_size must be a positive integer or None, got {batch_size!r}")
+    if action_override is not None and action_override not in (0, 1, 2):
+        raise ValueError(f"action_override must be None or an action index 0, 1, 2; got {action_override!r}")
+
+
+def load(result_or_run_dir):
+    """A :class:`~jaxnav.learn.run.TrainResult` as is, or the run in a directory. Anything wrong
+    with a directory (missing, no config, no or corrupt checkpoint) is a
+    :class:`jaxnav.checkpoint.CheckpointError` naming the path."""
+    from jaxnav.learn.run import TrainResult, load_run
+
+    if isinstance(result_or_run_dir, TrainResult):
+        return result_or_run_dir
+    if not isinstance(result_or_run_dir, (str, os.PathLike)):
+        raise TypeError(f"expected a TrainResult or a run directory, got {type(result_or_run_dir).__name__}")
+    path = os.fspath(result_or_run_dir)
+    if not os.path.isdir(path):
+        raise checkpoint.CheckpointError(f"no run directory at {path}")
+    try:
+        return load_run(path)
+    except checkpoint.CheckpointError:
+        raise
+    except Exception as e:  # orbax and friends raise many types for damaged directories
+        raise checkpoint.CheckpointError(f"could not load the run in {path}: {type(e).__name__}: {e}") from e
+
+
+def checkpoint_step(result) -> int | None:
+    """The checkpoint a result's params came from (``result.step`` when it was loaded from one,
+    else the run directory's newest, else the last update trained)."""
+    if getattr(result, "step", None) is not None:
+        return int(result.step)
+    d = os.path.join(result.run_dir, "checkpoints") if result.run_dir else None
+    try:
+        if d and os.path.isdir(d):
+            return checkpoint.latest_step(d)
+    except Exception:
+        pass
+    if result.metrics:
+        return int(result.metrics[-1].get("update", 0))
+    return None
+
+
+def method_name(result) -> str:
+    """A run's label: its directory's name (``runs/<name>``), else its config name."""
+    if result.run_dir:
+        return os.path.basename(os.path.normpath(result.run_dir))
+    return result.cfg.name
+
+
+def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None = None,
+             pedestrians: bool = True, manipulate: str = "none", key=None, batch_size: int | None = None,
+             seeds: Sequence[int] | None = None, greedy: bool = True, action_override: int | None = None,
+             ) -> "EvalTable":
+    """Evaluate a trained method on ``episodes`` fixed scenarios (module doc).
+
+    Args:
+      result: a :class:`~jaxnav.learn.run.TrainResult` or a run directory (``runs/<name>``).
+      episodes: number of fixed scenarios (the paper uses 1000).
+      p_aggressive: one probability or a list (a robustness sweep, all values in one compiled
+        call, one table row each); ``None``: the training value.
+      layout: ``"four_way"`` or ``"t_junction"`` (transfer test with the T-junction's own
+        defaults: conservative drivers always yield, aggressive never); ``None``: training layout.
+      pedestrians: ``False`` evaluates in a world without pedestrians.
+      manipulate: ``"none"``, ``"cons2aggr"`` or ``"aggr2cons"`` (§VIII-C): flip the inferred
+        trait the policy reads with probability 0.5 — one draw per vehicle slot per scenario, so a
+        flipped vehicle stays flipped (methods with inferred test states).
+      key: the evaluation key (int seed or PRNG key); default :data:`DEFAULT_EVAL_KEY`.
+      batch_size: scenarios per compiled call (default: all); results do not depend on it.
+      seeds: which of the run's seeds to evaluate (default: all).
+      greedy: act with the most likely action (default) instead of sampling.
+      action_override: always take this action instead of the policy's (0 = stay parked); the
+        networks still run, so the inference metrics stay meaningful. For tests and baselines.
+
+    Returns:
+      an :class:`EvalTable` (``print`` it); ``table.seconds`` is the wall time taken.
+
+    Raises:
+      ValueError: a probability outside [0, 1] (naming ``p_aggressive``), an unknown layout or
+        manipulation, a manipulation for a method whose policy does not read inferred states.
+      jaxnav.checkpoint.CheckpointError: a missing or damaged run directory (naming the path).
+    """
+    from jaxnav.learn.run import compiled_config
+
+    t0 = time.perf_counter()
+    check_args(episodes, layout, manipulate, batch_size, action_override)
+    ps = check_p(p_aggressive)
+    result = load(result)
+    cfg = result.cfg
+    layout = cfg.layout if layout is None else layout
+    spec = cfg.method
+    if manipulate != "none" and spec.states("test") != "inferred":
+        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal "
+                         f"states (isi a-e); {method_name(result)} has isi={cfg.isi!r}")
+    base = eval_env_params(cfg, layout, pedestrians)
+    if ps is None:
+        ps = [float(np.asarray(base.p_aggressive))]
+    env_params = batched_params(base, ps)
+
+    num_seeds = int(np.asarray(jax.tree.leaves(result.params)[0]).shape[0])
+    seed_idx = list(range(num_seeds)) if seeds is None else [int(s) for s in seeds]
+    if not seed_idx or any(s < 0 or s >= num_seeds for s in seed_idx):
+        raise ValueError(f"seeds must be indices in [0, {num_seeds}), got {seeds!r}")
+    cf_params = result.cf_params if spec.counterfactual else None
+
+    max_steps = int(np.asarray(base.max_steps))
+    fn = compiled_method(compiled_config(cfg), layout, manipulate, bool(greedy), max_steps)
+    override = jnp.asarray(-1 if action_override is None else int(action_override), jnp.int32)
+    _, key_repr = eval_key(key)
+    keys = scenario_keys(episodes, key)
+    bs = episodes if batch_size is None else min(int(batch_size), episodes)
+    per_seed = []
+    for s in seed_idx:
+        params = jax.tree.map(lambda x: np.asarray(x)[s], result.params)
+        chunks = []
+        for start in range(0, episodes, bs):
+            k = keys[start:start + bs]
+            pad = bs - k.shape[0]
+            if pad:
+                k = jnp.concatenate([k, jnp.broadcast_to(k[-1:], (pad, 2))], 0)
+            out = fn(params, cf_params, env_params, k, override)                  # [P, bs]
+            chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :bs - pad], out))
+        per_seed.append(jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1), *chunks))
+    stats = jax.tree.map(lambda *xs: np.stack(xs, axis=1), *per_seed)          # [P, S, E]
+    metrics = reduce_metrics(stats)
+    seconds = time.perf_counter() - t0
+
+    nets_has_isi = spec.isi_head
+    nets_has_tp = spec.tp_head
+    rows = []
+    for i, p in enumerate(ps):
+        row: dict[str, Any] = dict(
+            method=method_name(result), p_aggressive=p, layout=layout, pedestrians=bool(pedestrians),
+            manipulate=manipulate, episodes=int(episodes), seeds=len(seed_idx), greedy=bool(greedy),
+            eval_key=key_repr, checkpoint_step=checkpoint_step(result))
+        if action_override is not None:
+            row["action_override"] = int(action_override)
+        per_seed = {}
+        for m in METRICS:
+            if m in ("trait_acc", "intention_acc") and not nets_has_isi:
+                v = None
+            elif m in ("ade", "fde") and not nets_has_tp:
+                v = None
+            elif m == "flip_frac" and manipulate == "none":
+                v = None
+            else:
+                v = np.asarray(metrics[m][i], np.float64)
+            if v is None:
+                row[f"{m}_mean"] = row[f"{m}_std"] = None
+                continue
+            finite = v[np.isfinite(v)]
+            row[f"{m}_mean"] = float(finite.mean()) if finite.size else float("nan")
+            row[f"{m}_std"] = float(finite.std()) if finite.size else float("nan")
+            per_seed[m] = [float(x) for x in v]
+        row["per_seed"] = per_seed
+        rows.append(row)
+    return EvalTable(rows=rows, seconds=seconds, episode_stats=stats)

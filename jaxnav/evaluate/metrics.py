@@ -1,0 +1,159 @@
+"""The paper's metrics (§VIII-B) as pure functions of per-step records.
+
+Per scenario: :func:`init_stats` zero accumulators, :func:`update_stats` folds one step (pure,
+``lax.scan``-able), :func:`episode_stats` scans it over a ``[T, ...]`` record; over scenarios
+and seeds: :func:`reduce_metrics` turns per-episode accumulators into rates, time to completion,
+inference accuracies, ADE/FDE and the diagnostic fractions. Only the first episode of a
+scenario counts (the simulator auto-resets after it).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxnav.sim import layout as L
+
+METRICS = ("completion_rate", "collision_rate", "timeout_rate", "time_to_completion", "trait_acc",
+           "intention_acc", "ade", "fde", "aggr_frac", "flip_frac")
+
+
+
+def init_stats(num_agents: int, n_vehicles: int, horizon: int) -> dict:
+    """Zero accumulators of one scenario (see :func:`update_stats`)."""
+    i0 = jnp.zeros((), jnp.int32)
+    f0 = jnp.zeros((), jnp.float32)
+    b0 = jnp.zeros((), bool)
+    return dict(
+        alive=jnp.ones((), bool), goal=b0, collision=b0, timeout=b0, steps=i0,
+        vehicle_steps=i0, trait_correct=i0, intention_correct=i0,
+        entered=i0, entered_aggressive=i0, pedestrian_steps=i0,
+        ade_sum=f0, ade_count=i0, fde_sum=f0, fde_count=i0,
+        flip_eligible=i0, flipped=i0, flipped_other=i0,
+        # ring buffer of the last T_f predictions (made at step u: slot u % T_f) and whether the
+        # agent each was about is still the same, present agent in the same episode
+        pred=jnp.zeros((horizon, num_agents, horizon, 2), jnp.float32),
+        pred_valid=jnp.zeros((horizon, num_agents), bool),
+    )
+
+
+def update_stats(stats: dict, rec: dict, t) -> dict:
+    """Fold step ``t`` (int, counted from the reset) of one scenario into its accumulators.
+    Pure; ``lax.scan``-able (keep ``t`` unbatched under ``vmap``: it indexes a ring buffer).
+
+    ``rec`` describes observation ``t`` (what the agent saw and was labelled with) and the
+    transition taken from it:
+
+    * ``done``, ``goal``, ``collision``, ``timeout``: bool scalars of the transition;
+    * ``present`` bool ``[A]`` and ``new_agent`` bool ``[A]`` of observation ``t``;
+    * ``trait`` int ``[N]``; ``trait_correct``, ``intention_correct`` bool ``[N]`` (inference at t);
+    * ``true_pos`` ``[A, 2]`` noise-free positions at t; optional ``mu`` ``[A, T_f, 2]`` predicted
+      positions at t+1..t+T_f (with-ego head);
+    * optional ``flip_eligible`` bool ``[N]`` (the manipulation may flip this vehicle: inferred
+      conservative for ``cons2aggr``, aggressive for ``aggr2cons``) and ``flipped`` bool ``[N]``
+      (the state the policy read differs from the inferred one).
+
+    Besides outcomes and ``steps`` it counts present vehicle-steps and correct inferences,
+    vehicles entering (``new_agent``) and the aggressive among them, present pedestrian-steps,
+    scored predictions and their summed errors, eligible / flipped vehicle-steps and flips of
+    ineligible vehicles (``flipped_other``, always 0 for a correct manipulation).
+
+    Only the first episode counts: a step is counted while no earlier transition ended the
+    episode (the ending step itself counts). A prediction made at ``t`` for horizon ``h`` is
+    scored at ``t + h`` when that slot held the same agent throughout (present, no
+    ``new_agent``), the episode had not ended before ``t + h``, and the slot is not the ego.
+    """
+    alive = stats["alive"]
+    n = rec["trait"].shape[0]
+    present = rec["present"].astype(bool)
+    new = rec["new_agent"].astype(bool)
+    veh = present[1:1 + n]
+    a_i = alive.astype(jnp.int32)
+    out = dict(stats)
+    out["goal"] = stats["goal"] | (alive & rec["goal"])
+    out["collision"] = stats["collision"] | (alive & rec["collision"])
+    out["timeout"] = stats["timeout"] | (alive & rec["timeout"])
+    out["steps"] = stats["steps"] + a_i
+    out["vehicle_steps"] = stats["vehicle_steps"] + a_i * veh.sum()
+    out["trait_correct"] = stats["trait_correct"] + a_i * (rec["trait_correct"] & veh).sum()
+    out["intention_correct"] = stats["intention_correct"] + a_i * (rec["intention_correct"] & veh).sum()
+    entered = veh & new[1:1 + n]
+    out["entered"] = stats["entered"] + a_i * entered.sum()
+    out["entered_aggressive"] = stats["entered_aggressive"] + a_i * (entered & (rec["trait"] == 1)).sum()
+    out["pedestrian_steps"] = stats["pedestrian_steps"] + a_i * present[1 + n:].sum()
+    if "flipped" in rec:
+        out["flip_eligible"] = stats["flip_eligible"] + a_i * (rec["flip_eligible"] & veh).sum()
+        out["flipped"] = stats["flipped"] + a_i * (rec["flipped"] & rec["flip_eligible"] & veh).sum()
+        out["flipped_other"] = stats["flipped_other"] + a_i * (rec["flipped"] & ~rec["flip_eligible"] & veh).sum()
+    if "mu" in rec:
+        # ring buffer: the prediction made at step u lives in slot u % T_f
+        pred, ring_valid = stats["pred"], stats["pred_valid"]
+        horizon = pred.shape[0]
+        j = jnp.arange(horizon)
+        slots = (t - 1 - j) % horizon                                      # made j+1 steps ago
+        pv = ring_valid[slots] & present[None] & ~new[None] & alive        # [T_f, A]
+        at_t = pred[slots, :, j]                                           # [T_f, A, 2] (h = j+1)
+        err = jnp.sqrt(jnp.sum(jnp.square(at_t - rec["true_pos"][None]), -1))
+        out["ade_sum"] = stats["ade_sum"] + jnp.sum(jnp.where(pv, err, 0.0))
+        out["ade_count"] = stats["ade_count"] + pv.sum()
+        out["fde_sum"] = stats["fde_sum"] + jnp.sum(jnp.where(pv[-1], err[-1], 0.0))
+        out["fde_count"] = stats["fde_count"] + pv[-1].sum()
+        not_ego = jnp.arange(present.shape[0]) > 0
+        w = t % horizon                                  # = slots[-1]: the oldest, now used up
+        out["pred"] = jax.lax.dynamic_update_index_in_dim(pred, rec["mu"].astype(jnp.float32), w, 0)
+        out["pred_valid"] = jax.lax.dynamic_update_index_in_dim(pv[slots], present & not_ego & alive, w, 0)
+    out["alive"] = alive & ~rec["done"]
+    return out
+
+
+def episode_stats(records: dict, horizon: int | None = None) -> dict:
+    """Accumulators of one scenario from a time-major record ``{field: [T, ...]}`` (see
+    :func:`update_stats`); ``vmap`` it over episodes. The prediction buffers are dropped."""
+    num_agents = records["present"].shape[1]
+    n = records["trait"].shape[1]
+    if horizon is None:
+        horizon = records["mu"].shape[2] if "mu" in records else 1
+    stats0 = init_stats(num_agents, n, horizon)
+    T = records["present"].shape[0]
+    stats, _ = jax.lax.scan(lambda s, x: (update_stats(s, x[0], x[1]), None), stats0,
+                            (records, jnp.arange(T)))
+    return public_stats(stats)
+
+
+def public_stats(stats: dict) -> dict:
+    """The accumulators without the prediction ring buffers (what an evaluation keeps)."""
+    return {k: v for k, v in stats.items() if k not in ("pred", "pred_valid")}
+
+
+def _ratio(num, den):
+    num, den = np.asarray(num, np.float64), np.asarray(den, np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+
+
+def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
+    """Per-episode accumulators (leaves ``[..., E]`` over ``E`` episodes) -> metrics ``[...]``.
+
+    Rates are fractions of the ``E`` episodes; ``time_to_completion`` (s) averages
+    ``steps * dt`` over completed episodes only (``nan`` if none); accuracies pool all present
+    vehicle-steps; ADE/FDE pool all scored predictions; ``aggr_frac`` pools entered vehicles;
+    ``flip_frac`` pools eligible vehicle-steps. A ratio with nothing to count is ``nan``.
+    """
+    s = {k: np.asarray(v) for k, v in stats.items()}
+    goal, coll, tout = s["goal"].astype(bool), s["collision"].astype(bool), s["timeout"].astype(bool)
+    e = goal.shape[-1]
+    steps = s["steps"].astype(np.float64)
+    return {
+        "completion_rate": goal.sum(-1) / e,
+        "collision_rate": coll.sum(-1) / e,
+        "timeout_rate": tout.sum(-1) / e,
+        "unfinished_rate": (~(goal | coll | tout)).sum(-1) / e,
+        "time_to_completion": _ratio((steps * goal).sum(-1) * dt, goal.sum(-1)),
+        "trait_acc": _ratio(s["trait_correct"].sum(-1), s["vehicle_steps"].sum(-1)),
+        "intention_acc": _ratio(s["intention_correct"].sum(-1), s["vehicle_steps"].sum(-1)),
+        "ade": _ratio(s["ade_sum"].sum(-1), s["ade_count"].sum(-1)),
+        "fde": _ratio(s["fde_sum"].sum(-1), s["fde_count"].sum(-1)),
+        "aggr_frac": _ratio(s["entered_aggressive"].sum(-1), s["entered"].sum(-1)),
+        "flip_frac": _ratio(s["flipped"].sum(-1), s["flip_eligible"].sum(-1)),
+    }

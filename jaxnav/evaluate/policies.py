@@ -1,0 +1,289 @@
+"""Scripted policies and privileged planners: the yardstick learned methods are judged against.
+
+Each is an ordinary driver policy ``policy(carry, ob, key) -> (carry, action, extras)``
+(:mod:`jaxnav.sim.driver`) and runs on exactly the evaluation's fixed scenarios
+(:func:`evaluate_policy`), so its rows sit beside a trained method's in one :class:`EvalTable`.
+
+=================  =============================================================================
+``always_go``      target 4.5 m/s at every step.
+``always_wait``    target 0 m/s at every step (parks where it starts).
+``gap``            gap acceptance on the *observation* only: drive to the stop line, wait there
+                   until no observed vehicle reaches the conflict box within ``critical_gap_s``
+                   (4 s) and no pedestrian is on the ego's crosswalks, then go.
+``planner_informed``  privileged lookahead from the true state: simulate ``go`` (4.5 m/s from
+                   now on) and ``hold`` (wait at the stop line) for ``horizon_s`` (6 s) with fresh
+                   random keys; go if ``go`` survives, else hold if ``hold`` survives, else
+                   whichever survives longer.
+``planner_blind``  the same lookahead on ``copies`` (4) copies of the state in which every
+                   driver's trait, intention, desired speed and minimum gap are redrawn from the
+                   prior (``p_aggressive``, ``P(yield | trait)``); a plan survives only if it
+                   survives in every copy.
+=================  =============================================================================
+
+The planners' difference is the *value of internal states*: both see the true physical state
+(positions, speeds, the vertical drivers' stop/commit flags) and differ only in knowing the
+drivers' internal states. Cost per decision: ``2 x copies x horizon_s / 0.1`` simulator
+transitions (:meth:`jaxnav.sim.env.IntersectionEnv.simulate`); ``bench/headroom.py`` reports the
+seconds per scenario.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxnav.evaluate.metrics import METRICS, reduce_metrics
+from jaxnav.evaluate.scenarios import LAYOUTS, batched_params, eval_key, run_scenarios, scenario_keys
+from jaxnav.evaluate.table import EvalTable
+from jaxnav.sim import drivers
+from jaxnav.sim import ego as E
+from jaxnav.sim import layout as L
+
+GO, CREEP, STOP = 2, 1, 0
+POLICIES = ("always_go", "always_wait", "gap", "planner_informed", "planner_blind")
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyOptions:
+    """Parameters of the scripted policies (hashable: one compiled evaluation per value).
+
+    Attributes:
+      critical_gap_s: ``gap``: the smallest time (s) before an observed vehicle reaches the
+        conflict box for which the ego goes.
+      horizon_s: planners: lookahead (s) of each simulated plan.
+      copies: ``planner_blind``: copies with redrawn internal states (``planner_informed`` uses one
+        copy of the true state).
+    """
+
+    critical_gap_s: float = 4.0
+    horizon_s: float = 6.0
+    copies: int = 4
+
+    def __post_init__(self):
+        if not self.critical_gap_s > 0 or not self.horizon_s > 0:
+            raise ValueError(f"critical_gap_s and horizon_s must be > 0, got {self}")
+        if int(self.copies) < 1:
+            raise ValueError(f"copies must be >= 1, got {self.copies!r}")
+
+
+def _no_extras(n):
+    return {"trait_correct": jnp.zeros((n,), bool), "intention_correct": jnp.zeros((n,), bool)}
+
+
+# ================================================================================================
+# FIXED AND OBSERVATION-ONLY POLICIES
+# ================================================================================================
+
+def constant_policy(action: int):
+    """Always the same action (``GO`` = always-go, ``STOP`` = always-wait)."""
+
+    def policy(carry, ob, key):
+        return carry, jnp.int32(action), {}
+
+    return policy
+
+
+def hold_action(ego_s, ego_v=None):
+    """Drive up to the stop line and wait there: 4.5 m/s while more than 6 m before it, then
+    1 m/s, and 0 m/s from 0.5 m before it on (and once past it)."""
+    to_line = L.EGO_STOP_S - (ego_s + E.HALF_LEN)          # m, front bumper to the stop line
+    return jnp.where(to_line > 6.0, GO, jnp.where(to_line > 0.5, CREEP, STOP)).astype(jnp.int32)
+
+
+def gap_policy(n_vehicles: int, critical_gap_s: float):
+    """Gap acceptance on the observation ``[A, 7]`` (noisy positions and velocities only).
+
+    A vehicle threatens the turn while its nearest bumper has not passed the conflict box
+    (``|x|, |y| < 3.5 m``) and it would reach the box within ``critical_gap_s`` at its observed
+    speed. A pedestrian blocks it while on the south crosswalk near the ego's lane or on the
+    west crosswalk where the ego leaves the box. Once the ego's front is past its stop line it
+    goes on.
+    """
+    n = n_vehicles
+    box, hl = L.BOX_HALF, E.HALF_LEN
+
+    def policy(carry, ob, key):
+        o = ob.obs
+        ex, ey = o[0, 0], o[0, 1]
+        to_line = -L.STOP_LINE - (ey + hl)                   # valid on the straight approach
+        on_approach = ey < -box
+        x, y, vx, vy, present = (o[1:1 + n, i] for i in (0, 1, 2, 3, 6))
+        present = present > 0.5
+        horizontal = jnp.abs(y) < box
+        east = horizontal & (y < 0)
+        # time for the front bumper to reach the box; "passed" once the rear has left it
+        t_east = (-box - (x + hl)) / jnp.maximum(vx, 0.1)
+        t_west = (x - hl - box) / jnp.maximum(-vx, 0.1)
+        t_vert = (y - hl - box) / jnp.maximum(-vy, 0.1)
+        passed_east, passed_west, passed_vert = x - hl > box, x + hl < -box, y + hl < -box
+        threat = jnp.where(horizontal, jnp.where(east, (t_east < critical_gap_s) & ~passed_east,
+                                                  (t_west < critical_gap_s) & ~passed_west),
+                           (t_vert < critical_gap_s) & ~passed_vert)
+        vehicles_clear = ~jnp.any(present & threat)
+        px, py, pp = o[1 + n:, 0], o[1 + n:, 1], o[1 + n:, 6] > 0.5
+        on_south = (py > -L.CROSSWALK_FAR - 0.5) & (py < -L.CROSSWALK_NEAR + 0.5) & (px > -1.0) & (px < box + 1.0)
+        on_west = (px > -L.CROSSWALK_FAR - 0.5) & (px < -L.CROSSWALK_NEAR + 0.5) & (py > -1.0) & (py < box + 1.0)
+        peds_clear = ~jnp.any(pp & (on_south | on_west))
+        committed = ~on_approach | (to_line < -0.5)
+        wait = jnp.where(to_line > 6.0, GO, jnp.where(to_line > 0.5, CREEP, STOP))
+        action = jnp.where(committed | (vehicles_clear & peds_clear), GO, wait).astype(jnp.int32)
+        return carry, action, {}
+
+    return policy
+
+
+# ================================================================================================
+# PRIVILEGED LOOKAHEAD PLANNERS
+# ================================================================================================
+
+def redraw_internal_states(vehicles, key, params):
+    """``vehicles`` with every driver's trait, intention, desired speed and minimum gap drawn
+    afresh from the prior of ``params`` (what a planner that does not know them must assume)."""
+    u = jax.random.uniform(key, (4,) + vehicles.s.shape)
+    z = jax.random.normal(jax.random.fold_in(key, 1), vehicles.s.shape)
+    trait, intention, v_des, s0 = drivers.sample_drivers(u[0], u[1], z, u[2], params)
+    return vehicles.replace(trait=trait, intention=intention, v_des=v_des, s0=s0)
+
+
+def plan_outcome(env, state, plan: int, key, params, steps: int):
+    """Simulate ``plan`` (``GO``: 4.5 m/s throughout; ``STOP``: :func:`hold_action`) for
+    ``steps`` transitions from ``state``. Returns ``(collided bool, steps survived int)``: a goal
+    within the horizon counts as surviving it."""
+
+    def body(c, k):
+        st, alive, survived = c
+        action = jnp.where(plan == GO, GO, hold_action(st.ego.s)).astype(jnp.int32)
+        st, _, terminated, info = env.simulate(k, st, action, params)
+        collided = alive & info["collision"]
+        survived = survived + (alive & ~collided).astype(jnp.int32)
+        return (st, alive & ~terminated, survived), collided
+
+    (_, _, survived), collided = jax.lax.scan(body, (state, jnp.asarray(True), jnp.zeros((), jnp.int32)),
+                                              jax.random.split(key, steps))
+    return collided.any(), jnp.where(collided.any(), survived, steps)
+
+
+def planner_policy(env, params, horizon_s: float, copies: int, informed: bool):
+    """The lookahead planner (module doc) as a privileged driver policy."""
+    steps = max(1, int(round(horizon_s / L.DT)))
+    n_copies = 1 if informed else int(copies)
+
+    def policy(carry, ob, key):
+        state = ob.state
+        k_redraw, k_sim = jax.random.split(key)
+
+        def one_copy(k_r, k_s):
+            st = state if informed else state.replace(vehicles=redraw_internal_states(state.vehicles, k_r, params))
+            go = plan_outcome(env, st, GO, k_s, params, steps)
+            hold = plan_outcome(env, st, STOP, k_s, params, steps)
+            return go, hold
+
+        (go_hit, go_t), (hold_hit, hold_t) = jax.vmap(one_copy)(jax.random.split(k_redraw, n_copies),
+                                                                jax.random.split(k_sim, n_copies))
+        go_ok, hold_ok = ~go_hit.any(), ~hold_hit.any()
+        prefer_hold = hold_ok | (hold_t.min() > go_t.min())
+        action = jnp.where(go_ok, GO, jnp.where(prefer_hold, hold_action(state.ego.s), GO)).astype(jnp.int32)
+        return carry, action, {"go_ok": go_ok, "hold_ok": hold_ok}
+
+    return policy
+
+
+def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()):
+    """``(policy, privileged)`` for a scripted policy ``name`` (one of :data:`POLICIES`)."""
+    if name == "always_go":
+        return constant_policy(GO), False
+    if name == "always_wait":
+        return constant_policy(STOP), False
+    if name == "gap":
+        return gap_policy(env.n_vehicles, options.critical_gap_s), False
+    if name in ("planner_informed", "planner_blind"):
+        return planner_policy(env, params, options.horizon_s, options.copies, name == "planner_informed"), True
+    raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
+
+
+# ================================================================================================
+# ON THE FIXED SCENARIOS
+# ================================================================================================
+
+@functools.lru_cache(maxsize=32)
+def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int, options: PolicyOptions,
+                    max_steps: int):
+    """jit(vmap_p(run)): (env_params [P], keys [B]) -> per-episode stats [P, B]."""
+    from jaxnav.sim import make
+
+    env = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians)
+
+    def run(env_params, keys):
+        policy, privileged = make_policy(name, env, env_params, options)
+        carry0 = jnp.zeros((keys.shape[0],), jnp.int32)
+        stats, _ = run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1,
+                                 step_record=lambda ob, a, ex, r: _no_extras(n_vehicles), privileged=privileged)
+        return stats
+
+    return jax.jit(jax.vmap(run, in_axes=(0, None)))
+
+
+def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: str = "four_way",
+                    pedestrians: bool = True, env_params=None, key=None, batch_size: int | None = None,
+                    n_vehicles: int = 8, n_pedestrians: int = 4, options: PolicyOptions = PolicyOptions(),
+                    ) -> EvalTable:
+    """Evaluate scripted policy ``name`` on the fixed scenarios (the same keys as
+    :func:`jaxnav.evaluate`), one row per ``p_aggressive`` value.
+
+    ``env_params`` defaults to the layout's defaults (with ``pedestrians``); ``p_aggressive``
+    (one value or a list) overrides its ``p_aggressive``. Inference and prediction metrics are
+    ``None`` (a scripted policy has no heads). Raises ``ValueError`` for an unknown policy or
+    layout, a probability outside [0, 1] or a bad episode count.
+    """
+    from jaxnav.evaluate.api import check_args, check_p
+    from jaxnav.sim import make
+
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
+    check_args(episodes, layout, "none", batch_size, None)
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown layout {layout!r}; choose one of {list(LAYOUTS)}")
+    ps = check_p(p_aggressive)
+    t0 = time.perf_counter()
+    if env_params is None:
+        env_params = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians).default_params
+    base = env_params.replace(pedestrians=bool(pedestrians))
+    if ps is None:
+        ps = [float(np.asarray(base.p_aggressive))]
+    batched = batched_params(base, ps)
+    fn = compiled_policy(name, layout, int(n_vehicles), int(n_pedestrians), options, int(np.asarray(base.max_steps)))
+    _, key_repr = eval_key(key)
+    keys = scenario_keys(episodes, key)
+    bs = episodes if batch_size is None else min(int(batch_size), episodes)
+    chunks = []
+    for start in range(0, episodes, bs):
+        k = keys[start:start + bs]
+        pad = bs - k.shape[0]
+        if pad:
+            k = jnp.concatenate([k, jnp.broadcast_to(k[-1:], (pad, 2))], 0)
+        out = fn(batched, k)
+        chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :bs - pad], out))
+    stats = jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1)[:, None], *chunks)      # [P, 1, E]
+    metrics = reduce_metrics(stats)
+    seconds = time.perf_counter() - t0
+    rows = []
+    for i, p in enumerate(ps):
+        row = dict(method=name, p_aggressive=p, layout=layout, pedestrians=bool(pedestrians), manipulate="none",
+                   episodes=int(episodes), seeds=1, greedy=True, eval_key=key_repr, checkpoint_step=None,
+                   policy_options=dataclasses.asdict(options))
+        per_seed = {}
+        for m in METRICS:
+            if m in ("trait_acc", "intention_acc", "ade", "fde", "flip_frac"):
+                row[f"{m}_mean"] = row[f"{m}_std"] = None
+                continue
+            v = float(np.asarray(metrics[m][i]).reshape(-1)[0])
+            row[f"{m}_mean"], row[f"{m}_std"] = v, 0.0
+            per_seed[m] = [v]
+        row["per_seed"] = per_seed
+        rows.append(row)
+    return EvalTable(rows=rows, seconds=seconds, episode_stats=stats)

@@ -1,0 +1,200 @@
+"""The fixed evaluation scenarios and the compiled functions that run a policy on them.
+
+**Scenarios.** Scenario ``i`` is fully determined by ``key_i = fold_in(eval_key, i)`` with the
+fixed evaluation key :data:`DEFAULT_EVAL_KEY` (``jax.random.PRNGKey(2024)``): the reset uses
+``fold_in(key_i, 0)`` and step ``t`` uses ``fold_in(key_i, t + 1)`` (split into the policy's and
+the simulator's key). Nothing is derived from a batch split, so every method, seed, scripted
+policy and batch size sees the same scenarios. Each scenario runs exactly one episode: reset,
+then ``max_steps`` (250) act + env steps through the simulator's driver
+(:func:`jaxnav.sim.driver.drive`); the first episode end is recorded by
+:func:`~jaxnav.evaluate.metrics.update_stats` and everything after it is masked out.
+
+:func:`run_scenarios` runs *any* driver policy (a learned method's, or a scripted one from
+:mod:`jaxnav.evaluate.policies`) on a batch of scenarios; :func:`compiled_method` /
+:func:`compiled_method_trace` wrap it for a trained method, cached per computation.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
+from jaxnav.sim import driver
+
+DEFAULT_EVAL_KEY = 2024          # jax.random.PRNGKey(2024): the fixed evaluation scenarios
+LAYOUTS = ("four_way", "t_junction")
+MANIPULATIONS = ("none", "cons2aggr", "aggr2cons")
+
+
+# ================================================================================================
+# KEYS AND WORLDS
+# ================================================================================================
+
+def eval_key(key=None):
+    """``(raw key uint32[2], JSON-able description)`` of an evaluation key: ``None`` (the default
+    :data:`DEFAULT_EVAL_KEY`), an int seed, or a PRNG key."""
+    if key is None:
+        key = DEFAULT_EVAL_KEY
+    if isinstance(key, (int, np.integer)):
+        return jax.random.PRNGKey(int(key)), int(key)
+    k = jnp.asarray(key)
+    if jnp.issubdtype(k.dtype, jax.dtypes.prng_key):
+        k = jax.random.key_data(k)
+    k = jnp.asarray(k, jnp.uint32)
+    return k, [int(x) for x in np.asarray(k).ravel()]
+
+
+def scenario_keys(episodes: int, key=None) -> jax.Array:
+    """Keys of scenarios ``0..episodes-1``: ``fold_in(eval_key, i)`` (raw uint32 ``[E, 2]``)."""
+    k, _ = eval_key(key)
+    return jax.vmap(lambda i: jax.random.fold_in(k, i))(jnp.arange(episodes, dtype=jnp.uint32))
+
+
+def eval_env_params(cfg, layout: str, pedestrians: bool):
+    """The evaluation world of a training config: the training world's EnvParams for the
+    training layout, else the target layout's defaults (T-junction: conservative always yield,
+    aggressive never) with the training noise/timing overrides."""
+    from jaxnav.sim import make
+    from jaxnav.sim.params import validate_params
+
+    if layout == cfg.layout:
+        base = cfg.env_params()
+    else:
+        base = make(layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians).default_params
+        keep = {k: v for k, v in cfg.env.items()
+                if k not in ("p_aggressive", "p_yield_conservative", "p_yield_aggressive")}
+        base = validate_params(base.replace(**keep))
+    return base.replace(pedestrians=bool(pedestrians))
+
+
+def batched_params(base, ps: list[float]):
+    """EnvParams with every leaf broadcast to ``[P]`` and ``p_aggressive`` set per row."""
+    P = len(ps)
+    batched = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (P,)), base)
+    return batched.replace(p_aggressive=jnp.asarray(ps, jnp.float32))
+
+
+# ================================================================================================
+# ANY POLICY ON A BATCH OF SCENARIOS
+# ================================================================================================
+
+def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: int, *, horizon: int,
+                  step_record: Callable, trace: bool = False, privileged: bool = False):
+    """Run ``policy`` for one episode on each scenario of ``keys`` ``[B, 2]``.
+
+    Args:
+      env, policy, privileged: as for :func:`jaxnav.sim.driver.drive`.
+      carry0: the policy's initial carry, batched ``[B, ...]``.
+      env_params: one (unbatched) world; vmap the call for a sweep.
+      max_steps: steps to run (the world's episode length).
+      horizon: prediction horizon of the ``mu`` the records carry (1 if none).
+      step_record: ``step_record(ob, action, extras, result) -> dict`` of the method-specific
+        fields of :func:`~jaxnav.evaluate.metrics.update_stats`'s record (``trait_correct``,
+        ``intention_correct``, optional ``mu``, ``flip_eligible``, ``flipped``); the outcome and
+        label fields are filled in here.
+      trace: also return per-step traces ``[B, T]`` (state, action, outcomes, ``extras["w"]`` and
+        ``extras["p_conservative"]`` when the policy gives them).
+
+    Returns:
+      ``(stats [B], trace [B, T] | None)``.
+    """
+    n, a = env.n_vehicles, env.num_agents
+    b = keys.shape[0]
+    state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
+    stats0 = jax.vmap(lambda _: init_stats(a, n, horizon))(jnp.arange(b))
+    steps = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(max_steps))
+
+    def fold(stats, t, ob, action, extras, result):
+        rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,
+                   present=ob.obs[:, 6] > 0.5, new_agent=ob.new_agent, trait=ob.trait, true_pos=ob.true_pos,
+                   **step_record(ob, action, extras, result))
+        return update_stats(stats, rec, t)
+
+    def record(ob, action, extras, result):
+        out = dict(state=ob.state, action=action, done=result.done, goal=result.goal,
+                   collision=result.collision, timeout=result.timeout)
+        for k in ("w", "p_conservative"):
+            if isinstance(extras, dict) and k in extras:
+                out[k] = extras[k]
+        return out
+
+    (_, _, _, stats), steps_out = driver.drive(
+        env, policy, env_params, state, ob, carry0, steps, fold=fold, acc=stats0,
+        record=record if trace else None, privileged=privileged or trace)
+    if trace:
+        steps_out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), steps_out)      # [B, T, ...]
+    return public_stats(stats), steps_out
+
+
+# ================================================================================================
+# A TRAINED METHOD ON THE SCENARIOS
+# ================================================================================================
+
+def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_steps: int, trace: bool):
+    """``run(params, cf_params, env_params, keys [B, 2], override) -> (stats [B], trace | None)``
+    for one seed's params of a trained method; ``override >= 0`` replaces the policy's action
+    (the networks still run, so the inference metrics stay meaningful)."""
+    from jaxnav.learn import rollout as R
+    from jaxnav.learn.variants import inferred_states
+
+    has_tp = networks.tp_head is not None
+    horizon = cfg.horizon if has_tp else 1
+
+    def step_record(ob, action, ex, result):
+        rec = dict(trait_correct=ex["trait_correct"], intention_correct=ex["intention_correct"])
+        if has_tp:
+            rec["mu"] = ex["mu_with"]
+        if manipulate != "none":
+            trait_logits = ex["trait_logits"]
+            inferred = inferred_states(trait_logits, jnp.zeros_like(trait_logits))
+            cons = inferred[:, 0] >= 0.5                 # same rule as manipulate_states
+            rec["flip_eligible"] = cons if manipulate == "cons2aggr" else ~cons
+            rec["flipped"] = ex["states"][:, 0] != inferred[:, 0]
+        return rec
+
+    def run(params, cf_params, env_params, keys, override):
+        def policy(c, ob, k):
+            # one manipulation draw per slot per scenario (the key rides in the carry)
+            carry, action, ex = R.act(cfg, networks, params, cf_params, c["net"], ob, k, phase="test",
+                                      manipulate=manipulate, greedy=greedy, manipulate_key=c["manip"])
+            action = jnp.where(override >= 0, override, action).astype(action.dtype)
+            ex = {**ex, "p_conservative": jax.nn.softmax(ex["trait_logits"], -1)[:, 0]}
+            return {"net": carry, "manip": c["manip"]}, action, ex
+
+        carry0 = {"net": jax.vmap(lambda _: R.initial_carry(cfg, networks, env.num_agents))(jnp.arange(keys.shape[0])),
+                  "manip": jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)}
+        return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=horizon,
+                             step_record=step_record, trace=trace)
+
+    return run
+
+
+def _env_and_networks(cfg, layout):
+    from jaxnav.learn.variants import build_networks
+    from jaxnav.sim import make
+
+    return make(layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians), build_networks(cfg)
+
+
+@functools.lru_cache(maxsize=32)
+def compiled_method(cfg, layout, manipulate, greedy, max_steps):
+    """jit(vmap_p(run)): (one seed's params, cf, env_params [P], keys [B], override) -> stats
+    [P, B]. Seeds are separate calls of the same executable: the params then stay unbatched, so
+    every layer is one plain matmul over all P x B scenarios. ``cfg`` should be
+    :func:`jaxnav.learn.run.compiled_config`'s (configs that compute the same share code)."""
+    env, networks = _env_and_networks(cfg, layout)
+    run = method_scenarios(cfg, env, networks, manipulate, greedy, max_steps, False)
+    stats_only = lambda p, c, e, k, o: run(p, c, e, k, o)[0]
+    return jax.jit(jax.vmap(stats_only, in_axes=(None, None, 0, None, None)))
+
+
+@functools.lru_cache(maxsize=8)
+def compiled_method_trace(cfg, layout, manipulate, greedy, max_steps):
+    """jit(run) with per-step traces ``[B, T]``, for one seed and one EnvParams."""
+    env, networks = _env_and_networks(cfg, layout)
+    return jax.jit(method_scenarios(cfg, env, networks, manipulate, greedy, max_steps, True))

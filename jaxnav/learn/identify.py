@@ -1,0 +1,170 @@
+"""Identifiability: how well internal states can be inferred from behaviour, with no RL at all.
+
+The paper's ISI network (graph encoder + :class:`~jaxnav.nets.InternalStateHead`) is trained
+purely supervised on labelled rollouts in which a *scripted* ego drives (a policy of
+:mod:`jaxnav.evaluate.policies`, ``gap`` by default: it approaches, waits at the stop line and
+probes gaps, so the drivers meet an ego as they would in training). Its trait and intention
+accuracy on the held-out fixed evaluation scenarios says whether the world shows its internal
+states at all, overall and for the vehicles that matter (within ``near_m`` of the ego's
+conflict point, the intersection centre). ``bench/headroom.py`` reports it.
+
+Training: ``iterations`` x (``rollout_len`` steps of ``num_envs`` environments, then
+``epochs`` Adam steps of the ISI cross-entropy on whole sequences from the segment's initial
+encoder carry); the carry is carried forward across segments.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxnav import nets
+from jaxnav.learn import losses
+from jaxnav.sim import driver
+
+
+@dataclasses.dataclass(frozen=True)
+class IdentifyConfig:
+    """Sizes of the supervised identifiability run (hashable: compiled once per value)."""
+
+    hidden: int = 64
+    num_envs: int = 32
+    rollout_len: int = 100
+    iterations: int = 150
+    epochs: int = 2
+    lr: float = 1e-3
+    ego_policy: str = "gap"
+    near_m: float = 30.0
+    seed: int = 0
+
+
+def _modules(env, hidden):
+    enc = nets.Encoder(kind="st_gat", hidden=hidden, with_ego=True, slot_layout=(env.n_vehicles, env.n_pedestrians))
+    return enc, nets.InternalStateHead(hidden=hidden)
+
+
+def _sequence_logits(enc, head, params, carry0, obs, reset, n):
+    """Encoder + head over ``[T, B]`` observations from carry ``[B]``: (final carry, logits)."""
+
+    def one(c, o, r):
+        c, emb = enc.apply({"params": params["encoder"]}, c, o, r)
+        return c, head.apply({"params": params["isi"]}, emb[1:1 + n])
+
+    def body(c, x):
+        return jax.vmap(one)(c, *x)
+
+    return jax.lax.scan(body, carry0, (obs, reset))
+
+
+@functools.lru_cache(maxsize=8)
+def _trainer(env, cfg: IdentifyConfig, env_params):
+    from jaxnav.evaluate.policies import make_policy
+
+    enc, head = _modules(env, cfg.hidden)
+    n, a, b = env.n_vehicles, env.num_agents, cfg.num_envs
+    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(cfg.lr))
+    policy, privileged = make_policy(cfg.ego_policy, env, env_params)
+
+    def init(key):
+        k_enc, k_head, k_env = jax.random.split(key, 3)
+        obs0 = jnp.zeros((a, 7), jnp.float32)
+        enc_p = enc.init(k_enc, enc.initial_carry(a), obs0, jnp.zeros(a, bool))["params"]
+        head_p = head.init(k_head, jnp.zeros((n, 2 * cfg.hidden)))["params"]
+        params = {"encoder": enc_p, "isi": head_p}
+        state, ob = driver.reset(env, jax.random.split(k_env, b), env_params)
+        carry = jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b))
+        return params, tx.init(params), state, ob, carry
+
+    def iteration(c, key):
+        params, opt, state, ob, carry = c
+        k_roll, k_ep = jax.random.split(key)
+        rec = lambda ob, act, ex, r: (ob.obs, ob.new_agent | ob.episode_start, ob.trait, ob.intention)
+        (state, ob, _, _), (o, reset, trait, intention) = driver.drive(
+            env, policy, env_params, state, ob, jnp.zeros((b,), jnp.int32), driver.step_keys(k_roll, cfg.rollout_len, b),
+            record=rec, privileged=privileged)
+        present = o[:, :, 1:1 + n, 6] > 0.5
+
+        def loss_fn(p):
+            _, (tl, il) = _sequence_logits(enc, head, p, carry, o, reset, n)
+            return losses.isi_loss(tl, il, trait, intention, present)
+
+        def epoch(c2, _):
+            p, s = c2
+            (loss, info), g = jax.value_and_grad(loss_fn, has_aux=True)(p)
+            upd, s = tx.update(g, s, p)
+            return (optax.apply_updates(p, upd), s), (loss, info["trait_acc"], info["intention_acc"])
+
+        (params, opt), hist = jax.lax.scan(epoch, (params, opt), None, length=cfg.epochs)
+        carry, _ = _sequence_logits(enc, head, params, carry, o, reset, n)
+        return (params, opt, state, ob, carry), jax.tree.map(lambda x: x[-1], hist)
+
+    def train(key):
+        c = init(key)
+        c, hist = jax.lax.scan(iteration, c, jax.random.split(jax.random.fold_in(key, 1), cfg.iterations))
+        return c[0], hist
+
+    return jax.jit(train)
+
+
+def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig()):
+    """Train the ISI network supervised on scripted-ego rollouts. Returns (params, history
+    ``(loss, trait_acc, intention_acc)`` per iteration, each ``[iterations]``)."""
+    fn = _trainer(env, cfg, env_params)
+    return fn(jax.random.PRNGKey(cfg.seed))
+
+
+def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = IdentifyConfig(), max_steps=None):
+    """Trait / intention accuracy of ``params`` on scenarios ``keys`` ``[E, 2]`` (reset
+    ``fold_in(k, 0)``, step ``t`` ``fold_in(k, t + 1)``, as the evaluation), over the first
+    episode's present vehicle-steps; ``*_near`` for vehicles within ``cfg.near_m`` of the
+    intersection centre. Returns a dict of floats and counts."""
+    from jaxnav.evaluate.policies import make_policy
+
+    enc, head = _modules(env, cfg.hidden)
+    n, a = env.n_vehicles, env.num_agents
+    steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
+    ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
+
+    def policy(c, ob, key):
+        reset = ob.new_agent | ob.episode_start
+        c_enc, emb = enc.apply({"params": params["encoder"]}, c["enc"], ob.obs, reset)
+        tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
+        c_pol, action, _ = ego_policy(c["pol"], ob, key)
+        present = ob.obs[1:1 + n, 6] > 0.5
+        near = jnp.sqrt(jnp.sum(jnp.square(ob.true_pos[1:1 + n]), -1)) < cfg.near_m
+        ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "present": present,
+              "near": near & present}
+        return {"enc": c_enc, "pol": c_pol}, action, ex
+
+    def run(keys):
+        b = keys.shape[0]
+        state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
+        ks = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
+        carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32)}
+
+        def fold(acc, t, ob, action, ex, r):
+            alive = acc["alive"]
+            w, wn = ex["present"] & alive, ex["near"] & alive
+            out = {"alive": alive & ~r.done,
+                   "n": acc["n"] + w.sum(), "t": acc["t"] + (ex["t"] & w).sum(), "i": acc["i"] + (ex["i"] & w).sum(),
+                   "n_near": acc["n_near"] + wn.sum(), "t_near": acc["t_near"] + (ex["t"] & wn).sum(),
+                   "i_near": acc["i_near"] + (ex["i"] & wn).sum()}
+            return out
+
+        z = jnp.zeros((b,), jnp.int32)
+        acc0 = {"alive": jnp.ones((b,), bool), "n": z, "t": z, "i": z, "n_near": z, "t_near": z, "i_near": z}
+        (_, _, _, acc), _ = driver.drive(env, policy, env_params, state, ob, carry, ks, fold=fold, acc=acc0,
+                                         privileged=privileged)
+        return {k: v.sum() for k, v in acc.items() if k != "alive"}
+
+    tot = jax.tree.map(int, jax.jit(run)(keys))
+    ratio = lambda x, d: x / d if d else float("nan")
+    return {"trait_acc": ratio(tot["t"], tot["n"]), "intention_acc": ratio(tot["i"], tot["n"]),
+            "trait_acc_near": ratio(tot["t_near"], tot["n_near"]),
+            "intention_acc_near": ratio(tot["i_near"], tot["n_near"]),
+            "vehicle_steps": tot["n"], "vehicle_steps_near": tot["n_near"]}
