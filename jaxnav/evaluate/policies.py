@@ -9,7 +9,7 @@ Each is an ordinary driver policy ``policy(carry, ob, key) -> (carry, action, ex
 ``always_wait``    target 0 m/s at every step (parks where it starts).
 ``gap``            gap acceptance on the *observation* only: drive to the stop line, wait there
                    until no observed vehicle reaches the conflict box within ``critical_gap_s``
-                   (4 s) and no pedestrian is on the ego's crosswalks, then go.
+                   (2.5 s) and no pedestrian is on the ego's crosswalks, then go.
 ``planner_informed``  privileged lookahead from the true state: simulate ``go`` (4.5 m/s from
                    now on) and ``hold`` (wait at the stop line) for ``horizon_s`` (6 s) with fresh
                    random keys; go if ``go`` survives, else hold if ``hold`` survives, else
@@ -54,13 +54,15 @@ class PolicyOptions:
 
     Attributes:
       critical_gap_s: ``gap``: the smallest time (s) before an observed vehicle reaches the
-        conflict box for which the ego goes.
+        conflict box for which the ego goes (2.5 s: on 256 scenarios at p = 0.5, 1.5 / 2.0 /
+        2.5 / 3.0 s gave completion 0.59 / 0.50 / 0.45 / 0.41 with collisions 0.14 / 0.08 /
+        0.07 / 0.06).
       horizon_s: planners: lookahead (s) of each simulated plan.
       copies: ``planner_blind``: copies with redrawn internal states (``planner_informed`` uses one
         copy of the true state).
     """
 
-    critical_gap_s: float = 4.0
+    critical_gap_s: float = 2.5
     horizon_s: float = 6.0
     copies: int = 4
 
@@ -193,14 +195,32 @@ def planner_policy(env, params, horizon_s: float, copies: int, informed: bool):
     return policy
 
 
+def mixed_policy(n_vehicles: int, critical_gap_s: float):
+    """Per episode, ``always_go`` or ``gap`` with probability 1/2 each (drawn at the episode's
+    first step and kept in the carry): the scripted ego of the identifiability run, so drivers
+    meet both an ego that commits at once and one that approaches, waits and probes."""
+    gap = gap_policy(n_vehicles, critical_gap_s)
+
+    def policy(carry, ob, key):
+        k_mode, k_gap = jax.random.split(key)
+        mode = jnp.where(ob.episode_start, jax.random.bernoulli(k_mode).astype(jnp.int32), carry)
+        _, a_gap, _ = gap(carry, ob, k_gap)
+        return mode, jnp.where(mode == 1, GO, a_gap).astype(jnp.int32), {}
+
+    return policy
+
+
 def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()):
-    """``(policy, privileged)`` for a scripted policy ``name`` (one of :data:`POLICIES`)."""
+    """``(policy, privileged)`` for a scripted policy ``name`` (one of :data:`POLICIES`, or
+    ``"mixed"``: see :func:`mixed_policy`). The policy's carry is an int32 scalar."""
     if name == "always_go":
         return constant_policy(GO), False
     if name == "always_wait":
         return constant_policy(STOP), False
     if name == "gap":
         return gap_policy(env.n_vehicles, options.critical_gap_s), False
+    if name == "mixed":
+        return mixed_policy(env.n_vehicles, options.critical_gap_s), False
     if name in ("planner_informed", "planner_blind"):
         return planner_policy(env, params, options.horizon_s, options.copies, name == "planner_informed"), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")

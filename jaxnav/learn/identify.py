@@ -2,8 +2,8 @@
 
 The paper's ISI network (graph encoder + :class:`~jaxnav.nets.InternalStateHead`) is trained
 purely supervised on labelled rollouts in which a *scripted* ego drives (a policy of
-:mod:`jaxnav.evaluate.policies`, ``gap`` by default: it approaches, waits at the stop line and
-probes gaps, so the drivers meet an ego as they would in training). Its trait and intention
+:mod:`jaxnav.evaluate.policies`; ``mixed`` by default: per episode always-go or the gap rule,
+so the drivers meet both an ego that commits at once and one that approaches, waits and probes). Its trait and intention
 accuracy on the held-out fixed evaluation scenarios says whether the world shows its internal
 states at all, overall and for the vehicles that matter (within ``near_m`` of the ego's
 conflict point, the intersection centre). ``bench/headroom.py`` reports it.
@@ -36,9 +36,9 @@ class IdentifyConfig:
     num_envs: int = 32
     rollout_len: int = 100
     iterations: int = 150
-    epochs: int = 2
+    epochs: int = 4
     lr: float = 1e-3
-    ego_policy: str = "gap"
+    ego_policy: str = "mixed"
     near_m: float = 30.0
     seed: int = 0
 

@@ -8,14 +8,17 @@ expressed as leaders, as the paper does:
 * ``Yield``: a *virtual static leader* at the stop line (box entry) or at the conflict point,
   placed for pedestrians whose crossing conflicts with the lane within ``PED_HORIZON``, for a
   vertical vehicle that has committed to cross, and — for drivers whose intention is *yield* — for
-  the ego once it has pulled past its stop line and until it has cleared the lane. A driver only
-  yields where it can still stop (it passes otherwise).
-* ``Not Yield``: drivers whose intention is *not yield* ignore the ego until it is in their lane.
+  the ego once it has pulled past its stop line and until it has cleared the lane. Before that, a
+  yielder *slows* (to ``COURTESY_SPEED_FRAC`` of its desired speed) for an ego that approaches
+  or waits at its line, and resumes when the ego holds back: intention shows before the ego
+  commits. A driver only yields where it can still stop (it passes otherwise).
+* ``Not Yield``: drivers whose intention is *not yield* ignore the ego; one that the ego cut in
+  front of in the west lane reacts late and limited (braking at most ``B_LATE``).
 
 Vehicles on the vertical (south-bound) branch stop at their stop line. Aggressive ones then cross
-whenever every horizontal vehicle that is coming is conservative and can still stop; conservative
-ones stay until the ego has completed its turn (in the world without the ego: until the road is
-clear). Lane vectors ``[N]`` are indexed by slot; ``lanes`` is the dict of
+whenever the first vehicle coming on each horizontal lane is conservative and can still stop;
+conservative ones stay until the ego has completed its turn (in the world without the ego: until
+the road is clear). Lane vectors ``[N]`` are indexed by slot; ``lanes`` is the dict of
 :func:`jaxnav.sim.layout.lane_arrays` as jnp arrays.
 
 Shapes: every per-slot array is ``[N, *b]`` with the batch shape ``b`` trailing (``b = ()`` for
@@ -134,11 +137,17 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
     gap_ij = jnp.where(same, s[None] - s[:, None] - L.VEHICLE_LENGTH, INF_GAP)
     follow = _interaction(v[:, None], veh.s0[:, None], gap_ij, v[:, None] - v[None]).max(axis=1)
 
-    # --- Yield to pedestrians at each of the lane's two crosswalks ----------------------------
+    # --- Yield to pedestrians at each of the lane's two crosswalks; for one on the far crosswalk
+    # a driver that can still stop before the near crosswalk waits there (it does not block the
+    # box and the near crosswalk while it waits) ----------------------------------------------
     ped_terms = []
+    gap_near = L.CROSSWALK_S[0][0] - front
+    stop_before_box = (front < L.CROSSWALK_S[0][0]) & can_stop(gap_near, v, L.B_HARD)
     for k in range(2):
         near = L.CROSSWALK_S[k][0]
         gap = near - front
+        if k == 1:
+            gap = jnp.where(stop_before_box, gap_near, gap)
         ok = ped_conflict[k] & (front < near) & can_stop(gap, v, L.B_HARD)
         ped_terms.append(_interaction(v, veh.s0, jnp.where(ok, gap, INF_GAP), v))
 
@@ -154,13 +163,19 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
                              ~vertical & blocks.any(axis=1))
     vert_term = _interaction(v, veh.s0, vert_gap, v)
 
-    # --- Yield intention: yield to the committed ego until it has cleared this lane ----------
+    # --- Yield intention: slow down for an approaching ego, stop for a committed one until it
+    # has cleared this lane; a yielder resumes when an uncommitted ego holds back -------------
     not_cleared = jnp.where(lane == 0, ego["s"] < L.EGO_CLEAR_EAST_S, ego["s"] < L.EGO_MERGED_S)
-    wants_yield = (veh.intention == 0) & ~vertical & ego["present"] & ego["committed"] & not_cleared
+    yielder = (veh.intention == 0) & ~vertical & ego["present"] & not_cleared
+    wants_yield = yielder & ego["committed"]
     ego_gap = _yield_leader(front, v, lanes["ego_conflict_s"], L.B_YIELD, wants_yield)
     ego_term = _interaction(v, veh.s0, ego_gap, v)
+    courtesy = yielder & ego["approaching"] & ~ego["committed"] & (front < lanes["ego_conflict_s"]) \
+        & (front > lanes["ego_conflict_s"] - L.COURTESY_RANGE)
+    slow = P.IDM_A_MAX * (1.0 - _free_road_term(v / (L.COURTESY_SPEED_FRAC * veh.v_des)))
+    slow = jnp.where(courtesy, jnp.maximum(slow, -P.IDM_B_COMF), INF_GAP)
 
-    # --- Follow the ego once it has merged into the west lane (every intention) ---------------
+    # --- Follow the ego once it has merged into the west lane (non-yielders: limited) ----------
     ego_lane_s = L.LANE_HALF - ego["x"]                     # west lane: s = 60 - x
     ego_rear = ego_lane_s - HALF_LEN
     follows_ego = (lane == 1) & ego["present"] & (ego["s"] >= L.EGO_MERGED_S) & (ego_rear > front - 0.5)
@@ -168,19 +183,25 @@ def vehicle_accelerations(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Ar
     follow_ego = _interaction(v, veh.s0, follow_ego_gap, v - ego["v"])
 
     term = jnp.maximum(jnp.maximum(jnp.maximum(follow, ped_terms[0]), jnp.maximum(ped_terms[1], stop_term)),
-                       jnp.maximum(jnp.maximum(vert_term, ego_term), follow_ego))
-    acc = P.IDM_A_MAX * (1.0 - _free_road_term(v / veh.v_des) - term)
-    return jnp.clip(acc, -L.B_MAX, P.IDM_A_MAX)
+                       jnp.maximum(vert_term, ego_term))
+    free = _free_road_term(v / veh.v_des)
+    acc = P.IDM_A_MAX * (1.0 - free - term)
+    # a driver who intends not to yield keeps its way: for an ego that cut in front of it, only a
+    # late, limited reaction (braking at most B_LATE), so cutting in is a collision
+    acc_ego = P.IDM_A_MAX * (1.0 - free - follow_ego)
+    acc_ego = jnp.where(veh.intention == 1, jnp.maximum(acc_ego, -L.B_LATE), acc_ego)
+    return jnp.clip(jnp.minimum(jnp.minimum(acc, acc_ego), slow), -L.B_MAX, P.IDM_A_MAX)
 
 
 def vertical_decisions(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Array:
     """Which stopped vertical vehicles commit to cross now (bool ``[N]``).
 
-    An aggressive driver goes when every horizontal vehicle coming within ``CROSS_HORIZON`` s is
-    conservative and can stop at ``B_CROSS_CHECK`` (and, if it intends to yield, when the ego is
-    not crossing). A conservative driver goes only once the ego is gone (its turn completed, or the
-    counterfactual world) and no horizontal vehicle is coming. Neither enters while a pedestrian
-    is on one of its crosswalks.
+    An aggressive driver goes "whenever a conservative horizontal vehicle comes" (paper §IV-B):
+    when the first vehicle coming within ``CROSS_HORIZON`` s on each horizontal lane is
+    conservative and can stop at ``B_CROSS_CHECK`` (the ones behind it are held up by it), or
+    none is coming. A conservative driver goes only once the ego is gone (its turn completed, or
+    the counterfactual world) and no horizontal vehicle is coming. None starts while the ego is
+    crossing its path or a pedestrian is on one of its crosswalks.
     """
     s, v, act = veh.s, veh.v, veh.active
     front, rear = s + HALF_LEN, s - HALF_LEN
@@ -190,17 +211,21 @@ def vertical_decisions(veh: VehicleState, lanes, ego, ped_conflict) -> jax.Array
     not_passed = rear < conflict_s + L.VEHICLE_WIDTH + 2.0
     eta = (conflict_s - front) / jnp.maximum(v, 0.5)
     coming = horizontal & not_passed & (eta < L.CROSS_HORIZON)
+    # the first vehicle coming on each horizontal lane (the nearest to the conflict): the ones
+    # behind it are held up by it if it yields
+    ahead_coming = lanes["same_lane"] & coming[None] & (s[None] > s[:, None])      # [N, N, *b]
+    first = coming & ~ahead_coming.any(axis=1)
     stoppable = can_stop(conflict_s - front, v, L.B_CROSS_CHECK)
-    all_conservative_stoppable = ~jnp.any(coming & ((veh.trait == 1) | ~stoppable), axis=0)
+    first_conservative_stoppable = ~jnp.any(first & ((veh.trait == 1) | ~stoppable), axis=0)
     none_coming = ~jnp.any(coming, axis=0)
 
     ego_crossing = ego["present"] & ego["committed"] & (ego["s"] < L.EGO_CLEAR_SOUTH_S)
     ego_gone = ~ego["present"]
     peds_clear = ~(ped_conflict[0] | ped_conflict[1])
     ready = act & lanes["vertical"] & veh.stopped & ~veh.committed & peds_clear
-    aggressive_go = (veh.trait == 1) & all_conservative_stoppable & ~((veh.intention == 0) & ego_crossing)
+    aggressive_go = (veh.trait == 1) & first_conservative_stoppable
     conservative_go = (veh.trait == 0) & ego_gone & none_coming
-    return ready & (aggressive_go | conservative_go)
+    return ready & ~ego_crossing & (aggressive_go | conservative_go)
 
 
 def integrate(veh: VehicleState, acc: jax.Array, dt: float) -> VehicleState:
@@ -213,25 +238,33 @@ def integrate(veh: VehicleState, acc: jax.Array, dt: float) -> VehicleState:
 
 
 def spawn_and_despawn(veh: VehicleState, lanes, u, n_speed, params, dt: float):
-    """Remove vehicles past their lane end; let at most one new vehicle enter each lane per step.
+    """Remove vehicles past ``EXIT_S``; let at most one new vehicle enter each lane per step.
 
-    A lane admits a new vehicle (Poisson arrivals at ``params.vehicle_spawn_rate``) when its entry
-    is clear: the nearest vehicle's rear is at least 25 m in; the newcomer enters at a speed from
-    which it can stop behind that vehicle at 2 m/s^2. ``u`` is ``[5, N]`` uniforms.
+    Arrivals are Poisson at ``params.vehicle_spawn_rate`` per lane; an arrival enters once the
+    lane's entry has room for it at *equilibrium*: the bumper gap to the lane's last vehicle is
+    at least the newcomer's IDM equilibrium gap ``s0 + T v0`` at the entry speed
+    ``v0 = min(0.9 v*, v_last)`` (an empty lane: ``0.9 v*``, and at least ``ENTRY_CLEAR`` m
+    behind). So a lane fed faster than it drains runs at its IDM capacity (saturated traffic:
+    headways near ``T`` plus the gap). ``u`` is ``[4, N]`` uniforms.
 
     Returns:
       (new VehicleState, new_agent bool [N]).
     """
-    active = veh.active & (veh.s < L.LANE_LENGTH)
+    active = veh.active & (veh.s < L.EXIT_S)
     rear = jnp.where(active, veh.s - HALF_LEN, INF_GAP)
-    nearest_rear = jnp.where(lanes["same_lane"], rear[None], INF_GAP).min(axis=1)
+    pair_rear = jnp.where(lanes["same_lane"], rear[None], INF_GAP)                # [N, N, *b]
+    nearest_rear = pair_rear.min(axis=1)
+    last = lanes["same_lane"] & active[None] & (pair_rear == nearest_rear[:, None])
+    v_last = jnp.where(last, veh.v[None], 0.0).max(axis=1)
     earlier_free = (lanes["earlier"] & ~active[None]).any(axis=1)
     arrive = u[0] < params.vehicle_spawn_rate * dt
-    spawn = ~active & lanes["in_use"] & ~earlier_free & (nearest_rear > 25.0) & arrive
 
     trait, intention, v_des, s0 = sample_drivers(u[1], u[2], n_speed, u[3], params)
-    room = jnp.maximum(nearest_rear - L.VEHICLE_LENGTH - s0, 0.0)
-    v0 = jnp.minimum(0.9 * v_des, jnp.sqrt(2.0 * P.IDM_B_COMF * room))
+    empty = nearest_rear >= INF_GAP
+    v0 = jnp.where(empty, 0.9 * v_des, jnp.minimum(0.9 * v_des, v_last))
+    gap = nearest_rear - L.VEHICLE_LENGTH                     # newcomer's front at s = 4.5 m
+    room = empty | ((gap >= s0 + P.IDM_T * v0) & (nearest_rear > L.ENTRY_CLEAR))
+    spawn = ~active & lanes["in_use"] & ~earlier_free & room & arrive
     new = VehicleState(
         s=jnp.where(spawn, HALF_LEN, veh.s), v=jnp.where(spawn, v0, jnp.where(active, veh.v, 0.0)),
         active=active | spawn,
@@ -243,23 +276,24 @@ def spawn_and_despawn(veh: VehicleState, lanes, u, n_speed, params, dt: float):
 
 
 def initial_vehicles(lanes, u, n_speed, params) -> VehicleState:
-    """Vehicles at reset: a platoon per lane with the lead at a random place and 18-45 m gaps.
+    """Vehicles at reset: a platoon per lane, close to the saturated steady state.
 
-    Horizontal lanes: lead centre ~ U(30, 100) m into the lane, speeds 80-100 % of desired.
-    Vertical lane: lead ~ U(10, 45) m (before its stop line), speeds 30-80 % of desired.
+    Horizontal lanes: lead centre ~ U(EXIT_S - 25, EXIT_S - 2) m into the lane, centre gaps
+    U(19, 27) m (about the IDM equilibrium spacing), speeds 85-100 % of desired.
+    Vertical lane: lead ~ U(10, 45) m (before its stop line), gaps U(14, 28) m, speeds 30-80 %.
     ``u`` is ``[6, N, *b]`` uniforms. Slots that would start before the lane start stay empty.
     """
     vertical = lanes["vertical"]
     n = u.shape[1]
     # The lowest slot of each lane leads; the lead's position is drawn by that slot.
-    lead_s = jnp.where(vertical, 10.0 + 35.0 * u[0], 30.0 + 70.0 * u[0])
-    gaps = 18.0 + 27.0 * u[1]
+    lead_s = jnp.where(vertical, 10.0 + 35.0 * u[0], L.EXIT_S - 25.0 + 23.0 * u[0])
+    gaps = jnp.where(vertical, 14.0 + 14.0 * u[1], 19.0 + 8.0 * u[1])
     # s_i = (lead position of i's lane) - (gaps of the slots from the lead to i): two constant
     # [N, N] matrices contracted over slots (a small matmul, cheaper than masked reductions).
     lead_of, behind = lanes["lead_of"].reshape(n, n), lanes["behind"].reshape(n, n)
     s = jnp.tensordot(lead_of, lead_s, axes=(1, 0)) - jnp.tensordot(behind, gaps, axes=(1, 0))
     trait, intention, v_des, s0 = sample_drivers(u[2], u[3], n_speed, u[4], params)
-    frac = jnp.where(vertical, 0.3 + 0.5 * u[5], 0.8 + 0.2 * u[5])
+    frac = jnp.where(vertical, 0.3 + 0.5 * u[5], 0.85 + 0.15 * u[5])
     active = lanes["in_use"] & (s > HALF_LEN)
     return VehicleState(
         s=jnp.where(active, s, 0.0), v=jnp.where(active, frac * v_des, 0.0), active=active,

@@ -18,7 +18,7 @@ from jaxnav.sim import layout as L
 ACTION_SPEEDS = (0.0, 1.0, 4.5)   # m/s, target speed of each discrete action
 KP = 2.0                          # 1/s, proportional gain on the speed error
 KD = 0.05                         # derivative gain (on the error change per step / dt)
-A_MAX = 2.5                       # m/s^2, ego acceleration limit
+A_MAX = 1.5                       # m/s^2, ego acceleration limit (a car starting a turn from a stop)
 B_COMF = 4.0                      # m/s^2, ego braking limit under PD control
 EMERGENCY_BRAKE = 8.0             # m/s^2, safety-check braking
 V_MAX = 6.0                       # m/s, ego speed cap
@@ -110,8 +110,16 @@ def circle_overlaps(ex, ey, cos_h, sin_h, centres, radius):
 
 
 def ego_interaction_flags(s, v, x, present):
-    """The ego facts the surrounding drivers react to (a dict of scalars)."""
-    return dict(present=present, committed=s > L.EGO_COMMIT_S, s=s, v=v, x=x)
+    """The ego facts the surrounding drivers react to (a dict of scalars): ``committed`` (its
+    front is 0.5 m past its stop line), ``approaching`` (what a yielding driver reacts to:
+    committed, waiting at its line — front within ``EGO_AT_LINE`` of it — or moving faster than
+    ``EGO_MOVING`` with its front within ``YIELD_TRIGGER`` of it; an ego standing further back
+    holds back), and its path coordinate, speed and world x."""
+    committed = s > L.EGO_COMMIT_S
+    to_line = L.EGO_STOP_S - (s + HALF_LEN)
+    at_line = to_line < L.EGO_AT_LINE
+    approaching = committed | ((to_line < L.YIELD_TRIGGER) & ((v > L.EGO_MOVING) | at_line))
+    return dict(present=present, committed=committed, approaching=approaching, s=s, v=v, x=x)
 
 
 def initial_ego(u):

@@ -353,14 +353,26 @@ class IntersectionEnv(environment.Environment):
         # --- pedestrians --------------------------------------------------------------------------
         k = 1 + n                       # first pedestrian slot
         ped_pos, _, _ = geo.rows(k)
-        p_blocked = pedestrians.blocked(peds, ped_pos, *geo.rows(0, k), veh.s, veh.v, veh.active, lanes)
+        (ox, oy), (ohx, ohy), opresent = geo.rows(0, k)
+        # a pedestrian does not walk into a moving ego: its box counts 1 m larger for them
+        grow = jnp.where(jnp.arange(k).reshape((k,) + (1,) * len(b)) == 0,
+                         jnp.where(ego.v > L.EGO_MOVING, 1.0, 0.0), 0.0)
+        p_blocked = pedestrians.blocked(peds, ped_pos, (ox, oy), (ohx + grow, ohy + grow), opresent,
+                                        veh.s, veh.v, veh.active, lanes)
 
         # --- ego: PD on the target speed, safety brake ---------------------------------------------
         a_pd, err = E.pd_acceleration(action, ego.v, ego.prev_error, dt)
         # a walking pedestrian may step into the ego's path: a wider corridor; one that stands
         # waiting for the ego does not stop it (else both would wait for each other)
         margin = jnp.concatenate([jnp.full((n,) + b, 0.2), jnp.where(p_blocked, 0.2, E.PED_CORRIDOR)])
-        brake = E.safety_brake(ex, ey, ch, sh, ego.v, *geo.rows(1), margin)
+        # once its front is in the lanes the ego does not brake for crossing vehicles (it would
+        # park inside a live lane); it still brakes for pedestrians and for vehicles ahead of it
+        # that drive its way
+        others_pos, others_ext, others_present = geo.rows(1)
+        aligned = lanes["dir_x"] * ch + lanes["dir_y"] * sh > 0.5                  # [N, *b]
+        in_lanes = ego.s > L.EGO_IN_LANES_S
+        watch = jnp.concatenate([aligned | ~in_lanes, jnp.ones((m,) + b, bool)])
+        brake = E.safety_brake(ex, ey, ch, sh, ego.v, others_pos, others_ext, others_present & watch, margin)
         a_ego = jnp.where(brake, -E.EMERGENCY_BRAKE, a_pd)
         v_ego = jnp.clip(ego.v + a_ego * dt, 0.0, E.V_MAX)
         s_ego = ego.s + 0.5 * (ego.v + v_ego) * dt

@@ -33,7 +33,9 @@ import numpy as np
 LANE_WIDTH = 3.5            # m, one lane
 ROAD_HALF_WIDTH = 3.5       # m, centre line to kerb (two lanes per road)
 LANE_HALF = 60.0            # m, distance from lane start to the intersection centre
-LANE_LENGTH = 120.0         # m, lane start to lane end (vehicles leave the scene there)
+LANE_LENGTH = 120.0         # m, lane start to lane end (drawn road; see EXIT_S for where vehicles leave)
+EXIT_S = LANE_HALF + 10.0   # m, lane coordinate 10 m past the centre where a vehicle leaves the scene
+ENTRY_CLEAR = 12.0          # m, a lane admits a newcomer only once its last vehicle's rear is this far in
 BOX_HALF = 3.5              # m, half size of the square conflict box
 CROSSWALK_NEAR = 3.5        # m, crosswalk edge nearest the centre
 CROSSWALK_FAR = 6.5         # m, crosswalk edge farthest from the centre
@@ -81,12 +83,20 @@ EGO_CLEAR_SOUTH_S = ARC_LENGTH + (-(LANE_WIDTH / 2 + VEHICLE_WIDTH / 2 + 0.5) - 
 
 # --- behaviour constants (simulator-side, not learnable) ----------------------------------------
 PED_HORIZON = 3.0           # s, vehicles yield to pedestrians reaching their lane within this
+PED_INITIAL_OCCUPANCY = 0.25 # probability that a pedestrian slot holds a walker at reset
 PED_CLEAR_MARGIN = 1.0      # m, a pedestrian has cleared a lane this far past its edge
 B_HARD = 6.0                # m/s^2, hardest braking a driver plans with to stop for a pedestrian
 B_YIELD = 4.0               # m/s^2, hardest braking a driver accepts to yield to a vehicle
 B_PED_CHECK = 5.0           # m/s^2, a pedestrian waits at the kerb for vehicles that can't stop at this
 B_MAX = 9.0                 # m/s^2, physical braking limit applied to every IDM command
+B_LATE = 3.0                # m/s^2, hardest braking of a non-yielding driver for an ego that cut in
 CROSS_HORIZON = 6.0         # s, a stopped vertical driver watches horizontal traffic this far ahead
+YIELD_TRIGGER = 8.0         # m, a yielding driver reacts to an ego whose front is this close to its stop line...
+EGO_MOVING = 0.3            # m/s, ...while the ego moves faster than this (or has pulled past the line)
+EGO_AT_LINE = 1.5           # m, ...or waits with its front this close to the line (further back it holds back)
+COURTESY_SPEED_FRAC = 0.5   # a yielder slows to this fraction of its desired speed for an approaching ego
+COURTESY_RANGE = 40.0       # m, ...when its front is within this distance before its ego conflict point
+EGO_IN_LANES_S = EGO_STOP_S + 1.25  # ego path coordinate where its front enters the east lane (y = -3.5)
 B_CROSS_CHECK = 3.0         # m/s^2, an aggressive vertical driver goes if approaching ones can stop at this
 
 
@@ -167,12 +177,17 @@ class Layout:
     crosswalks_in_use: tuple[int, ...]
 
     def slot_lanes(self, n_vehicles: int) -> np.ndarray:
-        """Lane index of each vehicle slot: slots are split over the three lanes, horizontal first.
+        """Lane index of each vehicle slot, horizontal lanes first: ``min(2, N // 3)`` slots for the
+        vertical lane (its drivers queue at the stop line), the rest split between east and west
+        (east gets the odd one); 8 slots are 3 east, 3 west, 2 vertical.
 
         Slots are assigned to lanes for both layouts in the same way (so a policy trained on one
         layout runs on the other); slots of a lane that is not in use stay empty.
         """
-        return np.sort(np.arange(n_vehicles) % 3).astype(np.int32)
+        n_vertical = min(2, n_vehicles // 3)
+        n_east = (n_vehicles - n_vertical + 1) // 2
+        n_west = n_vehicles - n_vertical - n_east
+        return np.repeat(np.arange(3), [n_east, n_west, n_vertical]).astype(np.int32)
 
 
 FOUR_WAY = Layout("four_way", lanes_in_use=(0, 1, 2), crosswalks_in_use=(0, 1, 2, 3))

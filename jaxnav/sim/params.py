@@ -60,8 +60,8 @@ class EnvParams:
     ego: bool = True
     obs_noise_std: float = 0.05
     max_steps: int = L.MAX_STEPS
-    vehicle_spawn_rate: float = 0.4
-    pedestrian_spawn_rate: float = 0.15
+    vehicle_spawn_rate: float = 2.0
+    pedestrian_spawn_rate: float = 0.03
 
 
 def _is_concrete(x) -> bool:

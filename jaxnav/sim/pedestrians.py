@@ -111,7 +111,10 @@ def blocked(peds: PedestrianState, ped_xy, others_xy, others_ext, others_present
     danger = False
     for k in range(2):
         near, far = L.CROSSWALK_S[k]
-        dk = veh_active & (front > near - stop_dist) & (rear < far + 0.5)
+        # a standing vehicle is a danger only while it is on the crosswalk: one standing before
+        # it waits for the pedestrian, one standing past it has cleared it (no mutual waiting)
+        standing_off = (veh_v < 0.5) & ((front < near) | (rear > far))
+        dk = veh_active & ~standing_off & (front > near - stop_dist) & (rear < far + 0.5)
         danger = danger | ((cw == lanes[f"cw{k}"][None]) & dk[None])
     kerb_wait = (entering & danger).any(axis=1)
     return in_front.any(axis=1) | ped_front.any(axis=1) | kerb_wait
@@ -136,10 +139,11 @@ def sample_new(u, layout: L.Layout, peds_on) -> PedestrianState:
 
 
 def initial_pedestrians(u, layout: L.Layout, params) -> PedestrianState:
-    """Pedestrians at reset: each slot occupied with probability 0.75, on its near sidewalk."""
+    """Pedestrians at reset: each slot occupied with probability ``PED_INITIAL_OCCUPANCY``, on its
+    near sidewalk."""
     peds = sample_new(u[:4], layout, params.pedestrians)
     p = (L.SIDEWALK_EXTENT - 0.8) * u[4]
-    return peds.replace(p=p, active=peds.active & (u[5] < 0.75))
+    return peds.replace(p=p, active=peds.active & (u[5] < L.PED_INITIAL_OCCUPANCY))
 
 
 def step_pedestrians(peds: PedestrianState, is_blocked, u, layout: L.Layout, params, dt: float):

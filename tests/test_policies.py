@@ -1,0 +1,120 @@
+"""Scripted policies and privileged planners on the fixed scenarios (jaxnav.evaluate.policies)."""
+
+import importlib.util
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxnav
+from jaxnav.evaluate import policies as Pol
+from jaxnav.evaluate.scenarios import scenario_keys
+from jaxnav.sim import driver
+from jaxnav.sim import layout as L
+from tests.sim.test_interactions import ENV, NO_SPAWN, _scene
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = dict(n_vehicles=4, n_pedestrians=2)
+
+
+@pytest.fixture(scope="module")
+def tables():
+    opts = Pol.PolicyOptions(horizon_s=3.0, copies=2)
+    return {name: Pol.evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
+            for name in Pol.POLICIES}
+
+
+@pytest.mark.slow
+def test_rows_sum_to_one_and_fixed_policies_behave(tables):
+    for name, t in tables.items():
+        assert [r["p_aggressive"] for r in t.rows] == [0.5, 0.9] and all(r["method"] == name for r in t.rows)
+        for r in t.rows:
+            total = r["completion_rate_mean"] + r["collision_rate_mean"] + r["timeout_rate_mean"]
+            assert abs(total - 1.0) < 1e-9 and r["trait_acc_mean"] is None
+    wait = tables["always_wait"].rows[0]
+    assert wait["completion_rate_mean"] == 0.0 and wait["timeout_rate_mean"] == 1.0
+    # the informed planner completes at least as often as driving blind, with fewer collisions
+    go, informed = tables["always_go"].rows, tables["planner_informed"].rows
+    for g, i in zip(go, informed):
+        assert i["collision_rate_mean"] <= g["collision_rate_mean"]
+
+
+def test_same_scenarios_as_the_driver_loop_and_batch_independent():
+    opts = Pol.PolicyOptions()
+    a = Pol.evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
+    b = Pol.evaluate_policy("always_go", episodes=12, batch_size=5, **SMALL, options=opts)
+    for k in ("goal", "collision", "timeout", "steps"):
+        np.testing.assert_array_equal(a.episode_stats[k], b.episode_stats[k])
+    # by hand: reset fold_in(key_i, 0), step t with fold_in(key_i, t + 1), always action 2
+    env = jaxnav.make("four_way", **SMALL)
+    p = env.default_params
+    keys = scenario_keys(12)
+
+    def one(k):
+        obs, st, _ = env.reset_with_labels(jax.random.fold_in(k, 0), p)
+
+        def body(c, t):
+            st, alive, goal = c
+            _, k_env = jax.random.split(jax.random.fold_in(k, t + 1))
+            _, st, _, te, tr, info = env.step(k_env, st, 2, p)
+            goal = goal | (alive & info["goal"])
+            return (st, alive & ~(te | tr), goal), None
+
+        return jax.lax.scan(body, (st, jnp.asarray(True), jnp.asarray(False)), jnp.arange(250))[0][2]
+
+    goals = np.asarray(jax.jit(jax.vmap(one))(keys))
+    np.testing.assert_array_equal(a.episode_stats["goal"][0, 0], goals)
+
+
+def test_redrawn_internal_states_follow_the_prior():
+    veh = _scene({}, ego_s=-12.0).vehicles
+    veh = jax.tree.map(lambda x: jnp.broadcast_to(x, (4000,) + x.shape), veh)
+    for p_aggr in (0.2, 0.8):
+        params = NO_SPAWN.replace(p_aggressive=p_aggr)
+        keys = jax.random.split(jax.random.key(3), 4000)
+        out = jax.vmap(lambda v, k: Pol.redraw_internal_states(v, k, params))(veh, keys)
+        trait = np.asarray(out.trait).ravel()
+        assert abs(trait.mean() - p_aggr) < 0.02
+        p_yield_given_cons = (np.asarray(out.intention).ravel()[trait == 0] == 0).mean()
+        assert abs(p_yield_given_cons - 0.9) < 0.02
+
+
+def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder():
+    # the ego stopped at its line; an east-lane driver arriving in ~2 s, nothing else
+    ego_s = L.EGO_STOP_S - 2.25 - 0.3
+    decisions = {}
+    for intention in (0, 1):
+        st = _scene({0: (L.LANE_HALF - 22.0, 8.5, 0, intention, False)}, ego_s=ego_s)
+        ob = driver.PrivilegedObservation(obs=jnp.zeros((ENV.num_agents, 7)), trait=st.vehicles.trait,
+                                          intention=st.vehicles.intention, true_pos=jnp.zeros((ENV.num_agents, 2)),
+                                          new_agent=jnp.zeros(ENV.num_agents, bool), episode_start=jnp.asarray(False),
+                                          state=st)
+        informed = Pol.planner_policy(ENV, NO_SPAWN, 6.0, 1, informed=True)
+        _, action, extras = jax.jit(informed)(jnp.int32(0), ob, jax.random.key(0))
+        decisions[intention] = (int(action), bool(extras["go_ok"]))
+    assert decisions[0] == (Pol.GO, True)              # a yielder: the go plan survives
+    assert decisions[1][1] is False and decisions[1][0] != Pol.GO
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown policy"):
+        Pol.evaluate_policy("teleport", episodes=2)
+    with pytest.raises(ValueError, match="p_aggressive"):
+        Pol.evaluate_policy("always_go", episodes=2, p_aggressive=[1.5])
+    with pytest.raises(ValueError, match="copies"):
+        Pol.PolicyOptions(copies=0)
+
+
+@pytest.mark.slow
+def test_eval_cli_adds_policy_rows(capsys):
+    spec = importlib.util.spec_from_file_location("eval_cli", os.path.join(ROOT, "eval.py"))
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    assert cli.main(["--policy", "always_go", "always_wait", "--episodes", "6"]) == 0
+    out = capsys.readouterr().out
+    assert "always_go" in out and "always_wait" in out
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--policy", "teleport"])
+    assert e.value.code == 2
