@@ -40,6 +40,8 @@ def main(argv=None):
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
 
+    import jax
+
     import jaxnav
     from jaxnav.evaluate import scenario_keys
     from jaxnav.evaluate.policies import evaluate_policy
@@ -73,6 +75,7 @@ def main(argv=None):
                 iterations=args.identify_iterations)
             t0 = time.perf_counter()
             params, hist = train_isi(env, env.default_params, cfg)
+            jax.block_until_ready(params)                 # dispatch is asynchronous
             t_train = time.perf_counter() - t0
             acc = heldout_accuracy(env, env.default_params, params, scenario_keys(args.episodes), cfg)
             res["identifiability"] = {**acc, "train_seconds": t_train,

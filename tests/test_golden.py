@@ -10,7 +10,6 @@ the test.
 
 import json
 import math
-import os
 
 import pytest
 

@@ -111,7 +111,7 @@ def gap_policy(n_vehicles: int, critical_gap_s: float):
 
     def policy(carry, ob, key):
         o = ob.obs
-        ex, ey = o[0, 0], o[0, 1]
+        ey = o[0, 1]
         to_line = -L.STOP_LINE - (ey + hl)                   # valid on the straight approach
         on_approach = ey < -box
         x, y, vx, vy, present = (o[1:1 + n, i] for i in (0, 1, 2, 3, 6))

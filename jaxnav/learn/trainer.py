@@ -177,7 +177,7 @@ class Trainer:
     # -- losses --------------------------------------------------------------------------------------
     def _aux_loss(self, out, traj, tgt, tmask):
         """Supervised losses over a [T, b] batch: ISI cross-entropy + (weighted) TP loss."""
-        cfg, nw = self.cfg, self.networks
+        nw = self.networks
         total = jnp.zeros(())
         info = {}
         if nw.isi_head is not None:

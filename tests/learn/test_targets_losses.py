@@ -1,6 +1,5 @@
 """GAE, future-trajectory targets and losses against hand-computed values."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
