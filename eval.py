@@ -32,42 +32,14 @@ import re
 import sys
 
 
-def _positive(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-def _step(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}")
-    return v
-
-
-def _probability(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"p-aggressive values must be numbers, got {text!r}") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"p-aggressive values must be probabilities in [0, 1], got {text!r}")
-    return v
-
-
 def parser() -> argparse.ArgumentParser:
+    from jaxnav.cli_args import checkpoint_step, positive_int, probability
+
     ap = argparse.ArgumentParser(prog="eval.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", help="run directory (runs/<name>) to evaluate")
-    ap.add_argument("--episodes", type=_positive, default=1000, help="fixed test scenarios (default 1000)")
-    ap.add_argument("--p-aggressive", type=_probability, nargs="+", default=None, metavar="P",
+    ap.add_argument("--episodes", type=positive_int, default=1000, help="fixed test scenarios (default 1000)")
+    ap.add_argument("--p-aggressive", type=probability, nargs="+", default=None, metavar="P",
                     help="p(Aggressive) values, all evaluated in one vmapped call (default: the training value)")
     ap.add_argument("--layout", choices=["four_way", "t_junction"], default=None,
                     help="test layout (default: the training layout); t_junction is the transfer test")
@@ -76,10 +48,10 @@ def parser() -> argparse.ArgumentParser:
                     help="flip inferred traits with probability 0.5 (paper §VIII-C)")
     ap.add_argument("--render", type=int, default=0, metavar="K", help="render K scenarios (PNG frames + GIFs)")
     ap.add_argument("--compare", nargs="+", default=None, metavar="RUN", help="runs to compare side by side")
-    ap.add_argument("--batch-size", type=_positive, default=None, metavar="B",
+    ap.add_argument("--batch-size", type=positive_int, default=None, metavar="B",
                     help="scenarios per compiled call (default: all; results do not depend on it)")
     ap.add_argument("--out", default=None, help="where --compare writes its charts")
-    ap.add_argument("--from-step", type=_step, default=None, metavar="N",
+    ap.add_argument("--from-step", type=checkpoint_step, default=None, metavar="N",
                     help="evaluate checkpoint N of --run instead of the newest (e.g. when the newest is damaged)")
     from jaxnav.evaluate.policies import POLICIES, PolicyOptions
 
@@ -88,7 +60,7 @@ def parser() -> argparse.ArgumentParser:
                     help=f"scripted policies / planners to add as rows: {', '.join(POLICIES)}")
     ap.add_argument("--horizon", type=float, default=defaults.horizon_s, metavar="S",
                     help=f"planner lookahead in seconds (default {defaults.horizon_s})")
-    ap.add_argument("--copies", type=_positive, default=defaults.copies, metavar="K",
+    ap.add_argument("--copies", type=positive_int, default=defaults.copies, metavar="K",
                     help=f"planner_blind: copies with redrawn internal states (default {defaults.copies})")
     ap.add_argument("--critical-gap", type=float, default=defaults.critical_gap_s, metavar="S",
                     help=f"gap policy: critical time gap in seconds (default {defaults.critical_gap_s})")

@@ -18,17 +18,9 @@ import argparse
 import sys
 
 
-def _step(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}")
-    return v
-
-
 def parser() -> argparse.ArgumentParser:
+    from jaxnav.cli_args import checkpoint_step
+
     ap = argparse.ArgumentParser(prog="train.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/default.yaml",
@@ -36,7 +28,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--no-eval", action="store_true", help="skip the short evaluation at the end")
-    ap.add_argument("--from-step", type=_step, default=None, metavar="N",
+    ap.add_argument("--from-step", type=checkpoint_step, default=None, metavar="N",
                     help="resume from checkpoint N instead of the newest; the later checkpoints and metrics "
                          "rows are discarded")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. lr_policy=3e-4 env.p_aggressive=0.7")

@@ -19,7 +19,7 @@ import numpy as np
 from jaxnav import checkpoint
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
 from jaxnav.evaluate.scenarios import (LAYOUTS, MANIPULATIONS, batched_params, compiled_method, eval_env_params,
-                                       eval_key, scenario_keys)
+                                       eval_key, in_chunks, scenario_keys)
 from jaxnav.evaluate.table import EvalTable
 
 
@@ -154,19 +154,10 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     override = jnp.asarray(-1 if action_override is None else int(action_override), jnp.int32)
     _, key_repr = eval_key(key)
     keys = scenario_keys(episodes, key)
-    bs = episodes if batch_size is None else min(int(batch_size), episodes)
     per_seed = []
     for s in seed_idx:
         params = jax.tree.map(lambda x: np.asarray(x)[s], result.params)
-        chunks = []
-        for start in range(0, episodes, bs):
-            k = keys[start:start + bs]
-            pad = bs - k.shape[0]
-            if pad:
-                k = jnp.concatenate([k, jnp.broadcast_to(k[-1:], (pad, 2))], 0)
-            out = fn(params, cf_params, env_params, k, override)                  # [P, bs]
-            chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :bs - pad], out))
-        per_seed.append(jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1), *chunks))
+        per_seed.append(in_chunks(lambda k: fn(params, cf_params, env_params, k, override), keys, batch_size))
     stats = jax.tree.map(lambda *xs: np.stack(xs, axis=1), *per_seed)          # [P, S, E]
     metrics = reduce_metrics(stats)
     seconds = time.perf_counter() - t0

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
-from jaxnav.evaluate.scenarios import LAYOUTS, batched_params, eval_key, run_scenarios, scenario_keys
+from jaxnav.evaluate.scenarios import batched_params, eval_key, in_chunks, run_scenarios, scenario_keys
 from jaxnav.evaluate.table import EvalTable
 from jaxnav.sim import drivers
 from jaxnav.sim import ego as E
@@ -266,8 +266,6 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
     check_args(episodes, layout, "none", batch_size, None)
-    if layout not in LAYOUTS:
-        raise ValueError(f"unknown layout {layout!r}; choose one of {list(LAYOUTS)}")
     ps = check_p(p_aggressive)
     t0 = time.perf_counter()
     if env_params is None:
@@ -279,16 +277,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     fn = compiled_policy(name, layout, int(n_vehicles), int(n_pedestrians), options, int(np.asarray(base.max_steps)))
     _, key_repr = eval_key(key)
     keys = scenario_keys(episodes, key)
-    bs = episodes if batch_size is None else min(int(batch_size), episodes)
-    chunks = []
-    for start in range(0, episodes, bs):
-        k = keys[start:start + bs]
-        pad = bs - k.shape[0]
-        if pad:
-            k = jnp.concatenate([k, jnp.broadcast_to(k[-1:], (pad, 2))], 0)
-        out = fn(batched, k)
-        chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :bs - pad], out))
-    stats = jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1)[:, None], *chunks)      # [P, 1, E]
+    stats = jax.tree.map(lambda x: x[:, None], in_chunks(lambda k: fn(batched, k), keys, batch_size))   # [P, 1, E]
     metrics = reduce_metrics(stats)
     seconds = time.perf_counter() - t0
     rows = []

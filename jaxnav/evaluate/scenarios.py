@@ -79,6 +79,24 @@ def batched_params(base, ps: list[float]):
     return batched.replace(p_aggressive=jnp.asarray(ps, jnp.float32))
 
 
+def in_chunks(fn, keys, batch_size: int | None):
+    """Run ``fn(keys_chunk) -> stats`` (leaves ``[..., bs]``) over chunks of ``batch_size``
+    scenarios of ``keys`` ``[E, 2]`` (default: one chunk) and concatenate the stats over the last
+    axis. The last chunk is padded by repeating its final key (one compiled shape) and the
+    padding dropped, so results do not depend on ``batch_size``."""
+    episodes = keys.shape[0]
+    bs = episodes if batch_size is None else min(int(batch_size), episodes)
+    chunks = []
+    for start in range(0, episodes, bs):
+        k = keys[start:start + bs]
+        pad = bs - k.shape[0]
+        if pad:
+            k = jnp.concatenate([k, jnp.broadcast_to(k[-1:], (pad, 2))], 0)
+        out = fn(k)
+        chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :bs - pad], out))
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1), *chunks)
+
+
 # ================================================================================================
 # ANY POLICY ON A BATCH OF SCENARIOS
 # ================================================================================================
