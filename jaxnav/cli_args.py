@@ -6,24 +6,23 @@ from __future__ import annotations
 import argparse
 
 
-def positive_int(text):
+def _int_at_least(text, low: int, what: str) -> int:
+    """``int(text)`` if it is an integer ``>= low``, else an ``ArgumentTypeError`` naming ``what``."""
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+        v = None
+    if v is None or v < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     return v
+
+
+def positive_int(text):
+    return _int_at_least(text, 1, "a positive integer")
 
 
 def checkpoint_step(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a checkpoint step (an integer >= 0), got {text!r}")
-    return v
+    return _int_at_least(text, 0, "a checkpoint step (an integer >= 0)")
 
 
 def probability(text):
