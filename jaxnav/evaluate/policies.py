@@ -93,7 +93,11 @@ def constant_policy(action: int):
 def hold_action(ego_s, ego_v=None):
     """Drive up to the stop line and wait there: 4.5 m/s while more than 6 m before it, then
     1 m/s, and 0 m/s from 0.5 m before it on (and once past it)."""
-    to_line = L.EGO_STOP_S - (ego_s + E.HALF_LEN)          # m, front bumper to the stop line
+    return approach_action(L.EGO_STOP_S - (ego_s + E.HALF_LEN))
+
+
+def approach_action(to_line):
+    """The approach of :func:`hold_action` from the front bumper's distance to the stop line (m)."""
     return jnp.where(to_line > 6.0, GO, jnp.where(to_line > 0.5, CREEP, STOP)).astype(jnp.int32)
 
 
@@ -132,8 +136,7 @@ def gap_policy(n_vehicles: int, critical_gap_s: float):
         on_west = (px > -L.CROSSWALK_FAR - 0.5) & (px < -L.CROSSWALK_NEAR + 0.5) & (py > -1.0) & (py < box + 1.0)
         peds_clear = ~jnp.any(pp & (on_south | on_west))
         committed = ~on_approach | (to_line < -0.5)
-        wait = jnp.where(to_line > 6.0, GO, jnp.where(to_line > 0.5, CREEP, STOP))
-        action = jnp.where(committed | (vehicles_clear & peds_clear), GO, wait).astype(jnp.int32)
+        action = jnp.where(committed | (vehicles_clear & peds_clear), GO, approach_action(to_line)).astype(jnp.int32)
         return carry, action, {}
 
     return policy
