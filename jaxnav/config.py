@@ -49,17 +49,22 @@ class TrainConfig:
     env: dict = dataclasses.field(default_factory=dict)
     # --- networks -------------------------------------------------------------------------------
     hidden: int = 64
-    horizon: int = 10                 # T_f, predicted future steps (1 s at dt = 0.1 s)
+    horizon: int = 10                 # T_f, predicted future points, one per decision interval
     # --- RL -------------------------------------------------------------------------------------
-    total_env_steps: int = 2_000_000
+    total_env_steps: int = 2_000_000  # simulator steps (0.1 s) per seed
+    decision_interval: int = 1        # simulator steps per policy decision (the action is held)
     num_envs: int = 64
-    rollout_len: int = 128
+    rollout_len: int = 128            # decisions per environment per update
     update_epochs: int = 4
     num_minibatches: int = 4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
+    gamma_per_s: float = 0.99 ** 10   # discount per second of simulated time
+    gae_lambda_per_s: float = 0.95 ** 10  # GAE trace decay per second of simulated time
+    bootstrap_truncation: bool = True # a time-limited episode bootstraps from V(final observation)
     clip_eps: float = 0.2
     ent_coef: float = 0.01
+    ent_schedule: Literal["constant", "linear"] = "constant"   # linear: ent_coef -> ent_coef_end
+    ent_coef_end: float = 0.0
+    lr_schedule: Literal["constant", "linear"] = "constant"    # linear: every rate -> 0 at the end
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     lr_policy: float = 1e-4           # paper §VIII-A
@@ -82,7 +87,32 @@ class TrainConfig:
     # -- derived -------------------------------------------------------------------------------
     @property
     def steps_per_update(self) -> int:
-        return self.num_envs * self.rollout_len
+        """Simulator steps per update (``num_envs x rollout_len x decision_interval``)."""
+        return self.num_envs * self.rollout_len * self.decision_interval
+
+    @property
+    def decision_seconds(self) -> float:
+        """Simulated seconds per decision (``decision_interval x`` the simulator's 0.1 s)."""
+        from jaxnav.sim.layout import DT
+
+        return self.decision_interval * DT
+
+    @property
+    def gamma(self) -> float:
+        """Discount per decision, ``gamma_per_s ** decision_seconds``."""
+        return self.gamma_per_s ** self.decision_seconds
+
+    @property
+    def gamma_step(self) -> float:
+        """Discount per simulator step (within a decision's held steps)."""
+        from jaxnav.sim.layout import DT
+
+        return self.gamma_per_s ** DT
+
+    @property
+    def gae_lambda(self) -> float:
+        """GAE lambda per decision, ``gae_lambda_per_s ** decision_seconds``."""
+        return self.gae_lambda_per_s ** self.decision_seconds
 
     @property
     def num_updates(self) -> int:
@@ -112,6 +142,9 @@ class TrainConfig:
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+# keys of older configs and what replaced them (for a clear error, and to read old run dirs)
+_RENAMED = {"gamma": "gamma_per_s", "gae_lambda": "gae_lambda_per_s"}
+_LEGACY_VALUES = {"decision_interval": 1, "bootstrap_truncation": False, "ent_schedule": "constant", "ent_coef_end": 0.0, "lr_schedule": "constant"}
 _HINTS = typing.get_type_hints(TrainConfig)
 _ENV_FIELDS = {f.name: f for f in dataclasses.fields(EnvParams)}
 
@@ -180,7 +213,7 @@ def _coerce_env(env: dict) -> dict:
 
 def _check(cfg: TrainConfig) -> None:
     positive = ("total_env_steps", "num_envs", "rollout_len", "update_epochs", "num_minibatches",
-                "hidden", "horizon", "num_seeds", "updates_per_chunk", "pretrain_num_envs",
+                "hidden", "horizon", "num_seeds", "updates_per_chunk", "pretrain_num_envs", "decision_interval",
                 "pretrain_rollout_len", "pretrain_epochs", "aux_epochs")
     for k in positive:
         if getattr(cfg, k) < 1:
@@ -188,13 +221,13 @@ def _check(cfg: TrainConfig) -> None:
     for k in ("n_vehicles", "n_pedestrians", "pretrain_env_steps", "eval_episodes"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
-    for k in ("gamma", "gae_lambda"):
+    for k in ("gamma_per_s", "gae_lambda_per_s"):
         if not 0.0 <= getattr(cfg, k) <= 1.0:
             raise ConfigError(f"config key {k!r} must lie in [0, 1], got {getattr(cfg, k)!r}")
     for k in ("lr_policy", "lr_value", "lr_aux", "clip_eps", "max_grad_norm"):
         if getattr(cfg, k) <= 0:
             raise ConfigError(f"config key {k!r} must be > 0, got {getattr(cfg, k)!r}")
-    for k in ("ent_coef", "vf_coef", "coupled_aux_weight"):
+    for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
     if cfg.num_envs % cfg.num_minibatches:
@@ -213,12 +246,32 @@ def from_dict(d: dict) -> TrainConfig:
         raise ConfigError(f"a config must be a mapping, got {type(d).__name__}")
     kwargs = {}
     for k, v in d.items():
+        if k in _RENAMED:
+            raise ConfigError(f"config key {k!r} was replaced by {_RENAMED[k]!r}, stated per second of simulated "
+                              f"time (the old per-step value g is g ** 10 per second at dt = 0.1 s)")
         if k not in _FIELDS:
             raise ConfigError(f"unknown config key {k!r}; known keys: {', '.join(sorted(_FIELDS))}")
         kwargs[k] = _coerce_env(v) if k == "env" else _coerce(k, v, _HINTS[k])
     cfg = TrainConfig(**kwargs)
     _check(cfg)
     return cfg
+
+
+def upgrade_legacy(d: dict) -> dict:
+    """A config mapping written by an older jaxnav (per-step ``gamma`` / ``gae_lambda`` at one
+    decision per 0.1 s step) in today's keys, with the same meaning. For reading old run dirs."""
+    from jaxnav.sim.layout import DT
+
+    d = dict(d)
+    if not any(old in d for old in _RENAMED):
+        return d
+    for old, new in _RENAMED.items():
+        if old in d:
+            d[new] = float(d.pop(old)) ** (1.0 / DT)
+    # what those versions did, whatever today's defaults are
+    for k, v in _LEGACY_VALUES.items():
+        d.setdefault(k, v)
+    return d
 
 
 def parse_overrides(items: list[str]) -> dict:

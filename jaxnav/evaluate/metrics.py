@@ -45,7 +45,8 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
     ``rec`` describes observation ``t`` (what the agent saw and was labelled with) and the
     transition taken from it:
 
-    * ``done``, ``goal``, ``collision``, ``timeout``: bool scalars of the transition;
+    * ``done``, ``goal``, ``collision``, ``timeout``: bool scalars of the transition; optional
+      ``sim_steps`` int, the simulator steps it took (a decision interval; default 1);
     * ``present`` bool ``[A]`` and ``new_agent`` bool ``[A]`` of observation ``t``;
     * ``trait`` int ``[N]``; ``trait_correct``, ``intention_correct`` bool ``[N]`` (inference at t);
     * ``true_pos`` ``[A, 2]`` noise-free positions at t; optional ``mu`` ``[A, T_f, 2]`` predicted
@@ -54,7 +55,7 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
       conservative for ``cons2aggr``, aggressive for ``aggr2cons``) and ``flipped`` bool ``[N]``
       (the state the policy read differs from the inferred one).
 
-    Besides outcomes and ``steps`` it counts present vehicle-steps and correct inferences,
+    Besides outcomes and ``steps`` (simulator steps, for the time to completion) it counts present vehicle-steps and correct inferences,
     vehicles entering (``new_agent``) and the aggressive among them, present pedestrian-steps,
     scored predictions and their summed errors, eligible / flipped vehicle-steps and flips of
     ineligible vehicles (``flipped_other``, always 0 for a correct manipulation).
@@ -74,7 +75,7 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
     out["goal"] = stats["goal"] | (alive & rec["goal"])
     out["collision"] = stats["collision"] | (alive & rec["collision"])
     out["timeout"] = stats["timeout"] | (alive & rec["timeout"])
-    out["steps"] = stats["steps"] + a_i
+    out["steps"] = stats["steps"] + a_i * rec.get("sim_steps", 1)
     out["vehicle_steps"] = stats["vehicle_steps"] + a_i * veh.sum()
     out["trait_correct"] = stats["trait_correct"] + a_i * (rec["trait_correct"] & veh).sum()
     out["intention_correct"] = stats["intention_correct"] + a_i * (rec["intention_correct"] & veh).sum()

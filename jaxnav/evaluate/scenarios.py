@@ -102,14 +102,15 @@ def in_chunks(fn, keys, batch_size: int | None):
 # ================================================================================================
 
 def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: int, *, horizon: int,
-                  step_record: Callable, trace: bool = False, privileged: bool = False):
+                  step_record: Callable, trace: bool = False, privileged: bool = False,
+                  decision_interval: int = 1):
     """Run ``policy`` for one episode on each scenario of ``keys`` ``[B, 2]``.
 
     Args:
       env, policy, privileged: as for :func:`jaxnav.sim.driver.drive`.
       carry0: the policy's initial carry, batched ``[B, ...]``.
       env_params: one (unbatched) world; vmap the call for a sweep.
-      max_steps: steps to run (the world's episode length).
+      max_steps: simulator steps to run (the world's episode length).
       horizon: prediction horizon of the ``mu`` the records carry (1 if none).
       step_record: ``step_record(ob, action, extras, result) -> dict`` of the method-specific
         fields of :func:`~jaxnav.evaluate.metrics.update_stats`'s record (``trait_correct``,
@@ -117,6 +118,9 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
         label fields are filled in here.
       trace: also return per-step traces ``[B, T]`` (state, action, outcomes, ``extras["w"]`` and
         ``extras["p_conservative"]`` when the policy gives them).
+      decision_interval: simulator steps per decision (the policy's action is held; traces
+        are then per decision). Decision ``t`` uses the key ``fold_in(key, t + 1)``, as a step
+        does for ``decision_interval = 1``.
 
     Returns:
       ``(stats [B], trace [B, T] | None)``.
@@ -125,10 +129,12 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
     b = keys.shape[0]
     state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
     stats0 = jax.vmap(lambda _: init_stats(a, n, horizon))(jnp.arange(b))
-    steps = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(max_steps))
+    decisions = -(-max_steps // decision_interval)
+    steps = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(decisions))
 
     def fold(stats, t, ob, action, extras, result):
         rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,
+                   sim_steps=result.steps,
                    present=ob.obs[:, 6] > 0.5, new_agent=ob.new_agent, trait=ob.trait, true_pos=ob.true_pos,
                    **step_record(ob, action, extras, result))
         return update_stats(stats, rec, t)
@@ -143,7 +149,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
 
     (_, _, _, stats), steps_out = driver.drive(
         env, policy, env_params, state, ob, carry0, steps, fold=fold, acc=stats0,
-        record=record if trace else None, privileged=privileged or trace)
+        record=record if trace else None, privileged=privileged or trace, decision_interval=decision_interval)
     if trace:
         steps_out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), steps_out)      # [B, T, ...]
     return public_stats(stats), steps_out
@@ -187,7 +193,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         carry0 = {"net": jax.vmap(lambda _: R.initial_carry(cfg, networks, env.num_agents))(jnp.arange(keys.shape[0])),
                   "manip": jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)}
         return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=horizon,
-                             step_record=step_record, trace=trace)
+                             step_record=step_record, trace=trace, decision_interval=cfg.decision_interval)
 
     return run
 

@@ -45,7 +45,9 @@ class Pretrainer:
         self.head = nets.TrajectoryHead(horizon=cfg.horizon, hidden=cfg.hidden)
         self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr_aux, eps=1e-5))
         self.iterations_per_chunk = iterations_per_chunk
-        self.num_iterations = max(1, cfg.pretrain_env_steps // (cfg.pretrain_num_envs * cfg.pretrain_rollout_len))
+        # pretrain_rollout_len counts observations at the decision interval, as the learner sees them
+        steps_per_iteration = cfg.pretrain_num_envs * cfg.pretrain_rollout_len * cfg.decision_interval
+        self.num_iterations = max(1, cfg.pretrain_env_steps // steps_per_iteration)
         self.chunk = jax.jit(self._chunk)
 
     def init(self, key) -> PretrainState:
@@ -83,7 +85,8 @@ class Pretrainer:
         keys = driver.step_keys(k_roll, cfg.pretrain_rollout_len, b)
         (st, ob, _, _), (o, tp, na, es, dn) = driver.drive(
             self.env, _no_action, self.env_params, s.env_state, s.ob, jnp.zeros((b,)), (keys, keys),
-            record=lambda ob, a, ex, r: (ob.obs, ob.true_pos, ob.new_agent, ob.episode_start, r.done))
+            record=lambda ob, a, ex, r: (ob.obs, ob.true_pos, ob.new_agent, ob.episode_start, r.done),
+            decision_interval=cfg.decision_interval)
         reset = na | es[..., None]
         tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.horizon)
         tmask = tmask & (jnp.arange(o.shape[2]) > 0)[:, None]

@@ -44,8 +44,11 @@ class Transition:
     action: jax.Array
     logp: jax.Array
     value: jax.Array
-    reward: jax.Array
+    reward: jax.Array            # discounted sum over the decision's held simulator steps
     done: jax.Array
+    truncated: jax.Array         # the episode hit its time limit (done, not terminated)
+    final_value: jax.Array       # V(final observation) where truncated, else 0 (bootstrap)
+    sim_steps: jax.Array         # int32 simulator steps the decision took (k, fewer at an end)
     goal: jax.Array
     collision: jax.Array
     timeout: jax.Array
@@ -164,8 +167,12 @@ def make_policy(cfg: TrainConfig, networks: Networks, params, cf_params, phase: 
 
 
 def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Transition:
+    time_limited = result.truncated & ~result.terminated      # a goal or crash on the last step ends it
     return Transition(obs=ob.obs, slot_reset=ex["slot_reset"], episode_start=ob.episode_start,
                       action=action, logp=ex["logp"], value=ex["value"], reward=result.reward, done=result.done,
+                      truncated=time_limited, sim_steps=result.steps,
+                      final_value=(jnp.zeros_like(ex["value"]) if result.bootstrap is None
+                                   else jnp.where(time_limited, result.bootstrap, 0.0)),
                       goal=result.goal, collision=result.collision, timeout=result.timeout,
                       trait=ob.trait, intention=ob.intention, true_pos=ob.true_pos,
                       new_agent=ob.new_agent, states_in=ex["states"], interactivity=ex["w"],
@@ -175,7 +182,10 @@ def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Trans
 
 def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",
             manipulate="none", greedy=False, steps=None):
-    """Drive ``steps`` (default ``cfg.rollout_len``) act+env steps over a batch of environments.
+    """Drive ``steps`` (default ``cfg.rollout_len``) decisions over a batch of environments, each
+    holding its action for ``cfg.decision_interval`` simulator steps; with
+    ``cfg.bootstrap_truncation`` the value of the observation a time-limited episode ended on is
+    recorded (``Transition.final_value``).
 
     ``runner_env`` is a dict with ``env_state`` ``[B]``, ``ob`` (:class:`Observation` ``[B]``) and
     ``carry`` ``[B]``. ``env_params`` may be batched ``[B]`` (vmapped) or shared (a pytree of
@@ -186,9 +196,17 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     steps = cfg.rollout_len if steps is None else steps
     batch = runner_env["ob"].obs.shape[0]
     policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
+    bootstrap = None
+    if cfg.bootstrap_truncation:
+        value_key = jax.random.PRNGKey(0)        # the value does not depend on the key
+
+        def bootstrap(carry, final_ob):
+            return act(cfg, networks, params, cf_params, carry, final_ob, value_key, phase)[2]["value"]
+
     (env_state, ob, carry, _), traj = driver.drive(
         env, policy, env_params, runner_env["env_state"], runner_env["ob"], runner_env["carry"],
-        driver.step_keys(key, steps, batch), record=_transition)
+        driver.step_keys(key, steps, batch), record=_transition, decision_interval=cfg.decision_interval,
+        reward_discount=cfg.gamma_step, bootstrap=bootstrap)
     return {"env_state": env_state, "ob": ob, "carry": carry}, traj
 
 

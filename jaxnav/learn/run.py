@@ -53,7 +53,10 @@ _NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, 
 def compiled_config(cfg: TrainConfig) -> TrainConfig:
     """``cfg`` with the keys that do not change compiled code normalised, so configs that
     compute the same share one :class:`Trainer` / compiled evaluation."""
-    return cfg.replace(**_NOT_COMPILED)
+    keep = {}
+    if cfg.lr_schedule == "linear" or cfg.ent_schedule == "linear":
+        keep["total_env_steps"] = cfg.total_env_steps        # the schedules' length is compiled in
+    return cfg.replace(**{**_NOT_COMPILED, **keep})
 
 
 def get_trainer(cfg: TrainConfig) -> Trainer:
@@ -89,8 +92,10 @@ def _check_resume(cfg: TrainConfig, run_dir: str):
     path = os.path.join(run_dir, "config.yaml")
     if not os.path.exists(path):
         return
+    from jaxnav.config import upgrade_legacy
+
     with open(path) as f:
-        old = yaml.safe_load(f) or {}
+        old = upgrade_legacy(yaml.safe_load(f) or {})
     new = cfg.to_dict()
     diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
     if diff:
@@ -313,7 +318,7 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
 def load_run_config(run_dir: str) -> TrainConfig:
     """The config of the run in ``run_dir``; a ``CheckpointError`` naming the path if there is
     no such run directory or its ``config.yaml`` is missing or invalid."""
-    from jaxnav.config import load_config
+    from jaxnav.config import from_dict, upgrade_legacy
 
     cfg_path = os.path.join(run_dir, "config.yaml")
     if not os.path.isdir(run_dir):
@@ -321,7 +326,8 @@ def load_run_config(run_dir: str) -> TrainConfig:
     if not os.path.exists(cfg_path):
         raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
     try:
-        return load_config(cfg_path)
+        with open(cfg_path) as f:
+            return from_dict(upgrade_legacy(yaml.safe_load(f) or {}))
     except (ConfigError, yaml.YAMLError) as e:
         raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
 

@@ -11,25 +11,31 @@ import jax
 import jax.numpy as jnp
 
 
-def gae(rewards, values, dones, last_value, gamma: float, lam: float):
-    """Generalised advantage estimation.
+def gae(rewards, values, dones, last_value, gamma, lam: float, final_values=None):
+    """Generalised advantage estimation with time-limit bootstrapping.
 
     Args:
       rewards, values, dones: ``[T, B]``. last_value: ``[B]``, V of the observation after the
-        last step. Episode ends (termination or time limit) cut the bootstrap.
+        last step. gamma: the discount of each step, a scalar or ``[T, B]`` (a decision that
+        took ``n`` simulator steps discounts by ``gamma_step ** n``). lam: GAE lambda per step.
+      final_values: optional ``[T, B]``, V of the observation a *truncated* episode ended on
+        (zero elsewhere): a time-limit end bootstraps ``r + gamma V(final)``; a termination
+        (and, without ``final_values``, every end) cuts the bootstrap.
     Returns:
       (advantages ``[T, B]``, returns ``[T, B]`` = advantages + values).
     """
     not_done = 1.0 - dones.astype(jnp.float32)
+    gamma = jnp.broadcast_to(jnp.asarray(gamma, jnp.float32), rewards.shape)
+    boot = jnp.zeros_like(rewards) if final_values is None else final_values
 
     def step(carry, x):
         next_adv, next_value = carry
-        r, v, nd = x
-        delta = r + gamma * next_value * nd - v
-        adv = delta + gamma * lam * nd * next_adv
+        r, v, nd, g, b = x
+        delta = r + g * (next_value * nd + b) - v
+        adv = delta + g * lam * nd * next_adv
         return (adv, v), adv
 
-    _, adv = jax.lax.scan(step, (jnp.zeros_like(last_value), last_value), (rewards, values, not_done),
+    _, adv = jax.lax.scan(step, (jnp.zeros_like(last_value), last_value), (rewards, values, not_done, gamma, boot),
                           reverse=True)
     return adv, adv + values
 

@@ -49,7 +49,11 @@ class Runner:
     update: jax.Array       # int32, updates done
 
 
-def _adam(lr, max_norm):
+def _adam(lr, max_norm, total_steps: int | None = None):
+    """Adam after global-norm clipping; ``total_steps`` given: the rate falls linearly to 0 over
+    that many optimiser steps."""
+    if total_steps is not None:
+        lr = optax.linear_schedule(lr, 0.0, max(1, total_steps))
     return optax.chain(optax.clip_by_global_norm(max_norm), optax.adam(lr, eps=1e-5))
 
 
@@ -71,13 +75,28 @@ class Trainer:
 
     # -- optimisers ------------------------------------------------------------------------------
     def _optimisers(self):
+        """One Adam per optimiser group; ``cfg.lr_schedule == "linear"`` anneals each to 0 over
+        the optimiser steps the run gives it."""
         cfg = self.cfg
+        linear = cfg.lr_schedule == "linear"
+        ppo_steps = cfg.num_updates * (cfg.update_epochs * cfg.num_minibatches if cfg.algo == "ppo" else 1)
+        aux_steps = cfg.num_updates * cfg.aux_epochs * cfg.num_minibatches
+        adam = lambda lr, steps: _adam(lr, cfg.max_grad_norm, steps if linear else None)
         if self.spec.optimiser_groups == ("all",):
-            return {"all": _adam(cfg.lr_policy, cfg.max_grad_norm)}
-        txs = {"actor": _adam(cfg.lr_policy, cfg.max_grad_norm), "critic": _adam(cfg.lr_value, cfg.max_grad_norm)}
+            return {"all": adam(cfg.lr_policy, ppo_steps)}
+        txs = {"actor": adam(cfg.lr_policy, ppo_steps), "critic": adam(cfg.lr_value, ppo_steps)}
         if self.networks.aux_encoder is not None:
-            txs["aux"] = _adam(cfg.lr_aux, cfg.max_grad_norm)
+            txs["aux"] = adam(cfg.lr_aux, aux_steps)
         return txs
+
+    def ent_coef(self, update):
+        """The entropy coefficient at ``update`` (0-based): ``cfg.ent_coef``, or with
+        ``ent_schedule: linear`` falling linearly to ``cfg.ent_coef_end`` at the last update."""
+        cfg = self.cfg
+        if cfg.ent_schedule == "constant":
+            return jnp.asarray(cfg.ent_coef, jnp.float32)
+        frac = jnp.clip(update / max(1, cfg.num_updates - 1), 0.0, 1.0)
+        return (cfg.ent_coef + frac * (cfg.ent_coef_end - cfg.ent_coef)).astype(jnp.float32)
 
     def _apply(self, params, opt_state, grads, groups):
         params, opt_state = dict(params), dict(opt_state)
@@ -202,7 +221,7 @@ class Trainer:
             info.update(tp_loss=l_tp, ade=ade)
         return total, info
 
-    def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask):
+    def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask, ent_coef):
         cfg, spec = self.cfg, self.spec
         info = {}
         context = None
@@ -216,10 +235,10 @@ class Trainer:
             aux_total, info = self._aux_loss(out, traj, tgt, tmask)
         logits, values = self._policy_sequence(params, carry0["policy"], traj, states, context)
         if cfg.algo == "ppo":
-            l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.clip_eps, cfg.ent_coef)
+            l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.clip_eps, ent_coef)
             l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.clip_eps)
         else:
-            l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, cfg.ent_coef)
+            l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, ent_coef)
             l_v = losses.a2c_value_loss(values, ret)
         total = l_pi + cfg.vf_coef * l_v + spec.aux_weight * aux_total
         return total, {**info, **i_pi, "value_loss": l_v}
@@ -235,8 +254,9 @@ class Trainer:
         params, opt_state, aux_info = runner.params, runner.opt_state, {}
         if self.spec.separate_aux_update:
             params, opt_state, aux_info = self._update_auxiliary(params, opt_state, carry0, data, k_aux)
-        params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo)
-        metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info}
+        ent_coef = self.ent_coef(runner.update)
+        params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef)
+        metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info, "ent_coef": ent_coef}
         runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
                         key=key, update=runner.update + 1)
         return runner, metrics
@@ -255,7 +275,9 @@ class Trainer:
         cfg, nw = self.cfg, self.networks
         act_last = jax.vmap(lambda c, ob, k: R.act(cfg, nw, runner.params, runner.cf_params, c, ob, k))
         _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(key, cfg.num_envs))
-        adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], cfg.gamma, cfg.gae_lambda)
+        discount = cfg.gamma_step ** traj.sim_steps.astype(jnp.float32)       # gamma per decision
+        adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], discount, cfg.gae_lambda,
+                               final_values=traj.final_value)
         present = traj.obs[..., 6] > 0.5
         tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.horizon)
         return traj, adv, ret, tgt, tmask
@@ -293,7 +315,7 @@ class Trainer:
         (params, opt_state), info = jax.lax.scan(aux_epoch, (params, opt_state), jax.random.split(key, cfg.aux_epochs))
         return params, opt_state, jax.tree.map(jnp.mean, info)
 
-    def _update_policy(self, params, opt_state, carry0, data, key):
+    def _update_policy(self, params, opt_state, carry0, data, key, ent_coef):
         """UPDATE NETWORK: recurrent PPO (``cfg.update_epochs`` x ``cfg.num_minibatches``) or A2C
         (one full-batch step) on :meth:`_ppo_loss`, stepping the spec's optimiser groups.
         Returns (params, opt_state, mean metrics)."""
@@ -305,7 +327,7 @@ class Trainer:
             def ppo_mb(c2, mb):
                 p, o = c2
                 c0, (tr, a, r, tg, tm) = mb
-                (_, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm)
+                (_, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm, ent_coef)
                 if "all" not in groups:
                     g = {k_: g[k_] for k_ in groups}
                 p, o = self._apply(p, o, g, groups)

@@ -59,8 +59,13 @@ class PrivilegedObservation(Observation):
 class StepResult:
     """The transition taken from an observation (one environment; scalars unless noted).
 
-    ``reward`` float32; ``done = terminated | truncated``; ``goal``, ``collision``, ``timeout``
-    bool; ``contact`` bool ``[A]`` (slots the ego's footprint overlapped).
+    ``reward`` float32 (with a decision interval ``k > 1``: the discounted sum over the held
+    steps, see :func:`drive`); ``done = terminated | truncated``; ``goal``, ``collision``,
+    ``timeout`` bool; ``contact`` bool ``[A]`` (slots the ego's footprint overlapped in the last
+    simulated step); ``steps`` int32, simulator steps taken (``k``, fewer when the episode ended
+    inside the interval); ``final`` the :class:`Observation` the finished episode ended on (equal
+    to the next observation's when it goes on); ``bootstrap`` what :func:`drive`'s ``bootstrap``
+    returned for ``final`` (``None`` without one).
     """
 
     reward: jax.Array
@@ -71,6 +76,9 @@ class StepResult:
     collision: jax.Array
     timeout: jax.Array
     contact: jax.Array
+    steps: jax.Array = None
+    final: Any = None
+    bootstrap: Any = None
 
 
 def observe(obs, labels: dict, episode_start) -> Observation:
@@ -104,9 +112,44 @@ def step_keys(key: jax.Array, steps: int, batch: int) -> jax.Array:
     return jax.vmap(lambda k: jax.random.split(k, batch))(jax.random.split(key, steps))
 
 
+def _held_step(env, keys, state, action, params, reward_discount: float):
+    """Hold ``action`` for ``len(keys)`` simulator steps of one environment, stopping at the end
+    of an episode. Returns ``(obs, state, info, reward, steps)`` as after the last step taken:
+    the auto-reset observation when the episode ended inside the interval (later steps are
+    skipped), the reward ``sum_j reward_discount**j r_j`` over the steps taken, and
+    ``new_agent`` (also in ``final_labels``) marking every slot that took a new agent at any of
+    the steps, so that memories restart although the observations in between are not seen."""
+
+    def step(k, state):
+        obs, state, reward, term, trunc, info = env.step(k, state, action, params)
+        return obs, state, reward, info
+
+    obs, state, reward, info = step(keys[0], state)
+    done = info["terminated"] | info["truncated"]
+    fresh = info["final_labels"]["new_agent"]           # this episode's new slots so far
+
+    def body(c, k):
+        obs, state, info, ret, n, done, fresh = c
+        obs2, state2, r, info2 = step(k, state)
+        live = ~done
+        obs, state, info = jax.tree.map(lambda a, b: jnp.where(live, a, b), (obs2, state2, info2), (obs, state, info))
+        ret = ret + jnp.where(live, reward_discount ** n.astype(jnp.float32) * r, 0.0)
+        fresh = fresh | (live & info2["final_labels"]["new_agent"])
+        done = done | (live & (info2["terminated"] | info2["truncated"]))
+        return (obs, state, info, ret, n + live.astype(jnp.int32), done, fresh), None
+
+    (obs, state, info, ret, n, done, fresh), _ = jax.lax.scan(
+        body, (obs, state, info, reward, jnp.ones((), jnp.int32), done, fresh), keys[1:])
+    # after an auto-reset the returned observation's new_agent already marks every present slot
+    info = {**info, "new_agent": jnp.where(done, info["new_agent"], fresh),
+            "final_labels": {**info["final_labels"], "new_agent": fresh}}
+    return obs, state, info, ret, n
+
+
 def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, keys, *,
           record: Callable | None = None, fold: Callable | None = None, acc: Any = None,
-          privileged: bool = False):
+          privileged: bool = False, decision_interval: int = 1, reward_discount: float = 1.0,
+          bootstrap: Callable | None = None):
     """Scan "act, then step" over time for a batch of ``B`` environments.
 
     Args:
@@ -115,20 +158,34 @@ def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, 
       env_params: :class:`~jaxnav.sim.params.EnvParams`, shared or batched ``[B]``.
       env_state, ob, carry: the batch's simulator states, current observations and policy
         carries (leading axis ``B``).
-      keys: ``[T, B, 2]`` step keys, each split into the policy's and the simulator's key
-        (``jax.random.split(k)``); or a pair ``(policy_keys, env_keys)`` of ``[T, B, 2]``.
+      keys: ``[T, B, 2]`` keys, one per decision, each split into the policy's and the
+        simulator's key (``jax.random.split(k)``); or a pair ``(policy_keys, env_keys)`` of
+        ``[T, B, 2]``. With ``decision_interval = k > 1`` a decision's simulator key is split
+        into its ``k`` steps' keys.
       record: optional ``record(ob, action, extras, result) -> pytree`` of what to keep of each
-        step (stacked ``[T, B, ...]``); ``None`` keeps nothing.
+        decision (stacked ``[T, B, ...]``); ``None`` keeps nothing.
       fold: optional ``fold(acc, t, ob, action, extras, result) -> acc`` folded over time per
-        environment (``t`` is the unbatched step index), with ``acc`` its batched start.
+        environment (``t`` is the unbatched decision index), with ``acc`` its batched start.
       privileged: hand the policy (and ``record`` / ``fold``) a :class:`PrivilegedObservation`
         holding the true state the observation was made in.
+      decision_interval: ``k``, simulator steps per decision: the policy sees every ``k``-th
+        observation and its action is held for ``k`` steps (static). An episode that ends inside
+        the interval ends the decision there (``result.steps < k``); the next observation is
+        the new episode's first.
+      reward_discount: per-simulator-step discount of the rewards summed over a decision
+        (``k > 1`` only), so that ``result.reward`` is the decision's discounted return.
+      bootstrap: optional ``bootstrap(carry, final_ob) -> pytree`` evaluated (vmapped) on the
+        carry after acting and the observation a *truncated* episode ended on (the value for a
+        time-limit bootstrap); it runs only on decisions where some environment of the batch
+        was truncated (zeros elsewhere) and lands in ``result.bootstrap``.
 
     Returns:
-      ``((env_state, ob, carry, acc), records)``: the batch after ``T`` steps and the records.
-      Environments auto-reset (``env.step``), so a segment may span episodes; an observation's
-      ``episode_start`` marks the first of an episode.
+      ``((env_state, ob, carry, acc), records)``: the batch after ``T`` decisions and the
+      records. Environments auto-reset (``env.step``), so a segment may span episodes; an
+      observation's ``episode_start`` marks the first of an episode.
     """
+    if int(decision_interval) < 1:
+        raise ValueError(f"decision_interval must be >= 1, got {decision_interval!r}")
     p_axis = _params_axis(env_params)
     if isinstance(keys, tuple):
         policy_keys, env_keys = keys
@@ -136,25 +193,46 @@ def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, 
         split = jax.vmap(jax.vmap(jax.random.split))(keys)        # [T, B, 2, 2]
         policy_keys, env_keys = split[:, :, 0], split[:, :, 1]
 
-    def one(t, state, ob, carry, acc, k_pol, k_env, p):
+    def act_and_step(state, ob, carry, k_pol, k_env, p):
         seen = PrivilegedObservation(**vars(ob), state=state) if privileged else ob
         carry, action, extras = policy(carry, seen, k_pol)
-        obs2, state2, reward, term, trunc, info = env.step(k_env, state, action, p)
+        if decision_interval == 1:
+            obs2, state2, reward, _, _, info = env.step(k_env, state, action, p)
+            steps = jnp.ones((), jnp.int32)
+        else:
+            obs2, state2, info, reward, steps = _held_step(
+                env, jax.random.split(k_env, decision_interval), state, action, p, reward_discount)
+        term, trunc = info["terminated"], info["truncated"]
         done = term | trunc
+        final = observe(info["final_observation"], info["final_labels"], False)
         result = StepResult(reward=reward, done=done, terminated=term, truncated=trunc, goal=info["goal"],
-                            collision=info["collision"], timeout=info["timeout"], contact=info["contact"])
+                            collision=info["collision"], timeout=info["timeout"], contact=info["contact"],
+                            steps=steps, final=final)
+        return seen, action, extras, carry, state2, observe(obs2, info, done), result
+
+    def keep(t, acc, seen, action, extras, result):
         out = None if record is None else record(seen, action, extras, result)
         if fold is not None:
             acc = fold(acc, t, seen, action, extras, result)
-        return state2, observe(obs2, info, done), carry, acc, out
+        return acc, out
 
     acc_axis = None if acc is None else 0
-    step_batch = jax.vmap(one, in_axes=(None, 0, 0, 0, acc_axis, 0, 0, p_axis))
+    act_batch = jax.vmap(act_and_step, in_axes=(0, 0, 0, 0, 0, p_axis))
+    keep_batch = jax.vmap(keep, in_axes=(None, acc_axis, 0, 0, 0, 0))
+
+    def with_bootstrap(carry, result):
+        one = lambda c, f: bootstrap(c, f)
+        values = lambda: jax.vmap(one)(carry, result.final)
+        zeros = lambda: jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(values))
+        return result.replace(bootstrap=jax.lax.cond(result.truncated.any(), values, zeros))
 
     def body(c, x):
         t, k_pol, k_env = x
         state, ob, carry, acc = c
-        state, ob, carry, acc, out = step_batch(t, state, ob, carry, acc, k_pol, k_env, env_params)
+        seen, action, extras, carry, state, ob, result = act_batch(state, ob, carry, k_pol, k_env, env_params)
+        if bootstrap is not None:
+            result = with_bootstrap(carry, result)
+        acc, out = keep_batch(t, acc, seen, action, extras, result)
         return (state, ob, carry, acc), out
 
     steps = policy_keys.shape[0]

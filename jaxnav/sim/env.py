@@ -181,7 +181,9 @@ class IntersectionEnv(environment.Environment):
         """``obs, state, reward, terminated, truncated, info``; auto-resets when done.
 
         As in gymnax, a finished episode is replaced by a fresh one in the same call and
-        ``info["final_observation"]`` holds the last observation of the finished episode. The
+        ``info["final_observation"]`` holds the last observation of the finished episode and
+        ``info["final_labels"]`` its labels (the keys below; equal to the returned ones when the
+        episode goes on), so a learner can bootstrap a truncated episode from it. The
         labels ``trait``, ``intention``, ``true_agents`` and ``new_agent`` always describe the
         *returned* observation (the new episode's after a reset, where ``new_agent`` marks every
         present slot), so they can be used as supervision targets for it as they are;
@@ -211,13 +213,15 @@ class IntersectionEnv(environment.Environment):
         # state is independent of it either way.
         noise = params.obs_noise_std * state_st.obs_noise
         obs, true = self._observe(noise, geo)
-        final_obs, _ = self._observe(noise, geo_st)
+        final_obs, final_true = self._observe(noise, geo_st)
         state = self._with_next_noise(state, seed)
         info = {
             **info,
             "trait": state.vehicles.trait, "intention": state.vehicles.intention,
             "true_agents": true, "new_agent": state.new_agent,
             "terminated": terminated, "truncated": truncated, "final_observation": final_obs,
+            "final_labels": {"trait": state_st.vehicles.trait, "intention": state_st.vehicles.intention,
+                             "true_agents": final_true, "new_agent": state_st.new_agent},
         }
         return obs, state, reward, terminated, truncated, info
 

@@ -3,6 +3,7 @@
 import glob
 import os
 
+import numpy as np
 import pytest
 
 import jaxnav
@@ -73,3 +74,25 @@ def test_config_is_hashable_and_replace_validates():
     assert hash(cfg) == hash(load_config())
     with pytest.raises(ConfigError, match="isi"):
         cfg.replace(isi="z")
+
+
+def test_discount_is_stated_per_second_and_old_keys_are_named():
+    from jaxnav.config import ConfigError, from_dict, upgrade_legacy
+
+    cfg = load_config(None, {"gamma_per_s": 0.9, "gae_lambda_per_s": 0.6, "decision_interval": 3})
+    np.testing.assert_allclose(cfg.gamma, 0.9 ** 0.3)          # per 0.3 s decision
+    np.testing.assert_allclose(cfg.gamma_step, 0.9 ** 0.1)     # per simulator step
+    np.testing.assert_allclose(cfg.gae_lambda, 0.6 ** 0.3)
+    assert cfg.steps_per_update == cfg.num_envs * cfg.rollout_len * 3
+    with pytest.raises(ConfigError, match="gamma_per_s"):
+        load_config(None, ["gamma=0.99"])
+    # an old run's config.yaml reads with the same meaning (per 0.1 s step, one decision each)
+    old = {k: v for k, v in cfg.to_dict().items()
+           if k not in ("gamma_per_s", "gae_lambda_per_s", "decision_interval", "bootstrap_truncation",
+                        "ent_schedule", "ent_coef_end", "lr_schedule")}
+    up = from_dict(upgrade_legacy({**old, "gamma": 0.99, "gae_lambda": 0.95}))
+    np.testing.assert_allclose(up.gamma, 0.99)
+    np.testing.assert_allclose(up.gae_lambda, 0.95)
+    assert up.decision_interval == 1 and not up.bootstrap_truncation and up.lr_schedule == "constant"
+    with pytest.raises(ConfigError, match="decision_interval"):
+        load_config(None, ["decision_interval=0"])

@@ -21,6 +21,25 @@ def test_gae_hand_computed():
     np.testing.assert_allclose(np.asarray(ret[:, 0]), [1.072, 0.0, 2.18], rtol=1e-6)
 
 
+def test_gae_bootstraps_truncation_and_takes_per_step_discounts():
+    """A time-limit end bootstraps r + g V(final); a termination does not; each step may have
+    its own discount (a decision of n simulator steps discounts by g_step ** n)."""
+    r = jnp.array([[1.0, 1.0], [0.5, 0.5], [2.0, 2.0]])
+    v = jnp.array([[0.5, 0.5], [0.4, 0.4], [0.3, 0.3]])
+    d = jnp.array([[False, False], [True, True], [False, False]])
+    final = jnp.array([[0.0, 0.0], [3.0, 0.0], [0.0, 0.0]])   # env 0 truncated at t=1, env 1 terminated
+    last = jnp.array([0.2, 0.2])
+    g = jnp.array([[0.9, 0.9], [0.81, 0.81], [0.9, 0.9]])    # t=1 took two simulator steps
+    lam = 0.8
+    # env 0: t=2: 2 + 0.9*0.2 - 0.3 = 1.88; t=1: 0.5 + 0.81*3 - 0.4 = 2.53 (no trace past the end);
+    #        t=0: delta = 1 + 0.9*0.4 - 0.5 = 0.86, A0 = 0.86 + 0.9*0.8*2.53 = 2.6816
+    # env 1: t=1: 0.5 - 0.4 = 0.1; t=0: 0.86 + 0.72*0.1 = 0.932
+    adv, ret = targets.gae(r, v, d, last, g, lam, final_values=final)
+    np.testing.assert_allclose(np.asarray(adv[:, 0]), [2.6816, 2.53, 1.88], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(adv[:, 1]), [0.932, 0.1, 1.88], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(ret), np.asarray(adv + v), rtol=1e-6)
+
+
 def test_future_trajectory_targets_and_masks():
     # T=6 steps, B=1, A=3 slots, horizon 2. Slot 1 is replaced by a new agent at t=3; the
     # episode ends with the transition at t=4 (obs 5 is a fresh episode); slot 2 is absent at t=2.

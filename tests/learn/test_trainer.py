@@ -147,7 +147,7 @@ def test_variant_wiring(variant):
     tgt_shape = traj.obs.shape[:3] + (cfg.horizon, 2)
     grads, _ = jax.grad(tr._ppo_loss, has_aux=True)(
         runner.params, runner.env["carry"], traj, jnp.ones(traj.reward.shape), jnp.zeros(traj.reward.shape),
-        jnp.zeros(tgt_shape), jnp.zeros(tgt_shape[:-1], bool))
+        jnp.zeros(tgt_shape), jnp.zeros(tgt_shape[:-1], bool), cfg.ent_coef)
     norms = {g: float(optax_global_norm(grads[g])) for g in grads}
     assert norms["actor"] > 0 and norms["critic"] >= 0
     if "aux" in grads:
@@ -235,3 +235,33 @@ def test_resume_equals_uninterrupted(tmp_path):
     # a changed computation cannot silently resume into the same directory
     with pytest.raises(jaxnav.ConfigError, match="hidden"):
         jaxnav.train(cfg2.replace(hidden=16), quiet=True)
+
+
+def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
+    """k = 2 with 5-step episodes: decisions of 2, 2, 1 simulator steps, the last truncated
+    with a bootstrap value; the entropy coefficient falls linearly; after the run's last update
+    the linearly annealed rates are 0, so one more update leaves the params as they are."""
+    cfg = tiny(decision_interval=2, env={"max_steps": 5}, lr_schedule="linear", ent_schedule="linear",
+               ent_coef=0.02, ent_coef_end=0.005, total_env_steps=4 * 8 * 2 * 3)
+    assert cfg.num_updates == 3
+    tr = get_trainer(cfg)
+    runner = jax.jit(lambda k: tr.init(k, cf_params))(jax.random.PRNGKey(0))
+    _, traj = jax.jit(lambda r, k: tr._collect(r, k))(runner, jax.random.PRNGKey(1))
+    steps = np.asarray(traj.sim_steps)[:, 0]
+    np.testing.assert_array_equal(steps[:6], [2, 2, 1, 2, 2, 1])
+    trunc = np.asarray(traj.truncated) & ~(np.asarray(traj.goal) | np.asarray(traj.collision))
+    np.testing.assert_array_equal(np.asarray(traj.truncated), trunc)
+    np.testing.assert_array_equal(trunc[:, 0], steps == 1)
+    fv = np.asarray(traj.final_value)
+    assert (fv[~trunc] == 0).all() and (fv[trunc] != 0).all() and np.isfinite(fv).all()
+
+    train = make_train(cfg, cf_params)
+    runner_end, metrics = jax.jit(train)(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(np.asarray(metrics["ent_coef"]), [0.02, 0.0125, 0.005], rtol=1e-5)
+    after, _ = tr.update_fn()(runner_end)
+    moved = lambda a, b: max(float(np.abs(np.asarray(x) - np.asarray(y)).max())
+                             for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    trained = moved(runner_end.params["actor"], runner.params["actor"])
+    assert trained > 1e-4                                   # the run's updates did move the policy
+    for g in ("actor", "critic", "aux"):                    # a rate of 0 leaves them (float rounding)
+        assert moved(after.params[g], runner_end.params[g]) < 1e-6 * trained, g
