@@ -51,6 +51,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=positive_int, default=None, metavar="B",
                     help="scenarios per compiled call (default: all; results do not depend on it)")
     ap.add_argument("--out", default=None, help="where --compare writes its charts")
+    ap.add_argument("--devices", default="1", metavar="N|all",
+                    help="split the scenarios over N devices (or all); the metrics are one device's")
     ap.add_argument("--from-step", type=checkpoint_step, default=None, metavar="N",
                     help="evaluate checkpoint N of --run instead of the newest (e.g. when the newest is damaged)")
     from jaxnav.evaluate.policies import POLICIES, PolicyOptions
@@ -109,7 +111,7 @@ def _evaluate(run_dir, args, use_cache, source=None):
             return EvalTable(rows=rows), False
     table = evaluate(run_dir if source is None else source, episodes=args.episodes, p_aggressive=args.p_aggressive,
                      layout=args.layout, pedestrians=not args.no_pedestrians, manipulate=args.manipulate,
-                     batch_size=args.batch_size)
+                     batch_size=args.batch_size, devices=args.devices)
     path = write_eval_json(table, run_dir)
     print(f"{run_dir}: evaluated {args.episodes} scenarios x {len(table.rows)} setting(s) in "
           f"{table.seconds:.1f} s -> {path}", file=sys.stderr)
@@ -152,10 +154,28 @@ def _policies(run_dir, args):
     for name in args.policy:
         t = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout,
                             pedestrians=not args.no_pedestrians, env_params=env_params, batch_size=args.batch_size,
-                            n_vehicles=n, n_pedestrians=m, options=options)
+                            n_vehicles=n, n_pedestrians=m, options=options, devices=args.devices)
         print(f"{name}: {args.episodes} scenarios x {len(t.rows)} setting(s) in {t.seconds:.1f} s", file=sys.stderr)
         tables.append(t)
     return tables
+
+
+def _learning_curves(runs, combined, path):
+    """Every compared run's training curve (band over its seeds), with the scripted policies'
+    completion in the training world's p(Aggressive), where evaluated, as reference lines."""
+    from jaxnav import plots
+    from jaxnav.learn.run import load_run_config, read_metrics
+
+    curves = {}
+    p_train = None
+    for r in runs:
+        cfg = load_run_config(r)
+        p_train = cfg.env_params().p_aggressive if p_train is None else p_train
+        curves[cfg.name] = read_metrics(os.path.join(r, "metrics.csv"))
+    refs = {row["method"]: row["completion_rate_mean"] for row in combined.rows
+            if "policy_options" in row and abs(float(row["p_aggressive"]) - float(p_train)) < 1e-6
+            and row.get("pedestrians", True) and row.get("manipulate", "none") == "none"}
+    return plots.learning_curves(curves, path, references=refs)
 
 
 def main(argv=None) -> int:
@@ -167,6 +187,8 @@ def main(argv=None) -> int:
         ap.error("--horizon and --critical-gap must be > 0")
     if args.render < 0:
         ap.error("--render K needs K >= 0")
+    if args.devices != "all" and not (args.devices.isdigit() and int(args.devices) >= 1):
+        ap.error(f"--devices must be 'all' or a positive integer, got {args.devices!r}")
     if args.from_step is not None and not args.run:
         ap.error("--from-step N evaluates a checkpoint of --run RUN; give --run")
 
@@ -204,6 +226,7 @@ def main(argv=None) -> int:
         out = args.out or os.path.join(os.path.dirname(os.path.abspath(runs[0])), "comparison")
         os.makedirs(out, exist_ok=True)
         written = [plots.outcome_bars(combined, os.path.join(out, "outcomes.png"))]
+        written.append(_learning_curves(runs, combined, os.path.join(out, "learning_curves.png")))
         if len({r["p_aggressive"] for r in combined.rows}) > 1:
             written.append(plots.robustness_curve(combined, os.path.join(out, "robustness.png")))
         combined.to_json(os.path.join(out, "comparison.json"))

@@ -1,7 +1,11 @@
-"""End-to-end training throughput: environment steps per second of whole updates (rollout +
-auxiliary update + PPO update), compile time, peak memory; for Base and the full method.
+"""End-to-end training throughput: simulator steps and policy decisions per second of whole
+updates (rollout + auxiliary update + PPO update), compile time, peak memory; for Base and the
+full method, at one or several decision intervals.
 
     python bench/train_throughput.py [--config configs/default.yaml] [--updates 3] [--methods base full]
+                                     [--intervals 1 3] [key=value ...]
+
+Each (method, interval) runs in its own process, so its peak memory (max RSS) is its own.
 
 Also counts the network work: encoder FLOPs per graph-step measured by XLA's cost analysis, and
 reports how close the pipeline comes to the CPU's matmul ceiling (given by --peak-gflops).
@@ -11,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import resource
+import subprocess
+import sys
 import time
 
 import jax
@@ -62,30 +68,54 @@ def bench(cfg, updates):
     return sps, t_compile
 
 
+def _child(args):
+    """One (method, interval) measurement; prints one machine-readable line."""
+    cfg = load_config(args.config, overrides=args.overrides).replace(**METHODS[args.child[0]],
+                                                                     decision_interval=int(args.child[1]))
+    sps, tc = bench(cfg, args.updates)
+    fl = encoder_flops(cfg)
+    # encoder passes per decision: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
+    n_fwd = (1 if cfg.method.aux_encoder else 0) + (1 if cfg.method.counterfactual else 0)
+    n_fwd += 3 * cfg.aux_epochs * (1 if cfg.method.aux_encoder else 0)
+    gflops = sps / cfg.decision_interval * n_fwd * fl / 1e9
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024
+    print(f"RESULT {sps} {sps / cfg.decision_interval} {tc} {peak} {gflops}", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/default.yaml")
     ap.add_argument("--updates", type=int, default=3)
     ap.add_argument("--methods", nargs="+", default=["base", "full"], choices=sorted(METHODS))
+    ap.add_argument("--intervals", type=int, nargs="+", default=None,
+                    help="decision intervals to measure (default: the config's)")
     ap.add_argument("--peak-gflops", type=float, default=170.0, help="CPU matmul ceiling for the ratio")
+    ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args()
+    if args.child:
+        return _child(args)
     base_cfg = load_config(args.config, overrides=args.overrides)
     print(f"config {args.config}: num_envs={base_cfg.num_envs} rollout_len={base_cfg.rollout_len} "
           f"epochs={base_cfg.update_epochs}x{base_cfg.num_minibatches} hidden={base_cfg.hidden} devices={jax.devices()}")
     fl = encoder_flops(base_cfg)
     print(f"encoder ({base_cfg.encoder}, A={1 + base_cfg.n_vehicles + base_cfg.n_pedestrians}): "
           f"{fl / 1e6:.2f} MFLOP per graph-step forward (XLA cost analysis)")
+    intervals = args.intervals or [base_cfg.decision_interval]
+    print(f"{'method':6s} {'k':>2s} {'sim steps/s':>12s} {'decisions/s':>12s} {'compile s':>10s} "
+          f"{'peak RSS GB':>12s} {'encoder GFLOP/s':>16s}")
     for name in args.methods:
-        cfg = base_cfg.replace(**METHODS[name])
-        sps, tc = bench(cfg, args.updates)
-        # encoder passes per env-step: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
-        n_fwd = (1 if cfg.method.aux_encoder else 0) + (1 if cfg.method.counterfactual else 0)
-        n_fwd += 3 * cfg.aux_epochs * (1 if cfg.method.aux_encoder else 0)
-        gflops = sps * n_fwd * fl / 1e9
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024
-        print(f"  {name:5s}: {sps:8,.0f} env-steps/s   compile {tc:5.1f} s   peak RSS so far {peak:.2f} GB   "
-              f"encoder work {gflops:5.1f} GFLOP/s = {100 * gflops / args.peak_gflops:4.1f}% of {args.peak_gflops:.0f}")
+        for k in intervals:
+            cmd = [sys.executable, __file__, "--config", args.config, "--updates", str(args.updates),
+                   "--child", name, str(k), *args.overrides]
+            out = subprocess.run(cmd, capture_output=True, text=True)
+            line = [x for x in out.stdout.splitlines() if x.startswith("RESULT ")]
+            if out.returncode or not line:
+                print(f"{name:6s} {k:2d}  failed:\n{out.stderr[-2000:]}")
+                continue
+            sps, dps, tc, peak, gflops = map(float, line[-1].split()[1:])
+            print(f"{name:6s} {k:2d} {sps:12,.0f} {dps:12,.0f} {tc:10.1f} {peak:12.2f} "
+                  f"{gflops:7.1f} ({100 * gflops / args.peak_gflops:4.1f}%)", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-# The full method, Base+ISI(a)+TP+IS, sized for a 2-core CPU (about 15 minutes).
+# The full method, Base+ISI(a)+TP+IS, sized for a 2-core CPU (about 20 minutes for one seed).
+# The learner's settings were chosen by measurement (docs/training.md, "Choosing the defaults").
 name: default
 algo: ppo
 isi: a
@@ -8,10 +9,14 @@ interactivity: true
 hidden: 64
 horizon: 10
 num_envs: 64
-rollout_len: 128
+rollout_len: 128          # decisions per environment per update (38 s of simulated time)
+decision_interval: 3      # the policy acts every 0.3 s and holds its action
+gamma_per_s: 0.95         # discount per second (0.985 per decision)
+gae_lambda_per_s: 0.85    # GAE trace decay per second (credit over ~4 s)
+bootstrap_truncation: true
 update_epochs: 4
 num_minibatches: 4
-total_env_steps: 2000000
+total_env_steps: 10000000 # simulator steps (the paper's budget)
 pretrain_env_steps: 300000
 updates_per_chunk: 5
-lr_policy: 1.0e-3        # paper: 1e-4 over 1e7 steps; 1e-3 learns within this 2e6-step CPU budget
+lr_policy: 1.0e-3         # paper: 1e-4; 1e-3 learns within this CPU budget (3e-4 measured slower)

@@ -9,9 +9,13 @@ the training stack (:mod:`jaxnav.learn`) and the evaluation tools (:mod:`jaxnav.
 >>> result = jaxnav.train(cfg)
 """
 
-from jaxnav.config import ConfigError, TrainConfig, load_config
-from jaxnav.evaluate import evaluate  # the function; the package's names: from jaxnav.evaluate import ...
-from jaxnav.sim import EnvParams, make
+from jaxnav import _launch
+
+_launch.initialize_from_env()   # a multi-process run starts before any import touches JAX's backend
+
+from jaxnav.config import ConfigError, TrainConfig, load_config  # noqa: E402
+from jaxnav.evaluate import evaluate  # noqa: E402 (the function; for the package: from jaxnav.evaluate import ...)
+from jaxnav.sim import EnvParams, make  # noqa: E402
 
 
 def train(cfg, resume: bool = True, quiet: bool = False, on_chunk=None, **kwargs):

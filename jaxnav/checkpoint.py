@@ -71,7 +71,17 @@ def _draining_loop_policy():
 def _manager(directory: str, create: bool):
     import orbax.checkpoint as ocp
 
-    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=create, enable_async_checkpointing=False)
+    extra = {}
+    if jax.process_count() > 1:
+        # in a multi-process run each process reads (and process 0 alone writes) host numpy
+        # trees, so no manager waits for the others
+        me = jax.process_index()
+        extra["multiprocessing_options"] = ocp.options.MultiprocessingOptions(
+            primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"jaxnav_p{me}")
+        if create:      # Orbax does not create the root with active_processes set
+            os.makedirs(directory, exist_ok=True)
+            create = False
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, create=create, enable_async_checkpointing=False, **extra)
     return ocp.CheckpointManager(os.path.abspath(directory), options=options)
 
 

@@ -80,6 +80,7 @@ class TrainConfig:
     # --- run ------------------------------------------------------------------------------------
     seed: int = 0
     num_seeds: int = 1
+    devices: str = "all"              # "all" or a number: the device mesh (jaxnav.learn.distribute)
     updates_per_chunk: int = 10       # updates per compiled chunk (progress/checkpoint granularity)
     run_dir: str = "runs"
     eval_episodes: int = 256          # quick evaluation at the end of training (0: skip)
@@ -195,6 +196,20 @@ def _coerce(key: str, value: Any, hint) -> Any:
     raise ConfigError(f"config key {key!r}: unsupported type {hint}")
 
 
+def _coerce_devices(value) -> str:
+    """``devices``: ``"all"`` or a positive integer (kept as its string)."""
+    if isinstance(value, str) and value == "all":
+        return value
+    if not isinstance(value, bool):
+        try:
+            n = int(value)
+            if n >= 1 and float(value) == n:
+                return str(n)
+        except (TypeError, ValueError):
+            pass
+    raise ConfigError(f"config key 'devices' must be 'all' or a positive integer, got {value!r}")
+
+
 def _coerce_env(env: dict) -> dict:
     out = {}
     defaults = EnvParams()
@@ -251,6 +266,9 @@ def from_dict(d: dict) -> TrainConfig:
                               f"time (the old per-step value g is g ** 10 per second at dt = 0.1 s)")
         if k not in _FIELDS:
             raise ConfigError(f"unknown config key {k!r}; known keys: {', '.join(sorted(_FIELDS))}")
+        if k == "devices":
+            kwargs[k] = _coerce_devices(v)
+            continue
         kwargs[k] = _coerce_env(v) if k == "env" else _coerce(k, v, _HINTS[k])
     cfg = TrainConfig(**kwargs)
     _check(cfg)

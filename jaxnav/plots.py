@@ -48,6 +48,41 @@ def learning_curve(rows, path: str, title: str = "", smooth: int = 5):
     return path
 
 
+_PALETTE = ("#1f5fd6", "#2ca02c", "#d62728", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
+
+
+def learning_curves(runs: dict, path: str, title: str = "", smooth: int = 5, references: dict | None = None):
+    """Several methods' training completion vs environment steps, one line (seed mean) and band
+    (seed std) per method, moving average over ``smooth`` updates. ``runs`` maps a label to its
+    ``metrics.csv`` rows; ``references`` (optional) maps a label (a scripted policy or planner)
+    to a completion rate drawn as a dashed horizontal line."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.6, 3.8), dpi=110)
+    for i, (label, rows) in enumerate(runs.items()):
+        if not rows:
+            continue
+        k = smooth if len(rows) >= smooth else 1
+        steps = np.array([r["env_steps"] for r in rows], float)[k - 1:]
+        seeds = sorted(c for c in rows[0] if c.startswith("completion_rate_seed"))
+        per_seed = np.stack([_smooth([r[c] for r in rows], k) for c in seeds], 1)
+        mean, std = per_seed.mean(1), per_seed.std(1)
+        color = _PALETTE[i % len(_PALETTE)]
+        ax.plot(steps, mean, color=color, lw=1.8, label=f"{label} ({len(seeds)} seed(s))")
+        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.18)
+    for j, (label, rate) in enumerate((references or {}).items()):
+        ax.axhline(rate, color="#444444", lw=1.0, ls=("--", ":", "-.")[j % 3], alpha=0.8, label=f"{label} {rate:.2f}")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("completion rate (training episodes)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=7)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 # --- evaluation charts ------------------------------------------------------------------------
 
 _OUTCOMES = (("completion_rate", "completion", "#2ca02c"), ("collision_rate", "collision", "#d62728"),

@@ -97,7 +97,7 @@ def method_name(result) -> str:
 def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None = None,
              pedestrians: bool = True, manipulate: str = "none", key=None, batch_size: int | None = None,
              seeds: Sequence[int] | None = None, greedy: bool = True, action_override: int | None = None,
-             ) -> "EvalTable":
+             devices: str | int = 1) -> "EvalTable":
     """Evaluate a trained method on ``episodes`` fixed scenarios (module doc).
 
     Args:
@@ -117,6 +117,8 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
       greedy: act with the most likely action (default) instead of sampling.
       action_override: always take this action instead of the policy's (0 = stay parked); the
         networks still run, so the inference metrics stay meaningful. For tests and baselines.
+      devices: ``"all"`` or a number: split the scenarios over a device mesh (the metrics are
+        those of one device; see :func:`~jaxnav.evaluate.scenarios.in_chunks`).
 
     Returns:
       an :class:`EvalTable` (``print`` it); ``table.seconds`` is the wall time taken.
@@ -157,7 +159,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     per_seed = []
     for s in seed_idx:
         params = jax.tree.map(lambda x: np.asarray(x)[s], result.params)
-        per_seed.append(in_chunks(lambda k: fn(params, cf_params, env_params, k, override), keys, batch_size))
+        per_seed.append(in_chunks(lambda k: fn(params, cf_params, env_params, k, override), keys, batch_size, devices))
     stats = jax.tree.map(lambda *xs: np.stack(xs, axis=1), *per_seed)          # [P, S, E]
     metrics = reduce_metrics(stats)
     seconds = time.perf_counter() - t0

@@ -254,13 +254,14 @@ def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int,
 def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: str = "four_way",
                     pedestrians: bool = True, env_params=None, key=None, batch_size: int | None = None,
                     n_vehicles: int = 8, n_pedestrians: int = 4, options: PolicyOptions = PolicyOptions(),
-                    ) -> EvalTable:
+                    devices: str | int = 1) -> EvalTable:
     """Evaluate scripted policy ``name`` on the fixed scenarios (the same keys as
     :func:`jaxnav.evaluate`), one row per ``p_aggressive`` value.
 
     ``env_params`` defaults to the layout's defaults (with ``pedestrians``); ``p_aggressive``
     (one value or a list) overrides its ``p_aggressive``. Inference and prediction metrics are
-    ``None`` (a scripted policy has no heads). Raises ``ValueError`` for an unknown policy or
+    ``None`` (a scripted policy has no heads). ``devices`` splits the scenarios over a device
+    mesh as for :func:`jaxnav.evaluate`. Raises ``ValueError`` for an unknown policy or
     layout, a probability outside [0, 1] or a bad episode count.
     """
     from jaxnav.evaluate.api import check_args, check_p
@@ -280,7 +281,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     fn = compiled_policy(name, layout, int(n_vehicles), int(n_pedestrians), options, int(np.asarray(base.max_steps)))
     _, key_repr = eval_key(key)
     keys = scenario_keys(episodes, key)
-    stats = jax.tree.map(lambda x: x[:, None], in_chunks(lambda k: fn(batched, k), keys, batch_size))   # [P, 1, E]
+    stats = jax.tree.map(lambda x: x[:, None], in_chunks(lambda k: fn(batched, k), keys, batch_size, devices))   # [P, 1, E]
     metrics = reduce_metrics(stats)
     seconds = time.perf_counter() - t0
     rows = []

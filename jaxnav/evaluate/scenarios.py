@@ -79,21 +79,37 @@ def batched_params(base, ps: list[float]):
     return batched.replace(p_aggressive=jnp.asarray(ps, jnp.float32))
 
 
-def in_chunks(fn, keys, batch_size: int | None):
+def in_chunks(fn, keys, batch_size: int | None, devices: str | int = 1):
     """Run ``fn(keys_chunk) -> stats`` (leaves ``[..., bs]``) over chunks of ``batch_size``
     scenarios of ``keys`` ``[E, 2]`` (default: one chunk) and concatenate the stats over the last
     axis. The last chunk is padded by repeating its final key (one compiled shape) and the
-    padding dropped, so results do not depend on ``batch_size``."""
+    padding dropped, so results do not depend on ``batch_size``.
+
+    ``devices`` (``"all"`` or a number): with several, each chunk (rounded up to a multiple of
+    the device count, the extra scenarios padded and dropped the same way) is split over a
+    device mesh along the scenario axis; every scenario's episode is computed as on one
+    device."""
+    from jaxnav.learn import distribute
+
     episodes = keys.shape[0]
+    n = distribute.device_count(str(devices))
     bs = episodes if batch_size is None else min(int(batch_size), episodes)
+    bs = -(-bs // n) * n
+    sharding = None
+    if n > 1:
+        mesh = distribute.make_mesh(n)
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(distribute.AXIS))
     chunks = []
     for start in range(0, episodes, bs):
         k = keys[start:start + bs]
-        pad = bs - k.shape[0]
+        real = k.shape[0]
+        pad = bs - real
         if pad:
             k = jnp.concatenate([k, jnp.broadcast_to(k[-1:], (pad, 2))], 0)
-        out = fn(k)
-        chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :bs - pad], out))
+        if sharding is not None:
+            k = distribute.place(np.asarray(k), sharding)
+        out = distribute.to_host(fn(k))
+        chunks.append(jax.tree.map(lambda x: np.asarray(x)[..., :real], out))
     return jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1), *chunks)
 
 

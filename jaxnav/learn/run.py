@@ -23,11 +23,12 @@ import yaml
 
 from jaxnav import checkpoint
 from jaxnav.config import ConfigError, TrainConfig, save_config
+from jaxnav.learn import distribute
 from jaxnav.learn.pretrain import pretrain_counterfactual
 from jaxnav.learn.trainer import Trainer
 
 # config keys that may change between a run and its resumption
-RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk"}
+RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk", "devices"}
 
 
 @dataclasses.dataclass
@@ -120,7 +121,8 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
     pt = get_pretrainer(cfg)
     if checkpoint.latest_step(cf_dir) is not None:
         return _restore_counterfactual(cfg, run_dir, key)
-    steps_per_it = cfg.pretrain_num_envs * cfg.pretrain_rollout_len
+    distribute.barrier("jaxnav_before_pretrain")      # nobody reads a half-written one
+    steps_per_it = cfg.pretrain_num_envs * cfg.pretrain_rollout_len * cfg.decision_interval
     bar = _progress(pt.num_iterations * steps_per_it, "pretrain w/o-ego predictor", quiet)
     last = {"done": 0}
 
@@ -133,8 +135,13 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
     bar.close()
     if not all(np.isfinite(v) for m in history for v in m.values()):
         raise FloatingPointError("counterfactual pre-training produced non-finite losses; not saved")
-    checkpoint.save(cf_dir, 0, params)
-    return params
+    # every process pre-trains the same (same key, same program) on its own first device;
+    # process 0 keeps it
+    params = distribute.to_host(params)
+    if distribute.is_main():
+        checkpoint.save(cf_dir, 0, params)
+    distribute.barrier("jaxnav_after_pretrain")
+    return jax.tree.map(jnp.asarray, params)
 
 
 def _write_metrics(path: str, rows: list[dict]):
@@ -227,6 +234,10 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     """
     run_dir = os.path.join(cfg.run_dir, cfg.name)
     ckpt_dir = os.path.join(run_dir, "checkpoints")
+    trainer = get_trainer(cfg)
+    trainer.placement(cfg.num_seeds)          # a batch that does not divide over the devices fails here
+    main = distribute.is_main()
+    quiet = quiet or not main
     if from_step is not None:
         _check_step("from_step", from_step)
         if not resume:
@@ -235,32 +246,35 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
             raise checkpoint.CheckpointError(f"from_step={from_step}: there are no checkpoints in {ckpt_dir}")
     if resume:
         _check_resume(cfg, run_dir)
-    elif os.path.exists(run_dir):
+    elif os.path.exists(run_dir) and main:
         import shutil
 
         shutil.rmtree(run_dir)
-    os.makedirs(run_dir, exist_ok=True)
-    save_config(cfg, os.path.join(run_dir, "config.yaml"))
+    distribute.barrier("jaxnav_run_dir")
+    if main:
+        os.makedirs(run_dir, exist_ok=True)
+        save_config(cfg, os.path.join(run_dir, "config.yaml"))
 
     key = jax.random.PRNGKey(cfg.seed)
     k_cf, k_train = jax.random.split(key)
     cf_params = _counterfactual(cfg, run_dir, k_cf, quiet) if cfg.method.counterfactual else None
 
-    trainer = get_trainer(cfg)
     seed_keys = jax.random.split(k_train, cfg.num_seeds)
-    runner = trainer.init_seeds(seed_keys, cf_params)
+    runner = trainer.init_placed(seed_keys, cf_params)
     metrics_path = os.path.join(run_dir, "metrics.csv")
     rows: list[dict] = []
     done = 0
+    distribute.barrier("jaxnav_before_restore")
     if resume and checkpoint.latest_step(ckpt_dir) is not None:
         try:
-            restored = checkpoint.restore(ckpt_dir, runner, step=from_step)
+            restored = checkpoint.restore(ckpt_dir, _zeros_template(lambda r: r, runner), step=from_step)
         except checkpoint.CheckpointError as e:
             raise _use_older_hint(e, run_dir) from e.__cause__
-        runner = jax.tree.map(jnp.asarray, restored)
-        done = int(np.asarray(runner.update).reshape(-1)[0])
+        runner = distribute.place(restored, trainer.runner_shardings(runner))
+        done = int(np.asarray(restored.update).reshape(-1)[0])
         rows = [r for r in read_metrics(metrics_path) if r["update"] <= done]
-        if from_step is not None:
+        distribute.barrier("jaxnav_after_restore")
+        if from_step is not None and main:
             # the run goes on from here: what came after is dropped before anything new is saved
             # (a checkpoint step cannot be overwritten); each later step is removed atomically
             # and the metrics file replaced atomically
@@ -273,11 +287,11 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     try:
         while done < total:
             t0 = time.perf_counter()
-            runner, m = trainer.chunk_seeds(runner)
+            runner, m = trainer.chunk_placed(runner)
             jax.block_until_ready(runner.params)
             dt = time.perf_counter() - t0
             k = cfg.updates_per_chunk
-            new_rows = _rows(cfg, m, done)
+            new_rows = _rows(cfg, distribute.to_host(m), done)
             bad = sorted({key for r in new_rows for key, v in r.items() if not np.isfinite(v)})
             if bad:
                 raise FloatingPointError(
@@ -285,8 +299,11 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
                     f"chunk was saved (the newest good checkpoint is in {ckpt_dir})")
             done += k
             rows.extend(new_rows)
-            checkpoint.save(ckpt_dir, done, runner)
-            _write_metrics(metrics_path, rows)
+            host_runner = distribute.to_host(runner)
+            if main:
+                checkpoint.save(ckpt_dir, done, host_runner)
+                _write_metrics(metrics_path, rows)
+            distribute.barrier("jaxnav_chunk")
             steps = k * cfg.steps_per_update * cfg.num_seeds
             last = new_rows[-1]
             post = {"sps": f"{steps / dt:,.0f}", "done": f"{last['completion_rate']:.2f}",
@@ -305,13 +322,14 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
               f"(run the same command again to resume)", file=sys.stderr)
         raise
     bar.close()
-    try:
-        from jaxnav.plots import learning_curve
+    if main:
+        try:
+            from jaxnav.plots import learning_curve
 
-        learning_curve(rows, os.path.join(run_dir, "learning_curve.png"), title=cfg.name)
-    except Exception as e:  # plotting must never lose a finished run
-        print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
-    params = jax.tree.map(np.asarray, runner.params)
+            learning_curve(rows, os.path.join(run_dir, "learning_curve.png"), title=cfg.name)
+        except Exception as e:  # plotting must never lose a finished run
+            print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
+    params = distribute.to_host(runner.params)
     return TrainResult(cfg=cfg, params=params, cf_params=cf_params, metrics=rows, run_dir=run_dir, step=done)
 
 

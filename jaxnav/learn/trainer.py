@@ -22,6 +22,7 @@ How a method is wired (optimiser groups, shared encoder, auxiliary weight) is re
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -31,7 +32,7 @@ from flax import struct
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
-from jaxnav.learn import losses, rollout as R, targets
+from jaxnav.learn import distribute, losses, rollout as R, targets
 from jaxnav.learn.keys import raw_key
 from jaxnav.learn.variants import Networks, build_networks, inferred_states
 from jaxnav.sim import make as make_env
@@ -72,6 +73,7 @@ class Trainer:
         self.chunk = jax.jit(self._chunk)
         self.chunk_seeds = jax.jit(jax.vmap(self._chunk))
         self._init_seeds = jax.jit(jax.vmap(self.init, in_axes=(0, None)))
+        self._placed: dict[int, tuple] = {}
 
     # -- optimisers ------------------------------------------------------------------------------
     def _optimisers(self):
@@ -156,6 +158,54 @@ class Trainer:
     def init_seeds(self, keys, cf_params=None) -> Runner:
         """Runners for several seeds stacked on a leading axis (trained side by side by vmap)."""
         return self._init_seeds(keys, cf_params)
+
+    # -- on a device mesh (jaxnav.learn.distribute) ----------------------------------------------
+    def placement(self, num_seeds: int) -> distribute.Placement:
+        """Where ``num_seeds`` seed-stacked runners live on ``cfg.devices`` (raises ``ValueError``
+        before compiling when the batch does not divide over the devices)."""
+        return self._placed_fns(num_seeds)[0]
+
+    def _placed_fns(self, num_seeds: int):
+        if num_seeds not in self._placed:
+            pl = distribute.plan(num_seeds, self.cfg.num_envs, self.cfg.devices)
+            if pl.mesh is None:
+                self._placed[num_seeds] = (pl, self._init_seeds, self.chunk_seeds)
+            else:
+                init = jax.vmap(self.init, in_axes=(0, None))
+                chunk = jax.vmap(self._chunk)
+
+                def init_fn(keys, cf_params):
+                    rs = pl.runner_shardings(jax.eval_shape(init, keys, cf_params))
+                    return jax.jit(init, out_shardings=rs)(*distribute.place((keys, cf_params),
+                                                                              pl.replicated((keys, cf_params))))
+
+                @functools.lru_cache(maxsize=1)
+                def compiled_chunk(structure):
+                    runner = jax.tree.unflatten(structure[0], structure[1])
+                    rs = pl.runner_shardings(runner)
+                    ms = pl.metrics_shardings(jax.eval_shape(chunk, runner)[1])
+                    return jax.jit(chunk, out_shardings=(rs, ms))
+
+                def chunk_fn(runner):
+                    leaves, treedef = jax.tree.flatten(runner)
+                    shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves)
+                    return compiled_chunk((treedef, shapes))(runner)
+
+                self._placed[num_seeds] = (pl, init_fn, chunk_fn)
+        return self._placed[num_seeds]
+
+    def init_placed(self, keys, cf_params=None) -> Runner:
+        """:meth:`init_seeds` laid out on the run's devices (:meth:`placement`)."""
+        return self._placed_fns(int(keys.shape[0]))[1](keys, cf_params)
+
+    def chunk_placed(self, runner: Runner):
+        """:meth:`chunk_seeds` on the run's devices; the runner keeps its layout."""
+        num_seeds = int(runner.update.shape[0])
+        return self._placed_fns(num_seeds)[2](runner)
+
+    def runner_shardings(self, runner: Runner):
+        """The layout of a seed-stacked runner on the run's devices (``None``: one device)."""
+        return self.placement(int(runner.update.shape[0])).runner_shardings(runner)
 
     # -- sequences (for the update) ----------------------------------------------------------------
     def _aux_sequence(self, aux_params, carry0, traj):
