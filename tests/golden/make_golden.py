@@ -25,13 +25,16 @@ GOLDEN = os.path.join(HERE, "smoke.json")
 P_AGGRESSIVE = [0.5, 0.9]
 
 
+EXTRA: dict = {}
+
+
 def compute(run_dir: str) -> dict:
     """Train ``configs/smoke.yaml`` under ``run_dir`` and evaluate it; a JSON-able summary."""
     import jax
 
     import jaxnav
 
-    cfg = jaxnav.load_config(os.path.join(ROOT, "configs", "smoke.yaml"), overrides={"run_dir": run_dir})
+    cfg = jaxnav.load_config(os.path.join(ROOT, "configs", "smoke.yaml"), overrides={"run_dir": run_dir, **EXTRA})
     result = jaxnav.train(cfg, quiet=True)
     leaves = jax.tree_util.tree_flatten_with_path(result.params)[0]
     params = {}
