@@ -171,7 +171,7 @@ def _learning_curves(runs, combined, path):
     for r in runs:
         cfg = load_run_config(r)
         p_train = cfg.env_params().p_aggressive if p_train is None else p_train
-        curves[cfg.name] = read_metrics(os.path.join(r, "metrics.csv"))
+        curves[os.path.basename(os.path.normpath(r))] = read_metrics(os.path.join(r, "metrics.csv"))
     refs = {row["method"]: row["completion_rate_mean"] for row in combined.rows
             if "policy_options" in row and abs(float(row["p_aggressive"]) - float(p_train)) < 1e-6
             and row.get("pedestrians", True) and row.get("manipulate", "none") == "none"}

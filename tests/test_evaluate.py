@@ -411,6 +411,7 @@ def test_cli_evaluates_merges_eval_json_and_compares(run, cli, tmp_path, capsys)
     cap = capsys.readouterr()
     assert "tiny_copy" in cap.out and cap.err.count("using") == 2
     assert os.path.getsize(out / "outcomes.png") > 1000 and os.path.getsize(out / "robustness.png") > 1000
+    assert os.path.getsize(out / "learning_curves.png") > 1000
     assert len(json.load(open(out / "comparison.json"))["rows"]) == 6
 
 

@@ -72,7 +72,7 @@ class Trainer:
         self.txs = self._optimisers()
         self.chunk = jax.jit(self._chunk)
         self.chunk_seeds = jax.jit(jax.vmap(self._chunk))
-        self._init_seeds = jax.jit(jax.vmap(self.init, in_axes=(0, None)))
+        self._init_one = jax.jit(self.init)
         self._placed: dict[int, tuple] = {}
 
     # -- optimisers ------------------------------------------------------------------------------
@@ -156,8 +156,14 @@ class Trainer:
                       update=jnp.zeros((), jnp.int32))
 
     def init_seeds(self, keys, cf_params=None) -> Runner:
-        """Runners for several seeds stacked on a leading axis (trained side by side by vmap)."""
-        return self._init_seeds(keys, cf_params)
+        """Runners for several seeds stacked on a leading axis (trained side by side by vmap).
+
+        Each seed is initialised by one compiled ``init`` and the runners stacked: on XLA:CPU
+        (jax 0.10.2) ``jit(vmap(init))`` over two or more keys never returns once ``hidden`` is
+        64 (the execution blocks with the CPU idle; the networks' initialisers are the part that
+        hangs), while the vmapped training chunk itself runs fine."""
+        runners = [self._init_one(k, cf_params) for k in keys]
+        return jax.tree.map(lambda *xs: jnp.stack(xs), *runners)
 
     # -- on a device mesh (jaxnav.learn.distribute) ----------------------------------------------
     def placement(self, num_seeds: int) -> distribute.Placement:
@@ -169,15 +175,14 @@ class Trainer:
         if num_seeds not in self._placed:
             pl = distribute.plan(num_seeds, self.cfg.num_envs, self.cfg.devices)
             if pl.mesh is None:
-                self._placed[num_seeds] = (pl, self._init_seeds, self.chunk_seeds)
+                self._placed[num_seeds] = (pl, self.init_seeds, self.chunk_seeds)
             else:
-                init = jax.vmap(self.init, in_axes=(0, None))
                 chunk = jax.vmap(self._chunk)
 
                 def init_fn(keys, cf_params):
-                    rs = pl.runner_shardings(jax.eval_shape(init, keys, cf_params))
-                    return jax.jit(init, out_shardings=rs)(*distribute.place((keys, cf_params),
-                                                                              pl.replicated((keys, cf_params))))
+                    # every process builds the same runners (same keys) and keeps its shards
+                    runner = distribute.to_host(self.init_seeds(keys, cf_params))
+                    return distribute.place(runner, pl.runner_shardings(runner))
 
                 @functools.lru_cache(maxsize=1)
                 def compiled_chunk(structure):

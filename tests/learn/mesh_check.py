@@ -75,7 +75,7 @@ def check_indivisible():
         assert "num_envs (6)" in str(e) and "4 devices" in str(e), e
     else:
         raise AssertionError("no error for 6 environments on 4 devices")
-    assert not tr._init_seeds._cache_size() and not tr.chunk_seeds._cache_size()     # nothing compiled
+    assert not tr._init_one._cache_size() and not tr.chunk_seeds._cache_size()     # nothing compiled
     try:
         tiny(devices="8") and Trainer(tiny(devices="8")).placement(1)
     except ValueError as e:
