@@ -125,12 +125,19 @@ def plan(num_seeds: int, num_envs: int, devices: str = "all") -> Placement:
 
 
 def to_host(tree) -> Any:
-    """A (possibly sharded, possibly multi-process) tree as numpy arrays on every process."""
+    """A (possibly sharded, possibly multi-process) tree as numpy arrays on every process.
+    Arrays this process holds whole (its own local arrays, or replicated ones) are copied as
+    they are; only arrays with shards on other processes are gathered."""
     if jax.process_count() == 1:
         return jax.tree.map(np.asarray, tree)
     from jax.experimental import multihost_utils
 
-    return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+    def get(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return np.asarray(x)
+
+    return jax.tree.map(get, tree)
 
 
 def place(tree, shardings):
