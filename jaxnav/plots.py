@@ -21,31 +21,40 @@ def _smooth(x, k):
     return np.convolve(x, np.ones(k) / k, mode="valid")
 
 
+def _seed_band(rows, k):
+    """(steps, seed mean, seed std, seed count) of the smoothed per-seed completion rates."""
+    steps = np.array([r["env_steps"] for r in rows], float)[k - 1:]
+    seeds = sorted(c for c in rows[0] if c.startswith("completion_rate_seed"))
+    per_seed = np.stack([_smooth([r[c] for r in rows], k) for c in seeds], 1)     # [U', S]
+    return steps, per_seed.mean(1), per_seed.std(1), len(seeds)
+
+
+def _save_rates(plt, fig, ax, path, title, ylabel, legend_loc, legend_size):
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(loc=legend_loc, fontsize=legend_size)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def learning_curve(rows, path: str, title: str = "", smooth: int = 5):
     """Completion rate vs environment steps: seed mean (line) and seed std (band), moving
     average over ``smooth`` updates; collision rate for reference. ``rows`` are
     ``metrics.csv`` rows (dicts)."""
     plt = _plt()
     k = smooth if len(rows) >= smooth else 1
-    steps = np.array([r["env_steps"] for r in rows], float)[k - 1:]
-    seeds = sorted(c for c in rows[0] if c.startswith("completion_rate_seed"))
-    per_seed = np.stack([_smooth([r[c] for r in rows], k) for c in seeds], 1)     # [U', S]
-    mean, std = per_seed.mean(1), per_seed.std(1)
+    steps, mean, std, n = _seed_band(rows, k)
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
-    ax.plot(steps, mean, color="#1f5fd6", lw=1.8, label=f"completion rate ({len(seeds)} seed(s))")
+    ax.plot(steps, mean, color="#1f5fd6", lw=1.8, label=f"completion rate ({n} seed(s))")
     ax.fill_between(steps, mean - std, mean + std, color="#1f5fd6", alpha=0.2)
     ax.plot(steps, _smooth([r["collision_rate"] for r in rows], k), color="#d62728", lw=1.2, alpha=0.8,
             label="collision rate")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("rate (training episodes)")
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save_rates(plt, fig, ax, path, title, "rate (training episodes)", "upper left", 8)
 
 
 _PALETTE = ("#1f5fd6", "#2ca02c", "#d62728", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
@@ -61,26 +70,13 @@ def learning_curves(runs: dict, path: str, title: str = "", smooth: int = 5, ref
     for i, (label, rows) in enumerate(runs.items()):
         if not rows:
             continue
-        k = smooth if len(rows) >= smooth else 1
-        steps = np.array([r["env_steps"] for r in rows], float)[k - 1:]
-        seeds = sorted(c for c in rows[0] if c.startswith("completion_rate_seed"))
-        per_seed = np.stack([_smooth([r[c] for r in rows], k) for c in seeds], 1)
-        mean, std = per_seed.mean(1), per_seed.std(1)
+        steps, mean, std, n = _seed_band(rows, smooth if len(rows) >= smooth else 1)
         color = _PALETTE[i % len(_PALETTE)]
-        ax.plot(steps, mean, color=color, lw=1.8, label=f"{label} ({len(seeds)} seed(s))")
+        ax.plot(steps, mean, color=color, lw=1.8, label=f"{label} ({n} seed(s))")
         ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.18)
     for j, (label, rate) in enumerate((references or {}).items()):
         ax.axhline(rate, color="#444444", lw=1.0, ls=("--", ":", "-.")[j % 3], alpha=0.8, label=f"{label} {rate:.2f}")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("completion rate (training episodes)")
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save_rates(plt, fig, ax, path, title, "completion rate (training episodes)", "lower right", 7)
 
 
 # --- evaluation charts ------------------------------------------------------------------------

@@ -26,7 +26,6 @@ tree (e.g. a restored checkpoint) back on the mesh.
 from __future__ import annotations
 
 import dataclasses
-import os
 from typing import Any
 
 from jaxnav import _launch
