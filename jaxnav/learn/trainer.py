@@ -22,7 +22,6 @@ How a method is wired (optimiser groups, shared encoder, auxiliary weight) is re
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import jax
@@ -184,17 +183,14 @@ class Trainer:
                     runner = distribute.to_host(self.init_seeds(keys, cf_params))
                     return distribute.place(runner, pl.runner_shardings(runner))
 
-                @functools.lru_cache(maxsize=1)
-                def compiled_chunk(structure):
-                    runner = jax.tree.unflatten(structure[0], structure[1])
-                    rs = pl.runner_shardings(runner)
-                    ms = pl.metrics_shardings(jax.eval_shape(chunk, runner)[1])
-                    return jax.jit(chunk, out_shardings=(rs, ms))
+                compiled = {}
 
                 def chunk_fn(runner):
-                    leaves, treedef = jax.tree.flatten(runner)
-                    shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves)
-                    return compiled_chunk((treedef, shapes))(runner)
+                    # the output layout is the runner's (fixed for a run): built at the first call
+                    if "fn" not in compiled:
+                        ms = pl.metrics_shardings(jax.eval_shape(chunk, runner)[1])
+                        compiled["fn"] = jax.jit(chunk, out_shardings=(pl.runner_shardings(runner), ms))
+                    return compiled["fn"](runner)
 
                 self._placed[num_seeds] = (pl, init_fn, chunk_fn)
         return self._placed[num_seeds]

@@ -221,8 +221,7 @@ def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, 
     keep_batch = jax.vmap(keep, in_axes=(None, acc_axis, 0, 0, 0, 0))
 
     def with_bootstrap(carry, result):
-        one = lambda c, f: bootstrap(c, f)
-        values = lambda: jax.vmap(one)(carry, result.final)
+        values = lambda: jax.vmap(bootstrap)(carry, result.final)
         zeros = lambda: jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(values))
         return result.replace(bootstrap=jax.lax.cond(result.truncated.any(), values, zeros))
 
