@@ -8,6 +8,10 @@ from the older checkpoint ``N`` instead (e.g. the one an error names when the ne
 the later checkpoints and the metrics rows after ``N`` are discarded. The ``key=value``
 overrides may stand anywhere among the options.
 
+``--sweep-p-aggressive 0.5 0.7 0.9`` trains the config's seeds at each p(Aggressive) side by
+side in one compiled program (spread over the device mesh like seeds) and writes one ordinary
+run directory per value, ``runs/<name>_p0.5/`` ... (``eval.py --compare`` reads them).
+
 Exit status 2 on bad input (unknown option, config key or value, a run directory of another
 config, a missing or damaged checkpoint to resume from).
 """
@@ -19,7 +23,7 @@ import sys
 
 
 def parser() -> argparse.ArgumentParser:
-    from jaxnav.cli_args import checkpoint_step
+    from jaxnav.cli_args import checkpoint_step, probability
 
     ap = argparse.ArgumentParser(prog="train.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -31,6 +35,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--from-step", type=checkpoint_step, default=None, metavar="N",
                     help="resume from checkpoint N instead of the newest; the later checkpoints and metrics "
                          "rows are discarded")
+    ap.add_argument("--sweep-p-aggressive", type=probability, nargs="+", default=None, metavar="P",
+                    help="train the seeds at each of these p(Aggressive) side by side; one run directory "
+                         "per value, runs/<name>_p<P>/")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. lr_policy=3e-4 env.p_aggressive=0.7")
     return ap
 
@@ -57,25 +64,31 @@ def main(argv=None):
         print(f"error: {e}", file=sys.stderr)
         return 2
     import jaxnav
-    from jaxnav.learn.run import train
+    from jaxnav.learn.run import train, train_sweep
 
     try:
-        result = train(cfg, resume=not args.fresh, quiet=args.quiet, from_step=args.from_step)
+        if args.sweep_p_aggressive is not None:
+            results = train_sweep(cfg, args.sweep_p_aggressive, resume=not args.fresh, quiet=args.quiet,
+                                  from_step=args.from_step)
+        else:
+            results = [train(cfg, resume=not args.fresh, quiet=args.quiet, from_step=args.from_step)]
     except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
-    last = result.metrics[-1]
-    print(f"finished {cfg.name}: {int(last['env_steps']):,} env steps x {cfg.num_seeds} seed(s); "
-          f"training completion rate {last['completion_rate']:.3f}, collision {last['collision_rate']:.3f} "
-          f"-> {result.run_dir}")
+    for result in results:
+        last = result.metrics[-1]
+        print(f"finished {result.cfg.name}: {int(last['env_steps']):,} env steps x {cfg.num_seeds} seed(s); "
+              f"training completion rate {last['completion_rate']:.3f}, collision {last['collision_rate']:.3f} "
+              f"-> {result.run_dir}")
     if cfg.eval_episodes and not args.no_eval:
         from jaxnav.evaluate import write_eval_json
 
-        table = jaxnav.evaluate(result, episodes=cfg.eval_episodes)
-        print(table)
-        print(f"-> {write_eval_json(table, result.run_dir)}")
+        for result in results:
+            table = jaxnav.evaluate(result, episodes=cfg.eval_episodes)
+            print(table)
+            print(f"-> {write_eval_json(table, result.run_dir)}")
     return 0
 
 

@@ -26,5 +26,13 @@ def train(cfg, resume: bool = True, quiet: bool = False, on_chunk=None, **kwargs
     return _train(cfg, resume=resume, quiet=quiet, on_chunk=on_chunk, **kwargs)
 
 
-__all__ = ["ConfigError", "EnvParams", "TrainConfig", "evaluate", "load_config", "make", "train"]
+def train_sweep(cfg, p_aggressive, resume: bool = True, quiet: bool = False, **kwargs):
+    """Train ``cfg``'s seeds at each p(Aggressive) side by side, one run directory per value
+    (see :func:`jaxnav.learn.run.train_sweep`); returns a list of ``TrainResult``."""
+    from jaxnav.learn.run import train_sweep as _sweep
+
+    return _sweep(cfg, p_aggressive, resume=resume, quiet=quiet, **kwargs)
+
+
+__all__ = ["ConfigError", "EnvParams", "TrainConfig", "evaluate", "load_config", "make", "train", "train_sweep"]
 __version__ = "0.1.0"

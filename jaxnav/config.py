@@ -50,6 +50,7 @@ class TrainConfig:
     # --- networks -------------------------------------------------------------------------------
     hidden: int = 64
     horizon: int = 10                 # T_f, predicted future points, one per decision interval
+    policy_input: Literal["flat", "ego_attention"] = "flat"   # how the policy reads the rows (nets.policy)
     # --- RL -------------------------------------------------------------------------------------
     total_env_steps: int = 2_000_000  # simulator steps (0.1 s) per seed
     decision_interval: int = 1        # simulator steps per policy decision (the action is held)
@@ -146,6 +147,8 @@ _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 # keys of older configs and what replaced them (for a clear error, and to read old run dirs)
 _RENAMED = {"gamma": "gamma_per_s", "gae_lambda": "gae_lambda_per_s"}
 _LEGACY_VALUES = {"decision_interval": 1, "bootstrap_truncation": False, "ent_schedule": "constant", "ent_coef_end": 0.0, "lr_schedule": "constant"}
+# keys added later, with the value that reproduces what runs written before them did
+_ADDED_KEYS = {"policy_input": "flat"}
 _HINTS = typing.get_type_hints(TrainConfig)
 _ENV_FIELDS = {f.name: f for f in dataclasses.fields(EnvParams)}
 
@@ -277,10 +280,13 @@ def from_dict(d: dict) -> TrainConfig:
 
 def upgrade_legacy(d: dict) -> dict:
     """A config mapping written by an older jaxnav (per-step ``gamma`` / ``gae_lambda`` at one
-    decision per 0.1 s step) in today's keys, with the same meaning. For reading old run dirs."""
+    decision per 0.1 s step; no ``policy_input``) in today's keys, with the same meaning. For
+    reading old run dirs."""
     from jaxnav.sim.layout import DT
 
     d = dict(d)
+    for k, v in _ADDED_KEYS.items():
+        d.setdefault(k, v)
     if not any(old in d for old in _RENAMED):
         return d
     for old, new in _RENAMED.items():

@@ -28,7 +28,8 @@ from jaxnav.learn.pretrain import pretrain_counterfactual
 from jaxnav.learn.trainer import Trainer
 
 # config keys that may change between a run and its resumption
-RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk", "devices"}
+# (run_dir: a run directory moved elsewhere resumes where it now is)
+RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk", "devices", "run_dir"}
 
 
 @dataclasses.dataclass
@@ -232,80 +233,177 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
         (for a damaged newest one, the message names the older intact checkpoints).
       jaxnav.ConfigError: ``runs/<name>`` holds a run of a different config.
     """
-    run_dir = os.path.join(cfg.run_dir, cfg.name)
-    ckpt_dir = os.path.join(run_dir, "checkpoints")
-    trainer = get_trainer(cfg)
-    trainer.placement(cfg.num_seeds)          # a batch that does not divide over the devices fails here
+    cb = None if on_chunk is None else (lambda done, rows: on_chunk(done, rows[0]))
+    return _train_groups([cfg], resume, quiet, cb, from_step)[0]
+
+
+def sweep_configs(cfg: TrainConfig, p_aggressive) -> list[TrainConfig]:
+    """One config per p(Aggressive) of a sweep: ``cfg`` with ``env.p_aggressive = p`` and the
+    name ``<name>_p<p>`` (e.g. ``default_p0.7``), each exactly what ``train.py`` would run
+    alone. A ``ConfigError`` for an empty or repeated list or a value outside [0, 1]."""
+    from jaxnav.config import from_dict
+
+    values = [float(p) for p in p_aggressive]
+    if not values:
+        raise ConfigError("a p(Aggressive) sweep needs at least one value")
+    if len(set(values)) != len(values):
+        raise ConfigError(f"a p(Aggressive) sweep lists a value twice: {values}")
+    out = []
+    for p in values:
+        d = cfg.to_dict()
+        d["name"] = f"{cfg.name}_p{p:g}"
+        d["env"] = {**d.get("env", {}), "p_aggressive": p}
+        out.append(from_dict(d))          # validates p like a config file would
+    return out
+
+
+def train_sweep(cfg: TrainConfig, p_aggressive, resume: bool = True, quiet: bool = False, on_chunk=None,
+                from_step: int | None = None) -> list[TrainResult]:
+    """Train ``cfg``'s seeds at each p(Aggressive) of ``p_aggressive``, all side by side in one
+    compiled program: ``len(p_aggressive) x num_seeds`` lanes, each lane a seed in its own world,
+    spread over the device mesh like seeds (``cfg.devices``). Each value gets its own ordinary
+    run directory (:func:`sweep_configs`: ``runs/<name>_p<p>/``, its own counterfactual
+    pre-training, checkpoints and metrics, the same seed keys as a run of it alone), so
+    ``eval.py --compare`` and :func:`load_run` read them unchanged. Resumes from the newest
+    checkpoint every group has. Arguments as :func:`train` (``on_chunk`` gets
+    ``(updates_done, [rows of each group])``); returns one :class:`TrainResult` per value."""
+    return _train_groups(sweep_configs(cfg, p_aggressive), resume, quiet, on_chunk, from_step)
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *trees)
+
+
+def _lanes(tree, g: int, num_seeds: int):
+    return jax.tree.map(lambda x: x[g * num_seeds:(g + 1) * num_seeds], tree)
+
+
+def _start_step(ckpt_dirs: list[str], from_step: int | None) -> int | None:
+    """The checkpoint to resume every group from: ``from_step``, or the newest step all groups
+    have (a kill between two groups' saves leaves one a chunk ahead; its later steps are
+    discarded on resume). ``None``: start afresh."""
+    if from_step is not None:
+        return from_step
+    steps = [set(checkpoint.all_steps(d)) for d in ckpt_dirs]
+    if not all(steps):
+        return None
+    common = set.intersection(*steps)
+    if not common:
+        raise checkpoint.CheckpointError(
+            f"the sweep's run directories have no checkpoint step in common ({[sorted(s) for s in steps]}); "
+            f"train them again with --fresh")
+    return max(common)
+
+
+def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, from_step) -> list[TrainResult]:
+    """Train groups of seed lanes that differ only in their world (``env``) and name, side by
+    side; one run directory per group. With one group this is the plain program (the world is
+    compiled in); with several the lanes' :class:`EnvParams` are stacked and vmapped."""
+    cfg0 = cfgs[0]
+    S, G = cfg0.num_seeds, len(cfgs)
+    for c in cfgs[1:]:
+        if compiled_config(c).replace(env={}) != compiled_config(cfg0).replace(env={}) or c.seed != cfg0.seed \
+                or c.num_seeds != S or c.total_env_steps != cfg0.total_env_steps:
+            raise ConfigError(f"the groups of a sweep may differ only in env and name ({c.name} vs {cfg0.name})")
+    run_dirs = [os.path.join(c.run_dir, c.name) for c in cfgs]
+    ckpt_dirs = [os.path.join(d, "checkpoints") for d in run_dirs]
+    trainer = get_trainer(cfg0)
+    trainer.placement(S * G)                  # a batch that does not divide over the devices fails here
     main = distribute.is_main()
     quiet = quiet or not main
     if from_step is not None:
         _check_step("from_step", from_step)
         if not resume:
             raise ValueError("from_step resumes from a checkpoint; it cannot be combined with resume=False")
-        if not checkpoint.all_steps(ckpt_dir):
-            raise checkpoint.CheckpointError(f"from_step={from_step}: there are no checkpoints in {ckpt_dir}")
-    if resume:
-        _check_resume(cfg, run_dir)
-    elif os.path.exists(run_dir) and main:
-        import shutil
+        for d in ckpt_dirs:
+            if not checkpoint.all_steps(d):
+                raise checkpoint.CheckpointError(f"from_step={from_step}: there are no checkpoints in {d}")
+    for c, d in zip(cfgs, run_dirs):
+        if resume:
+            _check_resume(c, d)
+        elif os.path.exists(d) and main:
+            import shutil
 
-        shutil.rmtree(run_dir)
+            shutil.rmtree(d)
     distribute.barrier("jaxnav_run_dir")
     if main:
-        os.makedirs(run_dir, exist_ok=True)
-        save_config(cfg, os.path.join(run_dir, "config.yaml"))
+        for c, d in zip(cfgs, run_dirs):
+            os.makedirs(d, exist_ok=True)
+            save_config(c, os.path.join(d, "config.yaml"))
 
-    key = jax.random.PRNGKey(cfg.seed)
-    k_cf, k_train = jax.random.split(key)
-    cf_params = _counterfactual(cfg, run_dir, k_cf, quiet) if cfg.method.counterfactual else None
-
-    seed_keys = jax.random.split(k_train, cfg.num_seeds)
-    runner = trainer.init_placed(seed_keys, cf_params)
-    metrics_path = os.path.join(run_dir, "metrics.csv")
-    rows: list[dict] = []
+    cf_params, seed_keys = [], []
+    for c, d in zip(cfgs, run_dirs):
+        k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.seed))
+        cf_params.append(_counterfactual(c, d, k_cf, quiet) if c.method.counterfactual else None)
+        seed_keys.append(jax.random.split(k_train, S))
+    if G == 1:
+        lane_worlds = None
+        runner = trainer.init_placed(seed_keys[0], cf_params[0])
+    else:
+        worlds = [c.env_params() for c in cfgs]
+        lane_worlds = _stack([jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], S, 0), w) for w in worlds])
+        runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
+                                              for k, cf, w in zip(seed_keys, cf_params, worlds)]))
+    metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
+    rows: list[list[dict]] = [[] for _ in cfgs]
     done = 0
     distribute.barrier("jaxnav_before_restore")
-    if resume and checkpoint.latest_step(ckpt_dir) is not None:
-        try:
-            restored = checkpoint.restore(ckpt_dir, _zeros_template(lambda r: r, runner), step=from_step)
-        except checkpoint.CheckpointError as e:
-            raise _use_older_hint(e, run_dir) from e.__cause__
-        runner = distribute.place(restored, trainer.runner_shardings(runner))
+    start = _start_step(ckpt_dirs, from_step) if resume else None
+    if start is not None:
+        template = _zeros_template(lambda r: _lanes(r, 0, S), runner)
+        parts = []
+        for g, (d, rd) in enumerate(zip(ckpt_dirs, run_dirs)):
+            try:
+                parts.append(checkpoint.restore(d, template, step=start if (from_step is not None or G > 1) else None))
+            except checkpoint.CheckpointError as e:
+                raise _use_older_hint(e, rd) from e.__cause__
+        restored = parts[0] if G == 1 else _stack(parts)
+        runner = trainer.place_runner(restored)
         done = int(np.asarray(restored.update).reshape(-1)[0])
-        rows = [r for r in read_metrics(metrics_path) if r["update"] <= done]
+        rows = [[r for r in read_metrics(p) if r["update"] <= done] for p in metrics_paths]
         distribute.barrier("jaxnav_after_restore")
-        if from_step is not None and main:
-            # the run goes on from here: what came after is dropped before anything new is saved
-            # (a checkpoint step cannot be overwritten); each later step is removed atomically
-            # and the metrics file replaced atomically
-            checkpoint.discard_after(ckpt_dir, from_step)
-            _write_metrics(metrics_path, rows)
+        if main:
+            for d, p, r in zip(ckpt_dirs, metrics_paths, rows):
+                # the run goes on from here: what came after is dropped before anything new is
+                # saved (a checkpoint step cannot be overwritten); each later step is removed
+                # atomically and the metrics file replaced atomically
+                if checkpoint.discard_after(d, done) or from_step is not None:
+                    _write_metrics(p, r)
+    elif resume and main:
+        # some groups of a sweep had checkpoints, others none: all start afresh
+        for d in ckpt_dirs:
+            checkpoint.discard_after(d, -1)
 
-    total = cfg.num_updates
-    bar = _progress(total * cfg.steps_per_update * cfg.num_seeds, f"train {cfg.name}", quiet)
-    bar.update(done * cfg.steps_per_update * cfg.num_seeds)
+    total = cfg0.num_updates
+    lanes = S * G
+    name = cfg0.name if G == 1 else f"sweep {', '.join(c.name for c in cfgs)}"
+    bar = _progress(total * cfg0.steps_per_update * lanes, f"train {name}", quiet)
+    bar.update(done * cfg0.steps_per_update * lanes)
     try:
         while done < total:
             t0 = time.perf_counter()
-            runner, m = trainer.chunk_placed(runner)
+            runner, m = trainer.chunk_placed(runner, lane_worlds)
             jax.block_until_ready(runner.params)
             dt = time.perf_counter() - t0
-            k = cfg.updates_per_chunk
-            new_rows = _rows(cfg, distribute.to_host(m), done)
-            bad = sorted({key for r in new_rows for key, v in r.items() if not np.isfinite(v)})
+            k = cfg0.updates_per_chunk
+            m = distribute.to_host(m)
+            new_rows = [_rows(c, _lanes(m, g, S), done) for g, c in enumerate(cfgs)]
+            bad = sorted({key for nr in new_rows for r in nr for key, v in r.items() if not np.isfinite(v)})
             if bad:
                 raise FloatingPointError(
                     f"non-finite training metrics {bad} in updates {done + 1}..{done + k}; nothing of this "
-                    f"chunk was saved (the newest good checkpoint is in {ckpt_dir})")
+                    f"chunk was saved (the newest good checkpoints are in {', '.join(ckpt_dirs)})")
             done += k
-            rows.extend(new_rows)
+            for r, nr in zip(rows, new_rows):
+                r.extend(nr)
             host_runner = distribute.to_host(runner)
             if main:
-                checkpoint.save(ckpt_dir, done, host_runner)
-                _write_metrics(metrics_path, rows)
+                for g, (d, p) in enumerate(zip(ckpt_dirs, metrics_paths)):
+                    checkpoint.save(d, done, host_runner if G == 1 else _lanes(host_runner, g, S))
+                    _write_metrics(p, rows[g])
             distribute.barrier("jaxnav_chunk")
-            steps = k * cfg.steps_per_update * cfg.num_seeds
-            last = new_rows[-1]
+            steps = k * cfg0.steps_per_update * lanes
+            last = {key: float(np.mean([nr[-1][key] for nr in new_rows])) for key in new_rows[0][-1]}
             post = {"sps": f"{steps / dt:,.0f}", "done": f"{last['completion_rate']:.2f}",
                     "coll": f"{last['collision_rate']:.2f}", "v_loss": f"{last['value_loss']:.3f}"}
             if "trait_acc" in last:
@@ -318,7 +416,7 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
                 on_chunk(done, rows)
     except KeyboardInterrupt:
         bar.close()
-        print(f"\ninterrupted after {done} updates; the newest checkpoint is in {ckpt_dir} "
+        print(f"\ninterrupted after {done} updates; the newest checkpoints are in {', '.join(ckpt_dirs)} "
               f"(run the same command again to resume)", file=sys.stderr)
         raise
     bar.close()
@@ -326,11 +424,14 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
         try:
             from jaxnav.plots import learning_curve
 
-            learning_curve(rows, os.path.join(run_dir, "learning_curve.png"), title=cfg.name)
+            for c, d, r in zip(cfgs, run_dirs, rows):
+                learning_curve(r, os.path.join(d, "learning_curve.png"), title=c.name)
         except Exception as e:  # plotting must never lose a finished run
             print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
     params = distribute.to_host(runner.params)
-    return TrainResult(cfg=cfg, params=params, cf_params=cf_params, metrics=rows, run_dir=run_dir, step=done)
+    return [TrainResult(cfg=c, params=params if G == 1 else _lanes(params, g, S), cf_params=cf_params[g],
+                        metrics=rows[g], run_dir=d, step=done)
+            for g, (c, d) in enumerate(zip(cfgs, run_dirs))]
 
 
 def load_run_config(run_dir: str) -> TrainConfig:

@@ -60,7 +60,12 @@ def _adam(lr, max_norm, total_steps: int | None = None):
 class Trainer:
     """Compiled training of one method. ``init(key)`` -> :class:`Runner`; ``chunk(runner)`` ->
     (runner, metrics) runs ``cfg.updates_per_chunk`` updates (both vmapped over seeds when the
-    runner has a leading seed axis, see :meth:`init_seeds` / :meth:`chunk_seeds`)."""
+    runner has a leading seed axis, see :meth:`init_seeds` / :meth:`chunk_seeds`).
+
+    The world is ``cfg.env_params()`` unless an :class:`~jaxnav.EnvParams` is passed: ``init``,
+    ``update`` and ``chunk`` take ``env_params`` (one world), ``chunk_seeds`` / ``chunk_placed``
+    a lane-stacked one (``[S]`` leaves: each seed lane in its own world, e.g. a sweep over
+    p(Aggressive), :func:`jaxnav.learn.run.train_sweep`)."""
 
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg
@@ -139,8 +144,9 @@ class Trainer:
         params["critic"] = pol["params"]["critic"]
         return params
 
-    def init(self, key, cf_params=None) -> Runner:
-        """A fresh :class:`Runner` for one seed from a raw or typed PRNG key."""
+    def init(self, key, cf_params=None, env_params=None) -> Runner:
+        """A fresh :class:`Runner` for one seed from a raw or typed PRNG key (environments reset
+        in ``env_params``, default the config's world)."""
         key = raw_key(key)
         k_par, k_env, k_run = jax.random.split(key, 3)
         params = self.init_params(k_par, cf_params)
@@ -148,20 +154,22 @@ class Trainer:
             opt_state = {"all": self.txs["all"].init(params)}
         else:
             opt_state = {g: self.txs[g].init(params[g]) for g in self.txs}
-        env = R.reset_envs(self.cfg, self.env, self.networks, self.env_params, k_env, self.cfg.num_envs)
+        env_params = self.env_params if env_params is None else env_params
+        env = R.reset_envs(self.cfg, self.env, self.networks, env_params, k_env, self.cfg.num_envs)
         if cf_params is None:
             cf_params = {}
         return Runner(params=params, opt_state=opt_state, cf_params=cf_params, env=env, key=k_run,
                       update=jnp.zeros((), jnp.int32))
 
-    def init_seeds(self, keys, cf_params=None) -> Runner:
-        """Runners for several seeds stacked on a leading axis (trained side by side by vmap).
+    def init_seeds(self, keys, cf_params=None, env_params=None) -> Runner:
+        """Runners for several seeds stacked on a leading axis (trained side by side by vmap),
+        all with ``cf_params`` and reset in ``env_params`` (one world, default the config's).
 
         Each seed is initialised by one compiled ``init`` and the runners stacked: on XLA:CPU
         (jax 0.10.2) ``jit(vmap(init))`` over two or more keys never returns once ``hidden`` is
         64 (the execution blocks with the CPU idle; the networks' initialisers are the part that
         hangs), while the vmapped training chunk itself runs fine."""
-        runners = [self._init_one(k, cf_params) for k in keys]
+        runners = [self._init_one(k, cf_params, env_params) for k in keys]
         return jax.tree.map(lambda *xs: jnp.stack(xs), *runners)
 
     # -- on a device mesh (jaxnav.learn.distribute) ----------------------------------------------
@@ -178,19 +186,23 @@ class Trainer:
             else:
                 chunk = jax.vmap(self._chunk)
 
-                def init_fn(keys, cf_params):
+                def init_fn(keys, cf_params, env_params=None):
                     # every process builds the same runners (same keys) and keeps its shards
-                    runner = distribute.to_host(self.init_seeds(keys, cf_params))
+                    runner = distribute.to_host(self.init_seeds(keys, cf_params, env_params))
                     return distribute.place(runner, pl.runner_shardings(runner))
 
                 compiled = {}
 
-                def chunk_fn(runner):
+                def chunk_fn(runner, env_params=None):
                     # the output layout is the runner's (fixed for a run): built at the first call
-                    if "fn" not in compiled:
-                        ms = pl.metrics_shardings(jax.eval_shape(chunk, runner)[1])
-                        compiled["fn"] = jax.jit(chunk, out_shardings=(pl.runner_shardings(runner), ms))
-                    return compiled["fn"](runner)
+                    lanes = env_params is not None
+                    if lanes not in compiled:
+                        ms = pl.metrics_shardings(jax.eval_shape(chunk, runner, env_params)[1])
+                        compiled[lanes] = jax.jit(chunk, out_shardings=(pl.runner_shardings(runner), ms))
+                    if lanes:
+                        env_params = distribute.place(distribute.to_host(env_params),
+                                                      pl.metrics_shardings(env_params))
+                    return compiled[lanes](runner, env_params)
 
                 self._placed[num_seeds] = (pl, init_fn, chunk_fn)
         return self._placed[num_seeds]
@@ -199,10 +211,16 @@ class Trainer:
         """:meth:`init_seeds` laid out on the run's devices (:meth:`placement`)."""
         return self._placed_fns(int(keys.shape[0]))[1](keys, cf_params)
 
-    def chunk_placed(self, runner: Runner):
-        """:meth:`chunk_seeds` on the run's devices; the runner keeps its layout."""
+    def place_runner(self, runner: Runner) -> Runner:
+        """A seed-stacked host runner (e.g. several groups' :meth:`init_seeds` concatenated)
+        laid out on the run's devices."""
+        return distribute.place(runner, self.runner_shardings(runner))
+
+    def chunk_placed(self, runner: Runner, env_params=None):
+        """:meth:`chunk_seeds` on the run's devices; the runner keeps its layout. ``env_params``:
+        optional lane-stacked worlds (``[S]`` leaves), as for :meth:`chunk_seeds`."""
         num_seeds = int(runner.update.shape[0])
-        return self._placed_fns(num_seeds)[2](runner)
+        return self._placed_fns(num_seeds)[2](runner, env_params)
 
     def runner_shardings(self, runner: Runner):
         """The layout of a seed-stacked runner on the run's devices (``None``: one device)."""
@@ -295,12 +313,13 @@ class Trainer:
         return total, {**info, **i_pi, "value_loss": l_v}
 
     # -- one update ----------------------------------------------------------------------------------
-    def update(self, runner: Runner, _=None):
+    def update(self, runner: Runner, _=None, env_params=None):
         """One update: :meth:`_collect`, :meth:`_targets`, :meth:`_update_auxiliary` (separate
-        encoder only) and :meth:`_update_policy`. Returns (runner, scalar metrics)."""
+        encoder only) and :meth:`_update_policy`. Returns (runner, scalar metrics). The rollout
+        runs in ``env_params`` (default: the config's world)."""
         key, k_roll, k_last, k_aux, k_ppo = jax.random.split(runner.key, 5)
         carry0 = runner.env["carry"]            # the segment's initial recurrent state
-        env_out, traj = self._collect(runner, k_roll)
+        env_out, traj = self._collect(runner, k_roll, env_params)
         data = self._targets(runner, env_out, traj, k_last)
         params, opt_state, aux_info = runner.params, runner.opt_state, {}
         if self.spec.separate_aux_update:
@@ -312,11 +331,12 @@ class Trainer:
                         key=key, update=runner.update + 1)
         return runner, metrics
 
-    def _collect(self, runner: Runner, key):
+    def _collect(self, runner: Runner, key, env_params=None):
         """COLLECT TRAJECTORIES: ``cfg.rollout_len`` act+env steps of the ``cfg.num_envs``
         environments through the simulator's driver. Returns (runner env after the segment,
         :class:`~jaxnav.learn.rollout.Transition` ``[T, B]``)."""
-        return R.rollout(self.cfg, self.env, self.networks, runner.params, runner.cf_params, self.env_params,
+        env_params = self.env_params if env_params is None else env_params
+        return R.rollout(self.cfg, self.env, self.networks, runner.params, runner.cf_params, env_params,
                          runner.env, key)
 
     def _targets(self, runner: Runner, env_out, traj, key):
@@ -406,8 +426,9 @@ class Trainer:
             m["rollout_intention_acc"] = traj.intention_correct.sum() / cnt
         return m
 
-    def _chunk(self, runner: Runner):
-        return jax.lax.scan(self.update, runner, None, length=self.cfg.updates_per_chunk)
+    def _chunk(self, runner: Runner, env_params=None):
+        return jax.lax.scan(lambda r, _: self.update(r, None, env_params), runner, None,
+                            length=self.cfg.updates_per_chunk)
 
     def update_fn(self):
         """One update as a jitted function (for tests and benchmarks)."""

@@ -33,7 +33,7 @@ def build_networks(cfg: TrainConfig) -> Networks:
     slots = (cfg.n_vehicles, cfg.n_pedestrians)        # the simulator's fixed slot layout
     encoder = lambda with_ego: nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=with_ego, slot_layout=slots)
     return Networks(
-        policy=nets.Policy(hidden=h),
+        policy=nets.Policy(hidden=h, arch=cfg.policy_input),
         aux_encoder=encoder(True) if spec.aux_encoder else None,
         isi_head=nets.InternalStateHead(hidden=h) if spec.isi_head else None,
         tp_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if spec.tp_head else None,

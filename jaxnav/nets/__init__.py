@@ -28,12 +28,16 @@ from .heads import (
     trajectory_loss,
 )
 from .policy import (
+    ATTENTION_ROW_FEATURES,
     INTERNAL_STATE_DIM,
+    POLICY_ARCHS,
     NUM_ACTIONS,
     POLICY_ROW_FEATURES,
     ActorCritic,
+    EgoAttention,
     Policy,
     action_distribution,
+    attention_rows,
     distance_order,
     order_by_distance,
     policy_features,
@@ -47,4 +51,5 @@ __all__ = [
     "interactivity", "trajectory_loss",
     "INTERNAL_STATE_DIM", "NUM_ACTIONS", "POLICY_ROW_FEATURES", "ActorCritic", "Policy",
     "action_distribution", "distance_order", "order_by_distance", "policy_features",
+    "ATTENTION_ROW_FEATURES", "POLICY_ARCHS", "EgoAttention", "attention_rows",
 ]

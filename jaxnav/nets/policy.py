@@ -16,6 +16,19 @@ pedestrian rows.
 Actor and critic are separate: parameters under ``params["actor"]`` (LSTM + MLP -> logits)
 and ``params["critic"]`` (LSTM + MLP -> value), each with its own LSTM carry, so training can
 give them separate optimisers (``optax.multi_transform`` on the top-level key).
+
+How the rows reach the LSTM (``Policy.arch``):
+
+* ``"flat"`` (the paper's, §VIII-A): the ``A`` ordered rows flattened into one
+  ``A * 12`` vector. Which weights read a vehicle depends on its rank by distance, so a rule
+  such as "a yielding car near my conflict point lets me go" must be learnt once per rank.
+* ``"ego_attention"`` (Leurent & Mercat 2019, "Social attention for autonomous decision-making
+  in dense traffic"): every row, extended by its kinematics relative to the ego and an
+  is-ego flag (``ATTENTION_ROW_FEATURES = 17``), goes through one shared MLP (hidden, tanh,
+  hidden); the ego's embedding queries all present rows with ``ATTENTION_HEADS`` heads
+  (empty slots masked out); the LSTM reads ``concat(ego embedding, attended)``
+  (``2 * hidden``). The same weights read every agent, so what is learnt about one vehicle
+  holds for all, and the input does not change with the slot count or order.
 """
 
 from __future__ import annotations
@@ -32,7 +45,10 @@ from .encoder import IS_PEDESTRIAN, IS_VEHICLE, PRESENT, X, Y, check_obs, normal
 
 INTERNAL_STATE_DIM = 4
 POLICY_ROW_FEATURES = 7 + INTERNAL_STATE_DIM + 1
+ATTENTION_ROW_FEATURES = POLICY_ROW_FEATURES + 4 + 1
+ATTENTION_HEADS = 4
 NUM_ACTIONS = 3
+POLICY_ARCHS = ("flat", "ego_attention")
 
 
 def distance_order(obs: jax.Array) -> jax.Array:
@@ -109,15 +125,68 @@ def policy_features(
     return jnp.concatenate([base, isi, w], axis=-1)
 
 
+def attention_rows(rows: jax.Array) -> jax.Array:
+    """Ego-attention rows ``[A, 17]`` from policy rows ``[A, 12]`` (:func:`policy_features`,
+    slot order, row 0 the ego): the rows, then ``[dx, dy, dvx, dvy]`` relative to the ego in the
+    same scales (zero on empty slots), then an is-ego flag."""
+    chex.assert_rank(rows, 2)
+    chex.assert_axis_dimension(rows, 1, POLICY_ROW_FEATURES)
+    present = rows[:, PRESENT] > 0.5
+    rel = jnp.where(present[:, None], rows[:, :4] - rows[0, :4], 0.0)
+    is_ego = (jnp.arange(rows.shape[0]) == 0).astype(rows.dtype)[:, None]
+    return jnp.concatenate([rows, rel, is_ego], axis=-1)
+
+
+class EgoAttention(nn.Module):
+    """Shared row MLP + multi-head attention with the ego's embedding as the only query.
+
+    Call: ``out = EgoAttention(hidden)(rows)`` with ``rows`` float ``[A, 17]``
+    (:func:`attention_rows`, row 0 the ego); returns float ``[2 * hidden]``:
+    ``concat(ego embedding, attention output)``. Rows with ``present == 0`` get no weight.
+    """
+
+    hidden: int
+    heads: int = ATTENTION_HEADS
+
+    @nn.compact
+    def __call__(self, rows):
+        chex.assert_rank(rows, 2)
+        chex.assert_axis_dimension(rows, 1, ATTENTION_ROW_FEATURES)
+        ortho = nn.initializers.orthogonal(np.sqrt(2))
+        e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_in")(rows))
+        e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_out")(e))   # [A, H]
+        d = max(self.hidden // self.heads, 1)
+        q = nn.Dense(self.heads * d, use_bias=False, name="query")(e[0]).reshape(self.heads, d)
+        k = nn.Dense(self.heads * d, use_bias=False, name="key")(e).reshape(-1, self.heads, d)
+        v = nn.Dense(self.heads * d, use_bias=False, name="value")(e).reshape(-1, self.heads, d)
+        present = rows[:, PRESENT] > 0.5
+        present = present.at[0].set(True)                                # the ego always is
+        score = jnp.einsum("hd,ahd->ha", q, k) / np.sqrt(d)
+        score = jnp.where(present[None, :], score, -1e9)
+        att = jax.nn.softmax(score, axis=-1)                             # [heads, A]
+        out = jnp.einsum("ha,ahd->hd", att, v).reshape(-1)
+        out = nn.Dense(self.hidden, kernel_init=ortho, name="merge")(out)
+        return jnp.concatenate([e[0], out])
+
+
 class _RecurrentTrunk(nn.Module):
-    """LSTM(hidden) -> Dense(hidden) + tanh -> Dense(out_dim)."""
+    """[EgoAttention ->] LSTM(hidden) -> Dense(hidden) + tanh -> Dense(out_dim).
+
+    ``x`` is the flat ordered input (``arch="flat"``) or ``(rows [A, 17], context or None)``
+    (``arch="ego_attention"``)."""
 
     hidden: int
     out_dim: int
     out_scale: float
+    arch: str = "flat"
 
     @nn.compact
     def __call__(self, carry, x):
+        if self.arch == "ego_attention":
+            rows, context = x
+            x = EgoAttention(self.hidden, name="attention")(rows)
+            if context is not None:
+                x = jnp.concatenate([x, context.astype(x.dtype)])
         carry, h = nn.OptimizedLSTMCell(self.hidden, name="lstm")(carry, x)
         y = jnp.tanh(nn.Dense(self.hidden, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
                               name="dense")(h))
@@ -136,12 +205,14 @@ class Policy(nn.Module):
     ``context`` optional float ``[D]`` appended to the flattened input (shared-encoder variants);
     returns ``logits`` float32 ``[num_actions]`` (wrap with :func:`action_distribution`)
     and ``value`` float32 scalar. Params: ``{"actor": ..., "critic": ...}``, each
-    ``lstm`` (hidden) -> ``dense`` (hidden, tanh) -> ``out`` (logits: orthogonal init scale
-    0.01; value: 1.0). The flattened input is ``A * POLICY_ROW_FEATURES`` wide.
+    [``attention`` (``arch="ego_attention"``)] -> ``lstm`` (hidden) -> ``dense`` (hidden, tanh)
+    -> ``out`` (logits: orthogonal init scale 0.01; value: 1.0). With ``arch="flat"`` the LSTM
+    input is ``A * POLICY_ROW_FEATURES`` wide, with ``"ego_attention"`` ``2 * hidden`` (+ D).
     """
 
     hidden: int = 64
     num_actions: int = NUM_ACTIONS
+    arch: str = "flat"
 
     def initial_carry(self):
         """``{"actor": (c, h), "critic": (c, h)}``, each float32 ``[hidden]``."""
@@ -152,16 +223,23 @@ class Policy(nn.Module):
     def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None):
         check_obs(obs)
         chex.assert_rank(reset, 0)
-        # features attached per slot first, then the rows are put in distance order
-        x = policy_features(obs, internal_state, interactivity)[distance_order(obs)].reshape(-1)
+        if self.arch not in POLICY_ARCHS:
+            raise ValueError(f"Policy.arch must be one of {POLICY_ARCHS}, got {self.arch!r}")
         if context is not None:
             # shared-encoder variants (ISI b/d/e): e.g. the ego's graph embedding [D]
             chex.assert_rank(context, 1)
-            x = jnp.concatenate([x, context.astype(x.dtype)])
+        rows = policy_features(obs, internal_state, interactivity)
+        if self.arch == "flat":
+            # features attached per slot first, then the rows are put in distance order
+            x = rows[distance_order(obs)].reshape(-1)
+            if context is not None:
+                x = jnp.concatenate([x, context.astype(x.dtype)])
+        else:
+            x = (attention_rows(rows), context)
         carry = jax.tree.map(lambda c: jnp.where(reset, jnp.zeros_like(c), c), carry)
-        actor_carry, logits = _RecurrentTrunk(self.hidden, self.num_actions, 0.01,
+        actor_carry, logits = _RecurrentTrunk(self.hidden, self.num_actions, 0.01, self.arch,
                                               name="actor")(carry["actor"], x)
-        critic_carry, value = _RecurrentTrunk(self.hidden, 1, 1.0, name="critic")(
+        critic_carry, value = _RecurrentTrunk(self.hidden, 1, 1.0, self.arch, name="critic")(
             carry["critic"], x)
         return {"actor": actor_carry, "critic": critic_carry}, logits, value[0]
 

@@ -97,7 +97,26 @@ def check_eval():
                 assert a[m] == b[m] or (np.isnan(a[m]) and np.isnan(b[m])), (name, m, a[m], b[m])
 
 
-CHECKS = {"envs": check_envs, "seeds": check_seeds, "indivisible": check_indivisible, "eval": check_eval}
+def check_sweep():
+    """A p(Aggressive) sweep on 4 devices: 2 values x 2 seeds (one lane per device) and 2 values
+    x 1 seed (the environments split) == the same sweeps on one device."""
+    import tempfile
+
+    from jaxnav.learn.run import train_sweep
+
+    with tempfile.TemporaryDirectory() as root:
+        for seeds, mode in ((2, "seeds"), (1, "envs")):
+            cfg = tiny(isi="none", tp="none", interactivity=False, num_seeds=seeds, run_dir=root,
+                       name=f"sw{seeds}")
+            four = train_sweep(cfg.replace(devices="all"), (0.2, 0.9), resume=False, quiet=True)
+            assert Trainer(cfg.replace(devices="all")).placement(2 * seeds).mode == mode
+            one = train_sweep(cfg.replace(devices="1"), (0.2, 0.9), resume=False, quiet=True)
+            for a, b in zip(four, one):
+                _close(a.params, b.params, f"sweep {mode} {a.cfg.name}")
+                assert [r["completion_rate"] for r in a.metrics] == [r["completion_rate"] for r in b.metrics]
+
+
+CHECKS = {"sweep": check_sweep, "envs": check_envs, "seeds": check_seeds, "indivisible": check_indivisible, "eval": check_eval}
 
 if __name__ == "__main__":
     for name in sys.argv[1:]:

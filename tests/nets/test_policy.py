@@ -155,3 +155,70 @@ def test_policy_vmap_and_value_step(policy, scene):
     same_actor = jax.tree.map(lambda a, b: bool(np.all(a == b)),
                               params["params"]["actor"], new_params["params"]["actor"])
     assert all(jax.tree.leaves(same_actor))  # zero grads -> adam leaves actor unchanged
+
+
+# --- ego-attention input (Policy(arch="ego_attention")) -------------------------------------
+
+
+def test_attention_rows_hand_built(scene):
+    rows = nets.policy_features(scene)
+    att = np.asarray(nets.attention_rows(rows))
+    assert att.shape == (6, nets.ATTENTION_ROW_FEATURES)
+    np.testing.assert_array_equal(att[:, :nets.POLICY_ROW_FEATURES], rows)
+    # vehicle 1 at (20, 10, vx 5) relative to the ego at (10, 10, 0): [10/30, 0, 5/10, 0]
+    np.testing.assert_allclose(att[1, 12:16], [10 / 30, 0.0, 0.5, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(att[5, 12:14], [-4 / 30, -3 / 30], rtol=1e-6)
+    np.testing.assert_array_equal(att[0, 12:16], 0.0)      # the ego relative to itself
+    np.testing.assert_array_equal(att[2], 0.0)             # an empty slot stays all zero
+    np.testing.assert_array_equal(att[:, 16], [1, 0, 0, 0, 0, 0])
+
+
+@pytest.fixture(scope="module")
+def att_policy(scene):
+    pol = nets.Policy(hidden=H, arch="ego_attention")
+    params = jax.jit(pol.init)(jax.random.key(0), pol.initial_carry(), scene, jnp.bool_(False))
+    return pol, params, jax.jit(pol.apply)
+
+
+def test_attention_policy_params_and_split(att_policy, scene):
+    pol, params, apply = att_policy
+    assert set(params["params"]) == {"actor", "critic"}
+    assert {"attention", "lstm"} <= set(params["params"]["actor"])
+    # the LSTM reads concat(ego embedding, attended): 2 * hidden wide
+    assert params["params"]["actor"]["lstm"]["ii"]["kernel"].shape[0] == 2 * H
+    g = jax.grad(lambda p: apply(p, pol.initial_carry(), scene, jnp.bool_(False))[2])(params)
+    assert all(np.all(np.asarray(x) == 0) for x in jax.tree.leaves(g["params"]["actor"]))
+
+
+def test_attention_policy_ignores_slot_order_and_empty_slots(att_policy, scene):
+    """Any shuffle of the non-ego slots (ties included) and extra empty slots change nothing."""
+    pol, params, apply = att_policy
+    isi = jnp.zeros((6, 4)).at[1:4].set(jnp.eye(4)[:3])
+    w = jnp.array([0.0, 1.0, 0.0, 2.0, 3.0, 4.0])
+    _, l, v = apply(params, pol.initial_carry(), scene, jnp.bool_(False), isi, w)
+    perm = np.array([0, 5, 3, 4, 2, 1])
+    _, lp, vp = apply(params, pol.initial_carry(), scene[perm], jnp.bool_(False), isi[perm], w[perm])
+    np.testing.assert_allclose(l, lp, atol=1e-6)
+    np.testing.assert_allclose(v, vp, atol=1e-6)
+    pad = jnp.concatenate([scene, jnp.zeros((3, 7))])
+    _, lpad, vpad = jax.jit(pol.apply)(params, pol.initial_carry(), pad, jnp.bool_(False),
+                                       jnp.concatenate([isi, jnp.zeros((3, 4))]),
+                                       jnp.concatenate([w, jnp.zeros(3)]))
+    np.testing.assert_allclose(l, lpad, atol=1e-6)
+    np.testing.assert_allclose(v, vpad, atol=1e-6)
+    _, l_no, _ = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
+    assert not np.allclose(l, l_no)                        # internal states are read
+    moved = scene.at[1, 0].add(3.0)
+    _, l_mv, _ = apply(params, pol.initial_carry(), moved, jnp.bool_(False), isi, w)
+    assert not np.allclose(l, l_mv)                        # other agents' positions are read
+
+
+def test_attention_policy_reset_and_unknown_arch(att_policy, scene):
+    pol, params, apply = att_policy
+    busy = jax.tree.map(lambda x: x + 0.7, pol.initial_carry())
+    _, l0, _ = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
+    _, l1, _ = apply(params, busy, scene, jnp.bool_(True))
+    np.testing.assert_allclose(l0, l1, atol=1e-6)
+    with pytest.raises(ValueError, match="arch"):
+        bad = nets.Policy(hidden=H, arch="transformer")
+        bad.init(jax.random.key(0), bad.initial_carry(), scene, jnp.bool_(False))
