@@ -1,11 +1,12 @@
 """End-to-end training throughput: simulator steps and policy decisions per second of whole
 updates (rollout + auxiliary update + PPO update), compile time, peak memory; for Base and the
-full method, at one or several decision intervals.
+full method (and Base+ISI(GT), ``--methods isi_gt``), at one or several decision intervals and
+policy inputs (``--inputs flat ego_attention``).
 
     python bench/train_throughput.py [--config configs/default.yaml] [--updates 3] [--methods base full]
-                                     [--intervals 1 3] [key=value ...]
+                                     [--intervals 1 3] [--inputs flat ego_attention] [key=value ...]
 
-Each (method, interval) runs in its own process, so its peak memory (max RSS) is its own.
+Each (method, interval, input) runs in its own process, so its peak memory (max RSS) is its own.
 
 Also counts the network work: encoder FLOPs per graph-step measured by XLA's cost analysis, and
 reports how close the pipeline comes to the CPU's matmul ceiling (given by --peak-gflops).
@@ -31,6 +32,7 @@ METHODS = {
     "base": dict(isi="none", tp="none", interactivity=False),
     "full": dict(isi="a", tp="weighted", interactivity=True),
     "isi_a": dict(isi="a", tp="none", interactivity=False),
+    "isi_gt": dict(isi="gt", tp="none", interactivity=False),
 }
 
 
@@ -71,7 +73,8 @@ def bench(cfg, updates):
 def _child(args):
     """One (method, interval) measurement; prints one machine-readable line."""
     cfg = load_config(args.config, overrides=args.overrides).replace(**METHODS[args.child[0]],
-                                                                     decision_interval=int(args.child[1]))
+                                                                     decision_interval=int(args.child[1]),
+                                                                     policy_input=args.child[2])
     sps, tc = bench(cfg, args.updates)
     fl = encoder_flops(cfg)
     # encoder passes per decision: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
@@ -90,7 +93,9 @@ def main():
     ap.add_argument("--intervals", type=int, nargs="+", default=None,
                     help="decision intervals to measure (default: the config's)")
     ap.add_argument("--peak-gflops", type=float, default=170.0, help="CPU matmul ceiling for the ratio")
-    ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--inputs", nargs="+", default=None, choices=["flat", "ego_attention"],
+                    help="policy inputs to measure (default: the config's policy_input)")
+    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args()
     if args.child:
@@ -102,20 +107,22 @@ def main():
     print(f"encoder ({base_cfg.encoder}, A={1 + base_cfg.n_vehicles + base_cfg.n_pedestrians}): "
           f"{fl / 1e6:.2f} MFLOP per graph-step forward (XLA cost analysis)")
     intervals = args.intervals or [base_cfg.decision_interval]
-    print(f"{'method':6s} {'k':>2s} {'sim steps/s':>12s} {'decisions/s':>12s} {'compile s':>10s} "
+    inputs = args.inputs or [base_cfg.policy_input]
+    print(f"{'method':6s} {'k':>2s} {'policy input':>13s} {'sim steps/s':>12s} {'decisions/s':>12s} {'compile s':>10s} "
           f"{'peak RSS GB':>12s} {'encoder GFLOP/s':>16s}")
     for name in args.methods:
         for k in intervals:
-            cmd = [sys.executable, __file__, "--config", args.config, "--updates", str(args.updates),
-                   "--child", name, str(k), *args.overrides]
-            out = subprocess.run(cmd, capture_output=True, text=True)
-            line = [x for x in out.stdout.splitlines() if x.startswith("RESULT ")]
-            if out.returncode or not line:
-                print(f"{name:6s} {k:2d}  failed:\n{out.stderr[-2000:]}")
-                continue
-            sps, dps, tc, peak, gflops = map(float, line[-1].split()[1:])
-            print(f"{name:6s} {k:2d} {sps:12,.0f} {dps:12,.0f} {tc:10.1f} {peak:12.2f} "
-                  f"{gflops:7.1f} ({100 * gflops / args.peak_gflops:4.1f}%)", flush=True)
+            for inp in inputs:
+                cmd = [sys.executable, __file__, "--config", args.config, "--updates", str(args.updates),
+                       "--child", name, str(k), inp, *args.overrides]
+                out = subprocess.run(cmd, capture_output=True, text=True)
+                line = [x for x in out.stdout.splitlines() if x.startswith("RESULT ")]
+                if out.returncode or not line:
+                    print(f"{name:6s} {k:2d} {inp:>13s}  failed:\n{out.stderr[-2000:]}")
+                    continue
+                sps, dps, tc, peak, gflops = map(float, line[-1].split()[1:])
+                print(f"{name:6s} {k:2d} {inp:>13s} {sps:12,.0f} {dps:12,.0f} {tc:10.1f} {peak:12.2f} "
+                      f"{gflops:7.1f} ({100 * gflops / args.peak_gflops:4.1f}%)", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-# The full method, Base+ISI(a)+TP+IS, sized for a 2-core CPU (about 20 minutes for one seed).
+# The full method, Base+ISI(a)+TP+IS, sized for a 2-core CPU (about 15 minutes for one seed).
 # The learner's settings were chosen by measurement (docs/training.md, "Choosing the defaults").
 name: default
 algo: ppo
@@ -7,6 +7,7 @@ encoder: st_gat
 tp: weighted
 interactivity: true
 hidden: 64
+policy_input: ego_attention  # shared row MLP + the ego's attention (paper: flat; measured in docs/training.md)
 horizon: 10
 num_envs: 64
 rollout_len: 128          # decisions per environment per update (38 s of simulated time)
@@ -16,7 +17,7 @@ gae_lambda_per_s: 0.85    # GAE trace decay per second (credit over ~4 s)
 bootstrap_truncation: true
 update_epochs: 4
 num_minibatches: 4
-total_env_steps: 10000000 # simulator steps (the paper's budget)
+total_env_steps: 5000000  # simulator steps (paper: 1e7; the ego-attention learner is near its plateau by 5e6)
 pretrain_env_steps: 300000
 updates_per_chunk: 5
 lr_policy: 1.0e-3         # paper: 1e-4; 1e-3 learns within this CPU budget (3e-4 measured slower)

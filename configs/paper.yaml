@@ -11,3 +11,4 @@ gae_lambda_per_s: 0.5987369392383789  # 0.95 per 0.1 s step
 pretrain_env_steps: 1000000
 eval_episodes: 1000
 lr_policy: 1.0e-4        # the paper's rate (§VIII-A) for its 1e7-step budget
+policy_input: flat       # the paper's ordered rows, flattened

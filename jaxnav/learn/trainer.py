@@ -248,18 +248,21 @@ class Trainer:
         nw, spec = self.networks, self.spec
         variables = R.policy_variables(params)
 
-        def one(c, obs, start, st, w, ctx):
-            return nw.policy.apply(variables, c, obs, start,
-                                   internal_state=st if spec.policy_sees_states else None,
-                                   interactivity=w if spec.counterfactual else None, context=ctx)
+        def inputs(obs, st, w, ctx):
+            return nw.policy.apply(variables, obs, st if spec.policy_sees_states else None,
+                                   w if spec.counterfactual else None, ctx, method=nets.Policy.inputs)
 
-        def body(c, x):
-            obs, start, st, w, ctx = x
-            c, logits, value = jax.vmap(one)(c, obs, start, st, w, ctx)
+        # the non-recurrent part (features, ordering / attention) for all T x b steps at once;
+        # only the LSTMs are scanned
+        x = jax.vmap(jax.vmap(inputs))(traj.obs, states, traj.interactivity, context)
+
+        def body(c, xs):
+            x_t, start = xs
+            c, logits, value = jax.vmap(
+                lambda c, x, r: nw.policy.apply(variables, c, x, r, method=nets.Policy.recurrent))(c, x_t, start)
             return c, (logits, value)
 
-        xs = (traj.obs, traj.episode_start, states, traj.interactivity, context)
-        _, (logits, values) = jax.lax.scan(body, carry0, xs)
+        _, (logits, values) = jax.lax.scan(body, carry0, (x, traj.episode_start))
         return logits, values
 
     # -- losses --------------------------------------------------------------------------------------

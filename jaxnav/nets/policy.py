@@ -172,27 +172,37 @@ class EgoAttention(nn.Module):
 class _RecurrentTrunk(nn.Module):
     """[EgoAttention ->] LSTM(hidden) -> Dense(hidden) + tanh -> Dense(out_dim).
 
-    ``x`` is the flat ordered input (``arch="flat"``) or ``(rows [A, 17], context or None)``
-    (``arch="ego_attention"``)."""
+    Two halves, so a sequence can run the first for all its steps at once and scan only the
+    second: :meth:`embed` (no recurrence) maps the flat ordered input (``arch="flat"``, returned
+    as it is) or ``(rows [A, 17], context or None)`` (``arch="ego_attention"``) to the LSTM input;
+    :meth:`step` is the recurrent part."""
 
     hidden: int
     out_dim: int
     out_scale: float
     arch: str = "flat"
 
-    @nn.compact
-    def __call__(self, carry, x):
+    def setup(self):
+        if self.arch == "ego_attention":
+            self.attention = EgoAttention(self.hidden)
+        self.lstm = nn.OptimizedLSTMCell(self.hidden)
+        self.dense = nn.Dense(self.hidden, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))
+        self.out = nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale))
+
+    def embed(self, x):
         if self.arch == "ego_attention":
             rows, context = x
-            x = EgoAttention(self.hidden, name="attention")(rows)
+            x = self.attention(rows)
             if context is not None:
                 x = jnp.concatenate([x, context.astype(x.dtype)])
-        carry, h = nn.OptimizedLSTMCell(self.hidden, name="lstm")(carry, x)
-        y = jnp.tanh(nn.Dense(self.hidden, kernel_init=nn.initializers.orthogonal(np.sqrt(2)),
-                              name="dense")(h))
-        out = nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale),
-                       name="out")(y)
-        return carry, out
+        return x
+
+    def step(self, carry, x):
+        carry, h = self.lstm(carry, x)
+        return carry, self.out(jnp.tanh(self.dense(h)))
+
+    def __call__(self, carry, x):
+        return self.step(carry, self.embed(x))
 
 
 class Policy(nn.Module):
@@ -208,23 +218,31 @@ class Policy(nn.Module):
     [``attention`` (``arch="ego_attention"``)] -> ``lstm`` (hidden) -> ``dense`` (hidden, tanh)
     -> ``out`` (logits: orthogonal init scale 0.01; value: 1.0). With ``arch="flat"`` the LSTM
     input is ``A * POLICY_ROW_FEATURES`` wide, with ``"ego_attention"`` ``2 * hidden`` (+ D).
+
+    The call is :meth:`inputs` (everything without recurrence: features, ordering, attention)
+    then :meth:`recurrent`; over a sequence, run ``inputs`` on all steps at once
+    (``apply(..., method=Policy.inputs)`` under ``vmap``) and scan only ``recurrent``
+    (``method=Policy.recurrent``): the same numbers, far fewer operations inside the scan.
     """
 
     hidden: int = 64
     num_actions: int = NUM_ACTIONS
     arch: str = "flat"
 
+    def setup(self):
+        if self.arch not in POLICY_ARCHS:
+            raise ValueError(f"Policy.arch must be one of {POLICY_ARCHS}, got {self.arch!r}")
+        self.actor = _RecurrentTrunk(self.hidden, self.num_actions, 0.01, self.arch)
+        self.critic = _RecurrentTrunk(self.hidden, 1, 1.0, self.arch)
+
     def initial_carry(self):
         """``{"actor": (c, h), "critic": (c, h)}``, each float32 ``[hidden]``."""
         z = jnp.zeros((self.hidden,), jnp.float32)
         return {"actor": (z, z), "critic": (z, z)}
 
-    @nn.compact
-    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None):
+    def inputs(self, obs, internal_state=None, interactivity=None, context=None):
+        """The LSTM inputs ``{"actor": x, "critic": x}`` (float ``[F]`` each) of one step."""
         check_obs(obs)
-        chex.assert_rank(reset, 0)
-        if self.arch not in POLICY_ARCHS:
-            raise ValueError(f"Policy.arch must be one of {POLICY_ARCHS}, got {self.arch!r}")
         if context is not None:
             # shared-encoder variants (ISI b/d/e): e.g. the ego's graph embedding [D]
             chex.assert_rank(context, 1)
@@ -236,12 +254,20 @@ class Policy(nn.Module):
                 x = jnp.concatenate([x, context.astype(x.dtype)])
         else:
             x = (attention_rows(rows), context)
+        return {"actor": self.actor.embed(x), "critic": self.critic.embed(x)}
+
+    def recurrent(self, carry, inputs, reset):
+        """One recurrent step from :meth:`inputs`: ``(carry, logits [num_actions], value [])``;
+        ``reset`` (bool scalar) restarts both carries first."""
+        chex.assert_rank(reset, 0)
         carry = jax.tree.map(lambda c: jnp.where(reset, jnp.zeros_like(c), c), carry)
-        actor_carry, logits = _RecurrentTrunk(self.hidden, self.num_actions, 0.01, self.arch,
-                                              name="actor")(carry["actor"], x)
-        critic_carry, value = _RecurrentTrunk(self.hidden, 1, 1.0, self.arch, name="critic")(
-            carry["critic"], x)
+        actor_carry, logits = self.actor.step(carry["actor"], inputs["actor"])
+        critic_carry, value = self.critic.step(carry["critic"], inputs["critic"])
         return {"actor": actor_carry, "critic": critic_carry}, logits, value[0]
+
+    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None):
+        chex.assert_rank(reset, 0)
+        return self.recurrent(carry, self.inputs(obs, internal_state, interactivity, context), reset)
 
 
 ActorCritic = Policy
