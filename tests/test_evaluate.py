@@ -128,6 +128,8 @@ def test_episode_stats_counts_only_the_first_episode_and_present_vehicles():
     r["done"][3] = r["goal"][3] = True                   # the first episode ends at t = 3 ...
     r["done"][6] = r["collision"][6] = True              # ... a later collision must not count
     r["trait_correct"][4:] = False
+    r["true_pos"][:, 1] = [20.0, 20.0]                   # slot 1 28.3 m from the centre: near
+    r["true_pos"][:, 2] = [0.0, -31.0]                   # slot 2 31 m away: not near
     s = jax.tree.map(np.asarray, E.episode_stats(jax.tree.map(jnp.asarray, r)))
     assert s["goal"] and not s["collision"] and not s["timeout"]
     assert s["steps"] == 4
@@ -139,6 +141,11 @@ def test_episode_stats_counts_only_the_first_episode_and_present_vehicles():
     m = E.reduce_metrics(jax.tree.map(lambda x: x[None], s))
     assert m["completion_rate"] == 1.0 and m["time_to_completion"] == pytest.approx(0.4)
     assert m["trait_acc"] == pytest.approx(1.0) and m["intention_acc"] == pytest.approx(2 / 6)
+    # within 30 m of the centre: slot 1 only (t = 0..3), intention right at t = 0, 2
+    assert s["vehicle_steps_near"] == 4 and s["trait_correct_near"] == 4 and s["intention_correct_near"] == 2
+    assert m["trait_acc_near"] == pytest.approx(1.0) and m["intention_acc_near"] == pytest.approx(0.5)
+    old = {k: v for k, v in s.items() if not k.endswith("_near")}   # accumulators of an older jaxnav
+    assert np.isnan(E.reduce_metrics(jax.tree.map(lambda x: x[None], old))["trait_acc_near"])
 
 
 def test_prediction_errors_match_future_trajectories():

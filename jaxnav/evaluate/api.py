@@ -176,7 +176,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
             row["action_override"] = int(action_override)
         per_seed = {}
         for m in METRICS:
-            if m in ("trait_acc", "intention_acc") and not nets_has_isi:
+            if m in ("trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near") and not nets_has_isi:
                 v = None
             elif m in ("ade", "fde") and not nets_has_tp:
                 v = None

@@ -16,7 +16,10 @@ import numpy as np
 from jaxnav.sim import layout as L
 
 METRICS = ("completion_rate", "collision_rate", "timeout_rate", "time_to_completion", "trait_acc",
-           "intention_acc", "ade", "fde", "aggr_frac", "flip_frac")
+           "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "aggr_frac", "flip_frac")
+#: m, the radius around the intersection centre (the ego's conflict point) of the ``*_near``
+#: accuracies (as in :mod:`jaxnav.learn.identify`)
+NEAR_M = 30.0
 
 
 
@@ -28,6 +31,7 @@ def init_stats(num_agents: int, n_vehicles: int, horizon: int) -> dict:
     return dict(
         alive=jnp.ones((), bool), goal=b0, collision=b0, timeout=b0, steps=i0,
         vehicle_steps=i0, trait_correct=i0, intention_correct=i0,
+        vehicle_steps_near=i0, trait_correct_near=i0, intention_correct_near=i0,
         entered=i0, entered_aggressive=i0, pedestrian_steps=i0,
         ade_sum=f0, ade_count=i0, fde_sum=f0, fde_count=i0,
         flip_eligible=i0, flipped=i0, flipped_other=i0,
@@ -55,7 +59,9 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
       conservative for ``cons2aggr``, aggressive for ``aggr2cons``) and ``flipped`` bool ``[N]``
       (the state the policy read differs from the inferred one).
 
-    Besides outcomes and ``steps`` (simulator steps, for the time to completion) it counts present vehicle-steps and correct inferences,
+    Besides outcomes and ``steps`` (simulator steps, for the time to completion) it counts present
+    vehicle-steps and correct inferences (all, and ``*_near`` those of vehicles within
+    :data:`NEAR_M` of the intersection centre by ``true_pos``),
     vehicles entering (``new_agent``) and the aggressive among them, present pedestrian-steps,
     scored predictions and their summed errors, eligible / flipped vehicle-steps and flips of
     ineligible vehicles (``flipped_other``, always 0 for a correct manipulation).
@@ -79,6 +85,10 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
     out["vehicle_steps"] = stats["vehicle_steps"] + a_i * veh.sum()
     out["trait_correct"] = stats["trait_correct"] + a_i * (rec["trait_correct"] & veh).sum()
     out["intention_correct"] = stats["intention_correct"] + a_i * (rec["intention_correct"] & veh).sum()
+    near = veh & (jnp.sqrt(jnp.sum(jnp.square(rec["true_pos"][1:1 + n]), -1)) < NEAR_M)
+    out["vehicle_steps_near"] = stats["vehicle_steps_near"] + a_i * near.sum()
+    out["trait_correct_near"] = stats["trait_correct_near"] + a_i * (rec["trait_correct"] & near).sum()
+    out["intention_correct_near"] = stats["intention_correct_near"] + a_i * (rec["intention_correct"] & near).sum()
     entered = veh & new[1:1 + n]
     out["entered"] = stats["entered"] + a_i * entered.sum()
     out["entered_aggressive"] = stats["entered_aggressive"] + a_i * (entered & (rec["trait"] == 1)).sum()
@@ -133,12 +143,18 @@ def _ratio(num, den):
         return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
 
 
+def _near(s: dict, key: str):
+    if key not in s:          # accumulators written before the near counts existed
+        return np.full(np.shape(s["goal"])[:-1], np.nan)
+    return _ratio(s[key].sum(-1), s["vehicle_steps_near"].sum(-1))
+
+
 def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
     """Per-episode accumulators (leaves ``[..., E]`` over ``E`` episodes) -> metrics ``[...]``.
 
     Rates are fractions of the ``E`` episodes; ``time_to_completion`` (s) averages
     ``steps * dt`` over completed episodes only (``nan`` if none); accuracies pool all present
-    vehicle-steps; ADE/FDE pool all scored predictions; ``aggr_frac`` pools entered vehicles;
+    vehicle-steps (``*_near``: of vehicles within :data:`NEAR_M` of the centre); ADE/FDE pool all scored predictions; ``aggr_frac`` pools entered vehicles;
     ``flip_frac`` pools eligible vehicle-steps. A ratio with nothing to count is ``nan``.
     """
     s = {k: np.asarray(v) for k, v in stats.items()}
@@ -153,6 +169,8 @@ def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
         "time_to_completion": _ratio((steps * goal).sum(-1) * dt, goal.sum(-1)),
         "trait_acc": _ratio(s["trait_correct"].sum(-1), s["vehicle_steps"].sum(-1)),
         "intention_acc": _ratio(s["intention_correct"].sum(-1), s["vehicle_steps"].sum(-1)),
+        "trait_acc_near": _near(s, "trait_correct_near"),
+        "intention_acc_near": _near(s, "intention_correct_near"),
         "ade": _ratio(s["ade_sum"].sum(-1), s["ade_count"].sum(-1)),
         "fde": _ratio(s["fde_sum"].sum(-1), s["fde_count"].sum(-1)),
         "aggr_frac": _ratio(s["entered_aggressive"].sum(-1), s["entered"].sum(-1)),

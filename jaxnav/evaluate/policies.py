@@ -291,7 +291,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
                    policy_options=dataclasses.asdict(options))
         per_seed = {}
         for m in METRICS:
-            if m in ("trait_acc", "intention_acc", "ade", "fde", "flip_frac"):
+            if m in ("trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "flip_frac"):
                 row[f"{m}_mean"] = row[f"{m}_std"] = None
                 continue
             v = float(np.asarray(metrics[m][i]).reshape(-1)[0])

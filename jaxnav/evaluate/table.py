@@ -20,6 +20,7 @@ _COLUMNS = (  # (header, metric, format)
     ("completion", "completion_rate", "{:.3f}"), ("collision", "collision_rate", "{:.3f}"),
     ("timeout", "timeout_rate", "{:.3f}"), ("TTC s", "time_to_completion", "{:.2f}"),
     ("trait acc", "trait_acc", "{:.3f}"), ("int acc", "intention_acc", "{:.3f}"),
+    ("trait 30m", "trait_acc_near", "{:.3f}"), ("int 30m", "intention_acc_near", "{:.3f}"),
     ("ADE m", "ade", "{:.2f}"), ("FDE m", "fde", "{:.2f}"), ("aggr frac", "aggr_frac", "{:.2f}"),
     ("flip frac", "flip_frac", "{:.2f}"),
 )
