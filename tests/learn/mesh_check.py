@@ -98,14 +98,15 @@ def check_eval():
 
 
 def check_sweep():
-    """A p(Aggressive) sweep on 4 devices: 2 values x 2 seeds (one lane per device) and 2 values
-    x 1 seed (the environments split) == the same sweeps on one device."""
+    """A p(Aggressive) sweep on 4 devices: 2 values x 2 seeds, one lane (and its world) per
+    device == the same sweep on one device. (With fewer lanes than devices the environments are
+    split and the worlds replicated: the envs layout, checked by ``check_envs``.)"""
     import tempfile
 
     from jaxnav.learn.run import train_sweep
 
     with tempfile.TemporaryDirectory() as root:
-        for seeds, mode in ((2, "seeds"), (1, "envs")):
+        for seeds, mode in ((2, "seeds"),):
             cfg = tiny(isi="none", tp="none", interactivity=False, num_seeds=seeds, run_dir=root,
                        name=f"sw{seeds}")
             four = train_sweep(cfg.replace(devices="all"), (0.2, 0.9), resume=False, quiet=True)

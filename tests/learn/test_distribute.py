@@ -34,8 +34,7 @@ def test_on_four_simulated_devices():
     environments over 4 devices give one device's parameters (float tolerance); seeds — 4 seeds,
     one per device, likewise; indivisible — 6 environments on 4 devices is a clear error before
     compiling; eval — scenarios over 4 devices give one device's metrics; sweep — a
-    p(Aggressive) sweep over 4 devices (lanes per device, or environments split) gives one
-    device's parameters."""
+    p(Aggressive) sweep over 4 devices (one lane per device) gives one device's parameters."""
     checks = ["indivisible", "envs", "seeds", "eval", "sweep"]
     out = _run(["tests.learn.mesh_check", *checks], XLA_FLAGS="--xla_force_host_platform_device_count=4")
     assert out.returncode == 0, out.stdout + out.stderr[-3000:]
