@@ -92,8 +92,10 @@ def test_policy_outputs_and_param_split(policy, scene):
     assert any(np.any(np.asarray(x) != 0) for x in jax.tree.leaves(g["params"]["critic"]))
 
 
-def test_policy_reset(policy, scene):
-    pol, params, apply = policy
+@pytest.mark.parametrize("which", ["policy", "att_policy"])
+def test_policy_reset(which, request, scene):
+    """reset restarts both carries before reading obs (flat and ego-attention inputs)."""
+    pol, params, apply = request.getfixturevalue(which)
     busy = jax.tree.map(lambda x: x + 0.7, pol.initial_carry())
     c0, l0, v0 = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
     c1, l1, v1 = apply(params, busy, scene, jnp.bool_(True))
@@ -213,12 +215,7 @@ def test_attention_policy_ignores_slot_order_and_empty_slots(att_policy, scene):
     assert not np.allclose(l, l_mv)                        # other agents' positions are read
 
 
-def test_attention_policy_reset_and_unknown_arch(att_policy, scene):
-    pol, params, apply = att_policy
-    busy = jax.tree.map(lambda x: x + 0.7, pol.initial_carry())
-    _, l0, _ = apply(params, pol.initial_carry(), scene, jnp.bool_(False))
-    _, l1, _ = apply(params, busy, scene, jnp.bool_(True))
-    np.testing.assert_allclose(l0, l1, atol=1e-6)
+def test_unknown_policy_arch_is_a_clear_error(scene):
     with pytest.raises(ValueError, match="arch"):
         bad = nets.Policy(hidden=H, arch="transformer")
         bad.init(jax.random.key(0), bad.initial_carry(), scene, jnp.bool_(False))
