@@ -20,4 +20,5 @@ num_minibatches: 4
 total_env_steps: 5000000  # simulator steps (paper: 1e7; the ego-attention learner is near its plateau by 5e6)
 pretrain_env_steps: 300000
 updates_per_chunk: 5
+ent_coef: 0.03            # entropy bonus (0.01 leaves some seeds waiting for ever; docs/training.md)
 lr_policy: 1.0e-3         # paper: 1e-4; 1e-3 learns within this CPU budget (3e-4 measured slower)

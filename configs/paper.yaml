@@ -12,3 +12,4 @@ pretrain_env_steps: 1000000
 eval_episodes: 1000
 lr_policy: 1.0e-4        # the paper's rate (§VIII-A) for its 1e7-step budget
 policy_input: flat       # the paper's ordered rows, flattened
+ent_coef: 0.01           # the paper does not state it: PPO's usual
