@@ -3,6 +3,7 @@ value of internal states, and how identifiable those states are.
 
     python bench/headroom.py [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
                              [--layouts four_way t_junction] [--no-identify] [--json out.json]
+                             [--env FIELD=VALUE ...]
 
 For each layout and p(Aggressive), on the fixed evaluation scenarios
 (:func:`jaxnav.evaluate.scenario_keys`): completion / collision / timeout of ``always_go``,
@@ -12,6 +13,10 @@ completion. Then *identifiability* (:mod:`jaxnav.learn.identify`): the ISI netwo
 supervised on rollouts of the scripted ``gap`` ego, its trait / intention accuracy on held-out
 scenarios, overall and within 30 m of the intersection centre. Prints tables and the seconds
 each took (the planners' cost per scenario included).
+
+``--env`` changes the world on top of each layout's defaults (any :class:`jaxnav.EnvParams`
+field, e.g. ``--env vehicle_spawn_rate=0.4``: the same world for the policies and the
+identifiability run), so the headroom of a variant world is one command.
 """
 
 from __future__ import annotations
@@ -38,7 +43,15 @@ def main(argv=None):
     ap.add_argument("--no-identify", action="store_true", help="skip the supervised identifiability run")
     ap.add_argument("--identify-iterations", type=int, default=None)
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    ap.add_argument("--env", nargs="+", default=[], metavar="FIELD=VALUE",
+                    help="EnvParams overrides on top of each layout's defaults, e.g. vehicle_spawn_rate=0.4")
     args = ap.parse_args(argv)
+    from jaxnav.config import ConfigError, env_overrides
+
+    try:
+        overrides = env_overrides(args.env)
+    except ConfigError as e:
+        ap.error(str(e))
 
     import jax
 
@@ -46,16 +59,19 @@ def main(argv=None):
     from jaxnav.evaluate import scenario_keys
     from jaxnav.evaluate.policies import evaluate_policy
 
-    out = {"episodes": args.episodes, "layouts": {}}
+    out = {"episodes": args.episodes, "env": overrides, "layouts": {}}
     for layout in args.layouts:
         env = jaxnav.make(layout)
+        env_params = env.default_params.replace(**overrides)
         res = {}
-        print(f"\n== {layout}: {args.episodes} fixed scenarios ==")
+        changed = "".join(f", {k}={v}" for k, v in overrides.items())
+        print(f"\n== {layout}: {args.episodes} fixed scenarios{changed} ==")
         print(f"{'policy':18s} " + "  ".join(f"p={p:.1f}: comp  coll  tout" for p in args.p_aggressive)
               + "   s/scenario")
         for name in args.policies:
             t0 = time.perf_counter()
-            table = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout)
+            table = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout,
+                                    env_params=env_params, pedestrians=bool(env_params.pedestrians))
             secs = time.perf_counter() - t0
             rows = [{k: r[f"{k}_rate_mean"] for k in ("completion", "collision", "timeout")} for r in table.rows]
             res[name] = {"rows": rows, "seconds": secs}
@@ -74,16 +90,17 @@ def main(argv=None):
             cfg = IdentifyConfig() if args.identify_iterations is None else IdentifyConfig(
                 iterations=args.identify_iterations)
             t0 = time.perf_counter()
-            params, hist = train_isi(env, env.default_params, cfg)
+            params, hist = train_isi(env, env_params, cfg)
             jax.block_until_ready(params)                 # dispatch is asynchronous
             t_train = time.perf_counter() - t0
-            acc = heldout_accuracy(env, env.default_params, params, scenario_keys(args.episodes), cfg)
+            acc = heldout_accuracy(env, env_params, params, scenario_keys(args.episodes), cfg)
             res["identifiability"] = {**acc, "train_seconds": t_train,
                                       "train_env_steps": cfg.iterations * cfg.num_envs * cfg.rollout_len,
                                       "final_train_trait_acc": float(np.asarray(hist[1])[-1]),
                                       "final_train_intention_acc": float(np.asarray(hist[2])[-1])}
             print(f"identifiability (ISI trained supervised on {cfg.ego_policy}-ego rollouts, "
-                  f"{res['identifiability']['train_env_steps']:,} steps in {t_train:.0f} s; held-out, p=0.5): "
+                  f"{res['identifiability']['train_env_steps']:,} steps in {t_train:.0f} s; held-out, "
+                  f"p={float(env_params.p_aggressive):.1f}): "
                   f"trait {acc['trait_acc']:.3f} (within {cfg.near_m:.0f} m: {acc['trait_acc_near']:.3f}), "
                   f"intention {acc['intention_acc']:.3f} (within {cfg.near_m:.0f} m: {acc['intention_acc_near']:.3f})",
                   flush=True)

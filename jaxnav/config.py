@@ -313,6 +313,17 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+def env_overrides(items: list[str]) -> dict:
+    """``["vehicle_spawn_rate=0.4", "pedestrians=false"]`` -> checked :class:`EnvParams` field
+    values, ready for ``params.replace(**...)``; an unknown field, a bad value or a missing ``=``
+    is a ``ConfigError`` naming it (the ``env.`` keys of a training config, for the scripts that
+    take a world without a training config, e.g. ``bench/headroom.py --env``)."""
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"environment override {item!r} must look like field=value")
+    return _coerce_env(parse_overrides([f"env.{i}" for i in items]).get("env", {}))
+
+
 def _merge(base: dict, over: dict) -> dict:
     merged = dict(base)
     for k, v in over.items():

@@ -118,3 +118,24 @@ def test_eval_cli_adds_policy_rows(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["--policy", "teleport"])
     assert e.value.code == 2
+
+
+@pytest.mark.slow
+def test_headroom_bench_runs_a_changed_world(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("headroom", os.path.join(ROOT, "bench", "headroom.py"))
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "h.json"
+    bench.main(["--episodes", "6", "--p-aggressive", "0.5", "--layouts", "four_way", "--policies", "always_go",
+                "--no-identify", "--env", "ego=false", "--json", str(out)])
+    import json
+
+    res = json.loads(out.read_text())
+    assert res["env"] == {"ego": False}
+    # without the ego nothing can complete: the episode ends only by time-out
+    row = res["layouts"]["four_way"]["always_go"]["rows"][0]
+    assert row["completion"] == 0.0 and row["timeout"] == 1.0
+    assert "ego=False" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--env", "speed=3"])
+    assert e.value.code == 2

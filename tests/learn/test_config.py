@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxnav
-from jaxnav.config import ConfigError, TrainConfig, load_config, parse_overrides
+from jaxnav.config import ConfigError, TrainConfig, env_overrides, load_config, parse_overrides
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -32,6 +32,19 @@ def test_overrides_and_env_keys():
     assert cfg.env_params().p_aggressive == 0.7
     assert parse_overrides(["num_envs=32"]) == {"num_envs": 32}
     assert load_config(overrides={"total_env_steps": 2e6}).total_env_steps == 2_000_000
+
+
+def test_env_overrides_are_typed_and_checked():
+    over = env_overrides(["vehicle_spawn_rate=0.4", "pedestrians=false", "max_steps=100"])
+    assert over == {"vehicle_spawn_rate": 0.4, "pedestrians": False, "max_steps": 100}
+    assert isinstance(over["max_steps"], int) and isinstance(over["vehicle_spawn_rate"], float)
+    params = jaxnav.make("t_junction").default_params.replace(**over)
+    assert params.p_yield_conservative == 1.0 and params.vehicle_spawn_rate == 0.4   # layout defaults kept
+    assert env_overrides([]) == {}
+    for bad, key in [(["speed=3"], "env.speed"), (["p_aggressive=2"], "p_aggressive"),
+                     (["vehicle_spawn_rate"], "field=value"), (["max_steps=1.5"], "max_steps")]:
+        with pytest.raises(ConfigError, match=key):
+            env_overrides(bad)
 
 
 @pytest.mark.parametrize("over,key", [
