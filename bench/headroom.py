@@ -11,7 +11,8 @@ For each layout and p(Aggressive), on the fixed evaluation scenarios
 (:mod:`jaxnav.evaluate.policies`), and the *value of internal states* = informed − blind
 completion. Then *identifiability* (:mod:`jaxnav.learn.identify`): the ISI network trained purely
 supervised on rollouts of the scripted ``gap`` ego, its trait / intention accuracy on held-out
-scenarios, overall and within 30 m of the intersection centre. Prints tables and the seconds
+scenarios, overall and within 30 m of the intersection centre (that split again into the crossing
+lanes and the opposing stop-sign lane). Prints tables and the seconds
 each took (the planners' cost per scenario included).
 
 ``--env`` changes the world on top of each layout's defaults (any :class:`jaxnav.EnvParams`
@@ -104,6 +105,11 @@ def main(argv=None):
                   f"trait {acc['trait_acc']:.3f} (within {cfg.near_m:.0f} m: {acc['trait_acc_near']:.3f}), "
                   f"intention {acc['intention_acc']:.3f} (within {cfg.near_m:.0f} m: {acc['intention_acc_near']:.3f})",
                   flush=True)
+            for g, what in (("horizontal", "the crossing lanes"), ("vertical", "the stop-sign lane")):
+                share = acc[f"vehicle_steps_near_{g}"] / max(acc["vehicle_steps_near"], 1)
+                print(f"  within {cfg.near_m:.0f} m, {what} ({share:.0%} of the vehicle-steps): "
+                      f"trait {acc[f'trait_acc_near_{g}']:.3f}, intention {acc[f'intention_acc_near_{g}']:.3f}",
+                      flush=True)
         out["layouts"][layout] = res
     if args.json:
         with open(args.json, "w") as f:

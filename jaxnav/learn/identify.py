@@ -122,13 +122,17 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     """Trait / intention accuracy of ``params`` on scenarios ``keys`` ``[E, 2]`` (reset
     ``fold_in(k, 0)``, step ``t`` ``fold_in(k, t + 1)``, as the evaluation), over the first
     episode's present vehicle-steps; ``*_near`` for vehicles within ``cfg.near_m`` of the
-    intersection centre. Returns a dict of floats and counts."""
+    intersection centre, split into ``*_near_horizontal`` (the crossing lanes the ego turns
+    across) and ``*_near_vertical`` (the opposing stop-sign lane, whose drivers mostly stand at
+    their line). Returns a dict of floats and vehicle-step counts (``vehicle_steps*``)."""
     from jaxnav.evaluate.policies import make_policy
 
     enc, head = _modules(env, cfg.hidden)
     n, a = env.n_vehicles, env.num_agents
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
+    vertical = jnp.asarray(env.layout.slot_lanes(n) == 2)                      # [N] static
+    groups = ("", "_near", "_near_horizontal", "_near_vertical")
 
     def policy(c, ob, key):
         reset = ob.new_agent | ob.episode_start
@@ -136,9 +140,9 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
         c_pol, action, _ = ego_policy(c["pol"], ob, key)
         present = ob.obs[1:1 + n, 6] > 0.5
-        near = jnp.sqrt(jnp.sum(jnp.square(ob.true_pos[1:1 + n]), -1)) < cfg.near_m
-        ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "present": present,
-              "near": near & present}
+        near = present & (jnp.sqrt(jnp.sum(jnp.square(ob.true_pos[1:1 + n]), -1)) < cfg.near_m)
+        masks = dict(zip(groups, (present, near, near & ~vertical, near & vertical)))
+        ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "masks": masks}
         return {"enc": c_enc, "pol": c_pol}, action, ex
 
     def run(keys):
@@ -149,22 +153,25 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
 
         def fold(acc, t, ob, action, ex, r):
             alive = acc["alive"]
-            w, wn = ex["present"] & alive, ex["near"] & alive
-            out = {"alive": alive & ~r.done,
-                   "n": acc["n"] + w.sum(), "t": acc["t"] + (ex["t"] & w).sum(), "i": acc["i"] + (ex["i"] & w).sum(),
-                   "n_near": acc["n_near"] + wn.sum(), "t_near": acc["t_near"] + (ex["t"] & wn).sum(),
-                   "i_near": acc["i_near"] + (ex["i"] & wn).sum()}
+            out = {"alive": alive & ~r.done}
+            for g in groups:
+                w = ex["masks"][g] & alive                                   # [N], one environment
+                out["n" + g] = acc["n" + g] + w.sum()
+                out["t" + g] = acc["t" + g] + (ex["t"] & w).sum()
+                out["i" + g] = acc["i" + g] + (ex["i"] & w).sum()
             return out
 
         z = jnp.zeros((b,), jnp.int32)
-        acc0 = {"alive": jnp.ones((b,), bool), "n": z, "t": z, "i": z, "n_near": z, "t_near": z, "i_near": z}
+        acc0 = {"alive": jnp.ones((b,), bool), **{k + g: z for g in groups for k in "nti"}}
         (_, _, _, acc), _ = driver.drive(env, policy, env_params, state, ob, carry, ks, fold=fold, acc=acc0,
                                          privileged=privileged)
         return {k: v.sum() for k, v in acc.items() if k != "alive"}
 
     tot = jax.tree.map(int, jax.jit(run)(keys))
     ratio = lambda x, d: x / d if d else float("nan")
-    return {"trait_acc": ratio(tot["t"], tot["n"]), "intention_acc": ratio(tot["i"], tot["n"]),
-            "trait_acc_near": ratio(tot["t_near"], tot["n_near"]),
-            "intention_acc_near": ratio(tot["i_near"], tot["n_near"]),
-            "vehicle_steps": tot["n"], "vehicle_steps_near": tot["n_near"]}
+    out = {}
+    for g in groups:
+        out["trait_acc" + g] = ratio(tot["t" + g], tot["n" + g])
+        out["intention_acc" + g] = ratio(tot["i" + g], tot["n" + g])
+        out["vehicle_steps" + g] = tot["n" + g]
+    return out
