@@ -139,3 +139,17 @@ def test_headroom_bench_runs_a_changed_world(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         bench.main(["--env", "speed=3"])
     assert e.value.code == 2
+
+
+def test_trait_cue_diagnostic_runs(capsys):
+    spec = importlib.util.spec_from_file_location("trait_cues", os.path.join(ROOT, "bench", "trait_cues.py"))
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    bench.main(["--batch", "4", "--env", "max_steps=20"])
+    out = capsys.readouterr().out
+    assert "4 worlds x 20 steps" in out
+    for row in ("all", "within 30 m", "crossing lanes", "stop-sign lane"):
+        assert row in out
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--env", "p_aggressive=2"])
+    assert e.value.code == 2

@@ -1,0 +1,105 @@
+"""How often do the drivers' traits show in their motion? A diagnostic for identifiability.
+
+    python bench/trait_cues.py [--batch 256] [--env FIELD=VALUE ...] [--action 0|1|2]
+
+Rolls ``--batch`` worlds for 250 steps with a fixed ego action (0, the default: the ego waits
+near its start, so one episode; with 2 it drives through and the worlds auto-reset) and reads the true state of every present vehicle at every step.
+Prints, overall and for vehicles within 30 m of the intersection centre (split into the
+crossing lanes and the stop-sign lane):
+
+* how often a vehicle drives within 0.3 m/s of its desired speed v* (where v* shows);
+* the trait accuracy of simple rules: the *oracle* "aggressive iff v* > 8.7 m/s" (what v* alone
+  would tell if it were seen), and the best threshold on the vehicle's current speed and on the
+  highest speed it has shown since it entered (what a reader of the speeds alone gets);
+* the intention accuracy of knowing the trait (intention = "not yield" iff aggressive).
+
+These are the cues the paper's classes offer through speed (desired speeds 8.4-9.0 m/s,
+std 0.2 m/s); the minimum gaps and the yield behaviour are further cues, not counted here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+NEAR_M = 30.0
+AT_DESIRED = 0.3      # m/s
+V_SPLIT = 8.7         # m/s, between the conservative (8.4 / 8.6) and aggressive (8.8 / 9.0) means
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--layout", default="four_way", choices=["four_way", "t_junction"])
+    ap.add_argument("--action", type=int, default=0, choices=[0, 1, 2], help="the ego's fixed action")
+    ap.add_argument("--env", nargs="+", default=[], metavar="FIELD=VALUE", help="EnvParams overrides")
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args(argv)
+    from jaxnav.config import ConfigError, env_overrides
+
+    try:
+        overrides = env_overrides(args.env)
+    except ConfigError as e:
+        ap.error(str(e))
+
+    import jax
+    import jax.numpy as jnp
+
+    import jaxnav
+
+    env = jaxnav.make(args.layout)
+    params = env.default_params.replace(**overrides)
+    steps, n = int(params.max_steps), env.n_vehicles
+
+    def roll(key):
+        k0, k1 = jax.random.split(key)
+        _, state, labels = env.reset_with_labels(k0, params)
+
+        def body(c, k):
+            state, pos, vmax = c              # pos: the noise-free positions of the vehicle rows (labels)
+            veh = state.vehicles
+            vmax = jnp.where(veh.active, jnp.maximum(vmax, veh.v), 0.0)
+            out = (veh.v, vmax, veh.v_des, veh.trait, veh.intention, veh.active, pos)
+            _, state, _, _, _, info = env.step(k, state, args.action, params)
+            vmax = jnp.where(info["new_agent"][1:1 + n], 0.0, vmax)
+            return (state, info["true_agents"][1:1 + n, :2], vmax), out
+
+        c0 = (state, labels["true_agents"][1:1 + n, :2], jnp.zeros(n))
+        return jax.lax.scan(body, c0, jax.random.split(k1, steps))[1]
+
+    v, vmax, vdes, trait, intention, active, pos = (np.asarray(x) for x in jax.jit(jax.vmap(roll))(
+        jax.random.split(jax.random.key(args.seed), args.batch)))
+    present = active.astype(bool)
+    near = present & (np.linalg.norm(pos, axis=-1) < NEAR_M)
+    vertical = np.broadcast_to(env.layout.slot_lanes(n) == 2, present.shape)
+    groups = {"all": present, f"within {NEAR_M:.0f} m": near, "  crossing lanes": near & ~vertical,
+              "  stop-sign lane": near & vertical}
+    changed = "".join(f", {k}={val}" for k, val in overrides.items())
+    print(f"{args.layout}, {args.batch} worlds x {steps} steps, ego action {args.action}{changed}")
+    print(f"{'vehicle-steps':18s} {'count':>9s} {'share':>6s} {'at v*':>6s} {'oracle v*':>9s} "
+          f"{'speed rule':>15s} {'max-speed rule':>15s} {'int. | trait':>12s}")
+
+    def best_rule(x, mask):
+        return max(((float((((x > th) == (trait == 1)))[mask].mean()), th)
+                    for th in np.arange(6.0, 9.2, 0.05)), key=lambda r: r[0])
+
+    for name, m in groups.items():
+        if not m.any():
+            print(f"{name:18s} {0:9d}")
+            continue
+        at = float((np.abs(v - vdes) < AT_DESIRED)[m].mean())
+        oracle = float(((vdes > V_SPLIT) == (trait == 1))[m].mean())
+        sp, sp_th = best_rule(v, m)
+        mx, mx_th = best_rule(vmax, m)
+        it = float(((trait == 1) == (intention == 1))[m].mean())
+        print(f"{name:18s} {int(m.sum()):9d} {m.sum() / present.sum():6.2f} {at:6.3f} {oracle:9.3f} "
+              f"{sp:7.3f} (>{sp_th:.2f}) {mx:7.3f} (>{mx_th:.2f}) {it:12.3f}")
+
+
+if __name__ == "__main__":
+    main()
