@@ -10,7 +10,7 @@ For each layout and p(Aggressive), on the fixed evaluation scenarios
 ``always_wait``, ``gap``, ``planner_blind`` and ``planner_informed``
 (:mod:`jaxnav.evaluate.policies`), and the *value of internal states* = informed − blind
 completion. Then *identifiability* (:mod:`jaxnav.learn.identify`): the ISI network trained purely
-supervised on rollouts of the scripted ``gap`` ego, its trait / intention accuracy on held-out
+supervised on rollouts of a scripted ego (``mixed``: per episode always-go or the gap rule), its trait / intention accuracy on held-out
 scenarios, overall and within 30 m of the intersection centre (that split again into the crossing
 lanes and the opposing stop-sign lane). Prints tables and the seconds
 each took (the planners' cost per scenario included).

@@ -3,8 +3,8 @@
     python bench/trait_cues.py [--batch 256] [--env FIELD=VALUE ...] [--action 0|1|2]
 
 Rolls ``--batch`` worlds for 250 steps with a fixed ego action (0, the default: the ego waits
-near its start, so one episode; with 2 it drives through and the worlds auto-reset) and reads the true state of every present vehicle at every step.
-Prints, overall and for vehicles within 30 m of the intersection centre (split into the
+near its start, so one episode; with 2 it drives through and the worlds auto-reset) and reads
+the true state of every present vehicle at every step. Prints, overall and for vehicles within 30 m of the intersection centre (split into the
 crossing lanes and the stop-sign lane):
 
 * how often a vehicle drives within 0.3 m/s of its desired speed v* (where v* shows);
