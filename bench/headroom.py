@@ -10,10 +10,10 @@ For each layout and p(Aggressive), on the fixed evaluation scenarios
 ``always_wait``, ``gap``, ``planner_blind`` and ``planner_informed``
 (:mod:`jaxnav.evaluate.policies`), and the *value of internal states* = informed − blind
 completion. Then *identifiability* (:mod:`jaxnav.learn.identify`): the ISI network trained purely
-supervised on rollouts of a scripted ego (``mixed``: per episode always-go or the gap rule), its trait / intention accuracy on held-out
-scenarios, overall and within 30 m of the intersection centre (that split again into the crossing
-lanes and the opposing stop-sign lane). Prints tables and the seconds
-each took (the planners' cost per scenario included).
+supervised on rollouts of a scripted ego (``mixed``: per episode always-go or the gap rule), its
+trait / intention accuracy on held-out scenarios, overall and within 30 m of the intersection
+centre (that split again into the crossing lanes and the opposing stop-sign lane). Prints tables
+and the seconds each took (the planners' cost per scenario included).
 
 ``--env`` changes the world on top of each layout's defaults (any :class:`jaxnav.EnvParams`
 field, e.g. ``--env vehicle_spawn_rate=0.4``: the same world for the policies and the
