@@ -32,6 +32,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
+from jaxnav.cli_args import env_field  # noqa: E402
+
 ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_informed")
 
 
@@ -44,15 +46,10 @@ def main(argv=None):
     ap.add_argument("--no-identify", action="store_true", help="skip the supervised identifiability run")
     ap.add_argument("--identify-iterations", type=int, default=None)
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
-    ap.add_argument("--env", nargs="+", default=[], metavar="FIELD=VALUE",
+    ap.add_argument("--env", nargs="+", type=env_field, default=[], metavar="FIELD=VALUE",
                     help="EnvParams overrides on top of each layout's defaults, e.g. vehicle_spawn_rate=0.4")
     args = ap.parse_args(argv)
-    from jaxnav.config import ConfigError, env_overrides
-
-    try:
-        overrides = env_overrides(args.env)
-    except ConfigError as e:
-        ap.error(str(e))
+    overrides = dict(args.env)
 
     import jax
 
@@ -72,7 +69,7 @@ def main(argv=None):
         for name in args.policies:
             t0 = time.perf_counter()
             table = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout,
-                                    env_params=env_params, pedestrians=bool(env_params.pedestrians))
+                                    env_params=env_params)
             secs = time.perf_counter() - t0
             rows = [{k: r[f"{k}_rate_mean"] for k in ("completion", "collision", "timeout")} for r in table.rows]
             res[name] = {"rows": rows, "seconds": secs}

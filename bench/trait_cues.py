@@ -27,6 +27,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
+from jaxnav.cli_args import env_field  # noqa: E402
+
 NEAR_M = 30.0
 AT_DESIRED = 0.3      # m/s
 V_SPLIT = 8.7         # m/s, between the conservative (8.4 / 8.6) and aggressive (8.8 / 9.0) means
@@ -37,20 +39,16 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--layout", default="four_way", choices=["four_way", "t_junction"])
     ap.add_argument("--action", type=int, default=0, choices=[0, 1, 2], help="the ego's fixed action")
-    ap.add_argument("--env", nargs="+", default=[], metavar="FIELD=VALUE", help="EnvParams overrides")
+    ap.add_argument("--env", nargs="+", type=env_field, default=[], metavar="FIELD=VALUE", help="EnvParams overrides")
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args(argv)
-    from jaxnav.config import ConfigError, env_overrides
-
-    try:
-        overrides = env_overrides(args.env)
-    except ConfigError as e:
-        ap.error(str(e))
+    overrides = dict(args.env)
 
     import jax
     import jax.numpy as jnp
 
     import jaxnav
+    from jaxnav.sim.layout import lane_arrays
 
     env = jaxnav.make(args.layout)
     params = env.default_params.replace(**overrides)
@@ -76,7 +74,7 @@ def main(argv=None):
         jax.random.split(jax.random.key(args.seed), args.batch)))
     present = active.astype(bool)
     near = present & (np.linalg.norm(pos, axis=-1) < NEAR_M)
-    vertical = np.broadcast_to(env.layout.slot_lanes(n) == 2, present.shape)
+    vertical = np.broadcast_to(lane_arrays(env.layout, n)["vertical"], present.shape)
     groups = {"all": present, f"within {NEAR_M:.0f} m": near, "  crossing lanes": near & ~vertical,
               "  stop-sign lane": near & vertical}
     changed = "".join(f", {k}={val}" for k, val in overrides.items())

@@ -33,3 +33,16 @@ def probability(text):
     if not 0.0 <= v <= 1.0:
         raise argparse.ArgumentTypeError(f"p-aggressive values must be probabilities in [0, 1], got {text!r}")
     return v
+
+
+def env_field(text):
+    """``"vehicle_spawn_rate=0.4"`` -> ``("vehicle_spawn_rate", 0.4)``, one checked
+    :class:`jaxnav.EnvParams` field (:func:`jaxnav.config.env_overrides`); ``dict()`` of a list of
+    them is ready for ``params.replace(**...)``."""
+    from jaxnav.config import ConfigError, env_overrides
+
+    try:
+        ((name, value),) = env_overrides([text]).items()
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return name, value

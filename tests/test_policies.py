@@ -98,6 +98,17 @@ def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder(
     assert decisions[1][1] is False and decisions[1][0] != Pol.GO
 
 
+def test_pedestrians_follow_the_given_world_unless_overridden():
+    opts = Pol.PolicyOptions()
+    world = jaxnav.make("four_way", **SMALL).default_params.replace(pedestrians=False)
+    kept = Pol.evaluate_policy("always_go", episodes=12, env_params=world, **SMALL, options=opts)
+    forced = Pol.evaluate_policy("always_go", episodes=12, env_params=world, pedestrians=True, **SMALL, options=opts)
+    default = Pol.evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
+    assert [r["pedestrians"] for r in (kept.rows[0], forced.rows[0], default.rows[0])] == [False, True, True]
+    for k in ("goal", "collision", "timeout", "steps"):               # the layout's default world has them
+        np.testing.assert_array_equal(forced.episode_stats[k], default.episode_stats[k])
+
+
 def test_bad_input_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown policy"):
         Pol.evaluate_policy("teleport", episodes=2)

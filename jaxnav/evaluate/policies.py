@@ -252,14 +252,15 @@ def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int,
 
 
 def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: str = "four_way",
-                    pedestrians: bool = True, env_params=None, key=None, batch_size: int | None = None,
+                    pedestrians: bool | None = None, env_params=None, key=None, batch_size: int | None = None,
                     n_vehicles: int = 8, n_pedestrians: int = 4, options: PolicyOptions = PolicyOptions(),
                     devices: str | int = 1) -> EvalTable:
     """Evaluate scripted policy ``name`` on the fixed scenarios (the same keys as
     :func:`jaxnav.evaluate`), one row per ``p_aggressive`` value.
 
-    ``env_params`` defaults to the layout's defaults (with ``pedestrians``); ``p_aggressive``
-    (one value or a list) overrides its ``p_aggressive``. Inference and prediction metrics are
+    ``env_params`` defaults to the layout's defaults; ``pedestrians`` (``True`` / ``False``)
+    overrides its ``pedestrians``, ``None`` keeps it; ``p_aggressive`` (one value or a list)
+    overrides its ``p_aggressive``. Inference and prediction metrics are
     ``None`` (a scripted policy has no heads). ``devices`` splits the scenarios over a device
     mesh as for :func:`jaxnav.evaluate`. Raises ``ValueError`` for an unknown policy or
     layout, a probability outside [0, 1] or a bad episode count.
@@ -274,7 +275,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     t0 = time.perf_counter()
     if env_params is None:
         env_params = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians).default_params
-    base = env_params.replace(pedestrians=bool(pedestrians))
+    base = env_params if pedestrians is None else env_params.replace(pedestrians=bool(pedestrians))
     if ps is None:
         ps = [float(np.asarray(base.p_aggressive))]
     batched = batched_params(base, ps)
@@ -286,7 +287,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     seconds = time.perf_counter() - t0
     rows = []
     for i, p in enumerate(ps):
-        row = dict(method=name, p_aggressive=p, layout=layout, pedestrians=bool(pedestrians), manipulate="none",
+        row = dict(method=name, p_aggressive=p, layout=layout, pedestrians=bool(base.pedestrians), manipulate="none",
                    episodes=int(episodes), seeds=1, greedy=True, eval_key=key_repr, checkpoint_step=None,
                    policy_options=dataclasses.asdict(options))
         per_seed = {}

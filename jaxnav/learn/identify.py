@@ -26,6 +26,7 @@ import optax
 from jaxnav import nets
 from jaxnav.learn import losses
 from jaxnav.sim import driver
+from jaxnav.sim.layout import lane_arrays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,7 +132,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     n, a = env.n_vehicles, env.num_agents
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
-    vertical = jnp.asarray(env.layout.slot_lanes(n) == 2)                      # [N] static
+    vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
     groups = ("", "_near", "_near_horizontal", "_near_vertical")
 
     def policy(c, ob, key):
