@@ -2,7 +2,7 @@
 """Evaluate trained methods on the fixed test scenarios: ``python eval.py --run runs/<name>``.
 
     python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
-                   [--layout t_junction] [--no-pedestrians] [--manipulate cons2aggr|aggr2cons]
+                   [--layout t_junction] [--pedestrians | --no-pedestrians] [--manipulate cons2aggr|aggr2cons]
                    [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
                    [--policy always_go always_wait gap planner_informed planner_blind ...]
 
@@ -43,7 +43,11 @@ def parser() -> argparse.ArgumentParser:
                     help="p(Aggressive) values, all evaluated in one vmapped call (default: the training value)")
     ap.add_argument("--layout", choices=["four_way", "t_junction"], default=None,
                     help="test layout (default: the training layout); t_junction is the transfer test")
-    ap.add_argument("--no-pedestrians", action="store_true", help="test without pedestrians")
+    peds = ap.add_mutually_exclusive_group()
+    peds.add_argument("--pedestrians", dest="pedestrians", action="store_const", const=True, default=None,
+                      help="test with pedestrians (default: as the test world has it; the T-junction has none)")
+    peds.add_argument("--no-pedestrians", dest="pedestrians", action="store_const", const=False,
+                      help="test without pedestrians")
     ap.add_argument("--manipulate", choices=["none", "cons2aggr", "aggr2cons"], default="none",
                     help="flip inferred traits with probability 0.5 (paper §VIII-C)")
     ap.add_argument("--render", type=int, default=0, metavar="K", help="render K scenarios (PNG frames + GIFs)")
@@ -80,8 +84,9 @@ def _settings(run_dir, args):
 
     cfg = load_run_config(run_dir)
     layout = args.layout or cfg.layout
-    ps = args.p_aggressive or [float(eval_env_params(cfg, layout, True).p_aggressive)]
-    return [dict(layout=layout, p_aggressive=float(p), pedestrians=not args.no_pedestrians,
+    world = eval_env_params(cfg, layout, args.pedestrians)
+    ps = args.p_aggressive or [float(world.p_aggressive)]
+    return [dict(layout=layout, p_aggressive=float(p), pedestrians=bool(world.pedestrians),
                  manipulate=args.manipulate, episodes=args.episodes, greedy=True, eval_key=DEFAULT_EVAL_KEY)
             for p in ps]
 
@@ -110,7 +115,7 @@ def _evaluate(run_dir, args, use_cache, source=None):
             print(f"{run_dir}: using {os.path.join(run_dir, 'eval.json')}", file=sys.stderr)
             return EvalTable(rows=rows), False
     table = evaluate(run_dir if source is None else source, episodes=args.episodes, p_aggressive=args.p_aggressive,
-                     layout=args.layout, pedestrians=not args.no_pedestrians, manipulate=args.manipulate,
+                     layout=args.layout, pedestrians=args.pedestrians, manipulate=args.manipulate,
                      batch_size=args.batch_size, devices=args.devices)
     path = write_eval_json(table, run_dir)
     print(f"{run_dir}: evaluated {args.episodes} scenarios x {len(table.rows)} setting(s) in "
@@ -124,7 +129,7 @@ def _render(run_dir, args, table, source=None):
     row = table.rows[0]
     out_dir = os.path.join(run_dir, "frames", _slug(setting_key(row)))
     out = render(run_dir if source is None else source, args.render, out_dir=out_dir,
-                 p_aggressive=row["p_aggressive"], layout=args.layout, pedestrians=not args.no_pedestrians,
+                 p_aggressive=row["p_aggressive"], layout=args.layout, pedestrians=args.pedestrians,
                  manipulate=args.manipulate)
     print(f"{run_dir}: rendered {len(out['gifs'])} scenario(s) ({len(out['frames'])} frames) -> {out_dir}; "
           f"figure {out['figure']}", file=sys.stderr)
@@ -145,7 +150,7 @@ def _policies(run_dir, args):
     if run_dir is not None:
         cfg = load_run_config(run_dir)
         layout = args.layout or cfg.layout
-        env_params, n, m = eval_env_params(cfg, layout, not args.no_pedestrians), cfg.n_vehicles, cfg.n_pedestrians
+        env_params, n, m = eval_env_params(cfg, layout, args.pedestrians), cfg.n_vehicles, cfg.n_pedestrians
     else:
         layout = args.layout or "four_way"
         n, m = 8, 4
@@ -153,7 +158,7 @@ def _policies(run_dir, args):
     tables = []
     for name in args.policy:
         t = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout,
-                            pedestrians=not args.no_pedestrians, env_params=env_params, batch_size=args.batch_size,
+                            pedestrians=args.pedestrians, env_params=env_params, batch_size=args.batch_size,
                             n_vehicles=n, n_pedestrians=m, options=options, devices=args.devices)
         print(f"{name}: {args.episodes} scenarios x {len(t.rows)} setting(s) in {t.seconds:.1f} s", file=sys.stderr)
         tables.append(t)
@@ -167,14 +172,16 @@ def _learning_curves(runs, combined, path):
     from jaxnav.learn.run import load_run_config, read_metrics
 
     curves = {}
-    p_train = None
+    p_train = peds_train = None
     for r in runs:
         cfg = load_run_config(r)
-        p_train = cfg.env_params().p_aggressive if p_train is None else p_train
+        if p_train is None:
+            world = cfg.env_params()
+            p_train, peds_train = world.p_aggressive, bool(world.pedestrians)
         curves[os.path.basename(os.path.normpath(r))] = read_metrics(os.path.join(r, "metrics.csv"))
     refs = {row["method"]: row["completion_rate_mean"] for row in combined.rows
             if "policy_options" in row and abs(float(row["p_aggressive"]) - float(p_train)) < 1e-6
-            and row.get("pedestrians", True) and row.get("manipulate", "none") == "none"}
+            and bool(row.get("pedestrians", True)) == peds_train and row.get("manipulate", "none") == "none"}
     return plots.learning_curves(curves, path, references=refs)
 
 

@@ -294,9 +294,14 @@ def test_t_junction_transfer_with_aggr2cons(run):
     assert st["flipped_other"].sum() == 0
     if st["flip_eligible"].sum() > 50:
         assert _binomial_ok(r["flip_frac_mean"], 0.5, 16 * run.cfg.n_vehicles)
-    # the T-junction world: conservative drivers always yield, aggressive never
-    p = E.eval_env_params(run.cfg, "t_junction", True)
+    # the T-junction world (§VIII-D): conservative drivers always yield, aggressive never, and no
+    # pedestrians unless asked for; the training layout keeps the training world's
+    assert r["pedestrians"] is False
+    p = E.eval_env_params(run.cfg, "t_junction")
     assert float(p.p_yield_conservative) == 1.0 and float(p.p_yield_aggressive) == 0.0
+    assert not bool(p.pedestrians) and bool(E.eval_env_params(run.cfg, "t_junction", True).pedestrians)
+    assert bool(E.eval_env_params(run.cfg, "four_way").pedestrians)
+    assert not bool(E.eval_env_params(run.cfg, "four_way", False).pedestrians)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -433,6 +438,10 @@ def test_cli_bad_input_exits_2(run, cli, tmp_path, capsys, no_compile):
     with pytest.raises(SystemExit) as e:
         cli.main([])
     assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--run", run.run_dir, "--pedestrians", "--no-pedestrians"])
+    assert e.value.code == 2 and "not allowed with" in capsys.readouterr().err
+    assert cli.parser().parse_args(["--run", "r"]).pedestrians is None
     capsys.readouterr()
     assert cli.main(["--run", str(tmp_path / "missing")]) == 2
     assert "missing" in capsys.readouterr().err

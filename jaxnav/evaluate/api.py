@@ -95,7 +95,7 @@ def method_name(result) -> str:
 
 
 def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None = None,
-             pedestrians: bool = True, manipulate: str = "none", key=None, batch_size: int | None = None,
+             pedestrians: bool | None = None, manipulate: str = "none", key=None, batch_size: int | None = None,
              seeds: Sequence[int] | None = None, greedy: bool = True, action_override: int | None = None,
              devices: str | int = 1) -> "EvalTable":
     """Evaluate a trained method on ``episodes`` fixed scenarios (module doc).
@@ -107,7 +107,9 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
         call, one table row each); ``None``: the training value.
       layout: ``"four_way"`` or ``"t_junction"`` (transfer test with the T-junction's own
         defaults: conservative drivers always yield, aggressive never); ``None``: training layout.
-      pedestrians: ``False`` evaluates in a world without pedestrians.
+      pedestrians: ``False`` evaluates in a world without pedestrians, ``True`` with them;
+        ``None``: as the evaluation world has it (the training world on the training layout,
+        else the layout's defaults — the T-junction has none, as in §VIII-D).
       manipulate: ``"none"``, ``"cons2aggr"`` or ``"aggr2cons"`` (§VIII-C): flip the inferred
         trait the policy reads with probability 0.5 — one draw per vehicle slot per scenario, so a
         flipped vehicle stays flipped (methods with inferred test states).
@@ -169,7 +171,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     rows = []
     for i, p in enumerate(ps):
         row: dict[str, Any] = dict(
-            method=method_name(result), p_aggressive=p, layout=layout, pedestrians=bool(pedestrians),
+            method=method_name(result), p_aggressive=p, layout=layout, pedestrians=bool(base.pedestrians),
             manipulate=manipulate, episodes=int(episodes), seeds=len(seed_idx), greedy=bool(greedy),
             eval_key=key_repr, checkpoint_step=checkpoint_step(result))
         if action_override is not None:

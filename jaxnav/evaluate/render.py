@@ -34,7 +34,7 @@ def legend(has_isi, has_is):
 
 
 def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float | None = None,
-           layout: str | None = None, pedestrians: bool = True, manipulate: str = "none", key=None,
+           layout: str | None = None, pedestrians: bool | None = None, manipulate: str = "none", key=None,
            seed: int = 0, every: int = 5, greedy: bool = True) -> dict:
     """Render the first ``k`` fixed evaluation scenarios of one seed.
 

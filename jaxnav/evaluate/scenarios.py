@@ -55,10 +55,12 @@ def scenario_keys(episodes: int, key=None) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(k, i))(jnp.arange(episodes, dtype=jnp.uint32))
 
 
-def eval_env_params(cfg, layout: str, pedestrians: bool):
+def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
     """The evaluation world of a training config: the training world's EnvParams for the
     training layout, else the target layout's defaults (T-junction: conservative always yield,
-    aggressive never) with the training noise/timing overrides."""
+    aggressive never, no pedestrians) with the training noise/timing overrides.
+    ``pedestrians`` (``True`` / ``False``) overrides that world's ``pedestrians``; ``None``
+    keeps it."""
     from jaxnav.sim import make
     from jaxnav.sim.params import validate_params
 
@@ -67,9 +69,9 @@ def eval_env_params(cfg, layout: str, pedestrians: bool):
     else:
         base = make(layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians).default_params
         keep = {k: v for k, v in cfg.env.items()
-                if k not in ("p_aggressive", "p_yield_conservative", "p_yield_aggressive")}
+                if k not in ("p_aggressive", "p_yield_conservative", "p_yield_aggressive", "pedestrians")}
         base = validate_params(base.replace(**keep))
-    return base.replace(pedestrians=bool(pedestrians))
+    return base if pedestrians is None else base.replace(pedestrians=bool(pedestrians))
 
 
 def batched_params(base, ps: list[float]):

@@ -140,8 +140,10 @@ class IntersectionEnv(environment.Environment):
     @property
     def default_params(self) -> EnvParams:
         if self.layout.name == "t_junction":
-            # §VIII-D: conservative drivers always yield, aggressive ones never do.
-            return EnvParams(p_yield_conservative=1.0, p_yield_aggressive=0.0)
+            # §VIII-D: conservative drivers always yield, aggressive ones never do, and no
+            # pedestrians ("the baseline methods cannot handle the pedestrians ... we simplified
+            # the scenario into a T-intersection").
+            return EnvParams(p_yield_conservative=1.0, p_yield_aggressive=0.0, pedestrians=False)
         return EnvParams()
 
     @property

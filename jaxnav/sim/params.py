@@ -51,6 +51,10 @@ class EnvParams:
       max_steps: episode length in steps of ``DT`` = 0.1 s (truncation).
       vehicle_spawn_rate: per-lane arrival rate of new vehicles (1/s) once the lane entry is clear.
       pedestrian_spawn_rate: per-slot rate (1/s) at which an empty pedestrian slot gets a walker.
+        0 by default: the walkers of the reset (each slot with probability
+        ``PED_INITIAL_OCCUPANCY``) cross once and no new ones arrive within the episode — a
+        stream of arrivals stops the main road so often that blind driving gets through
+        (docs/simulator.md, "the paper says / jaxnav does / why").
     """
 
     p_aggressive: float = 0.5
@@ -61,7 +65,7 @@ class EnvParams:
     obs_noise_std: float = 0.05
     max_steps: int = L.MAX_STEPS
     vehicle_spawn_rate: float = 2.0
-    pedestrian_spawn_rate: float = 0.03
+    pedestrian_spawn_rate: float = 0.0
 
 
 def _is_concrete(x) -> bool:

@@ -72,9 +72,12 @@ def rollout_fn(env):
 
 @pytest.fixture(scope="session")
 def rollouts(env, rollout_fn):
-    """Numpy rollouts of BATCH envs x STEPS steps for several ego policies and worlds."""
+    """Numpy rollouts of BATCH envs x STEPS steps for several ego policies and worlds.
+
+    The worlds have a stream of walkers (``pedestrian_spawn_rate`` 0.03 /s per empty slot; the
+    default world has only the reset's), so the pedestrian rules are exercised all along."""
     keys = jax.random.split(jax.random.key(2024), BATCH)
-    p = env.default_params
+    p = env.default_params.replace(pedestrian_spawn_rate=0.03)
     cases = {
         "parked": (PARKED, p), "full": (FULL, p), "random": (RANDOM, p),
         "no_ego": (PARKED, p.replace(ego=False)), "no_peds": (RANDOM, p.replace(pedestrians=False)),

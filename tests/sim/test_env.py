@@ -8,7 +8,7 @@ import pytest
 import jaxnav
 from jaxnav.sim import layout as L
 from jaxnav.sim.ego import ACTION_SPEEDS
-from tests.sim.conftest import BATCH, STEPS
+from tests.sim.conftest import BATCH, PARKED, STEPS
 
 
 def _episode_ends(r):
@@ -107,6 +107,23 @@ def test_no_pedestrians_switch(rollouts, env):
     r = rollouts["no_peds"]
     assert (r["obs"][..., 1 + env.n_vehicles:, :] == 0).all()
     assert rollouts["random"]["obs"][..., 1 + env.n_vehicles:, 6].mean() > 0.2
+
+
+def test_default_world_has_only_the_walkers_of_the_reset(rollouts, rollout_fn, env):
+    """Default: each pedestrian slot holds a walker at reset with probability 0.25 and none
+    arrives within the episode; with a stream (the fixture's worlds), empty slots fill again."""
+    keys = jax.random.split(jax.random.key(2024), BATCH)
+    obs0, traj = rollout_fn(keys, PARKED, env.default_params)
+    occupied0 = np.asarray(obs0)[:, 1 + env.n_vehicles:, 6] > 0                  # [B, M]
+    assert abs(occupied0.mean() - L.PED_INITIAL_OCCUPANCY) < 3 * np.sqrt(0.25 * 0.75 / occupied0.size)
+
+    def arrivals(r):
+        act, t = np.asarray(r["ped_active"]), np.asarray(r["time"])             # [B, T, M], [B, T]
+        same_episode = (t[:, 1:] == t[:, :-1] + 1)[..., None]
+        return (act[:, 1:] & ~act[:, :-1] & same_episode).sum()
+
+    assert arrivals(traj) == 0
+    assert arrivals(rollouts["parked"]) > 10
 
 
 def test_simulated_agents_never_collide(rollouts):

@@ -115,8 +115,10 @@ def test_vehicles_yield_to_crossing_pedestrians():
 
 def test_t_junction_has_no_vertical_traffic_and_no_north_crosswalk():
     env = jaxnav.make("t_junction")
-    p = env.default_params
-    assert p.p_yield_conservative == 1.0 and p.p_yield_aggressive == 0.0
+    default = env.default_params
+    assert default.p_yield_conservative == 1.0 and default.p_yield_aggressive == 0.0
+    assert not default.pedestrians          # §VIII-D: the simplified T-intersection has none
+    p = default.replace(pedestrians=True, pedestrian_spawn_rate=0.03)
 
     def roll(key):
         obs, st = env.reset(key, p)
