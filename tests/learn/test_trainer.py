@@ -156,6 +156,13 @@ def test_variant_wiring(variant):
         else:
             assert norms["aux"] == 0, "separate encoder: the policy loss must not reach it"
 
+    # the whole update (a compile of ~30 s each): for every distinct update structure — no aux
+    # (none; gt differs from it only in the states the rollout feeds, checked above), separate
+    # encoder (a: true states, c: inferred), shared (d), joint optimiser (e; b is e with two
+    # optimisers, whose grouping is checked above). The default full method's update is in the
+    # other tests of this file.
+    if variant in ("b", "gt"):
+        return
     new_runner, metrics = tr.update_fn()(runner)
     assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
     if variant in ("a", "c"):
