@@ -106,7 +106,8 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
       p_aggressive: one probability or a list (a robustness sweep, all values in one compiled
         call, one table row each); ``None``: the training value.
       layout: ``"four_way"`` or ``"t_junction"`` (transfer test with the T-junction's own
-        defaults: conservative drivers always yield, aggressive never); ``None``: training layout.
+        defaults: conservative drivers always yield, aggressive never, no pedestrians); ``None``:
+        the training layout.
       pedestrians: ``False`` evaluates in a world without pedestrians, ``True`` with them;
         ``None``: as the evaluation world has it (the training world on the training layout,
         else the layout's defaults — the T-junction has none, as in §VIII-D).
