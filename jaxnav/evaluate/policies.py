@@ -38,7 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
-from jaxnav.evaluate.scenarios import batched_params, eval_key, in_chunks, run_scenarios, scenario_keys
+from jaxnav.evaluate.scenarios import (batched_params, eval_key, in_chunks, run_scenarios, scenario_keys,
+                                       with_pedestrians)
 from jaxnav.evaluate.table import EvalTable
 from jaxnav.sim import drivers
 from jaxnav.sim import ego as E
@@ -275,7 +276,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     t0 = time.perf_counter()
     if env_params is None:
         env_params = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians).default_params
-    base = env_params if pedestrians is None else env_params.replace(pedestrians=bool(pedestrians))
+    base = with_pedestrians(env_params, pedestrians)
     if ps is None:
         ps = [float(np.asarray(base.p_aggressive))]
     batched = batched_params(base, ps)

@@ -55,6 +55,11 @@ def scenario_keys(episodes: int, key=None) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(k, i))(jnp.arange(episodes, dtype=jnp.uint32))
 
 
+def with_pedestrians(params, pedestrians: bool | None):
+    """``params`` with ``pedestrians`` set (``True`` / ``False``), or unchanged for ``None``."""
+    return params if pedestrians is None else params.replace(pedestrians=bool(pedestrians))
+
+
 def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
     """The evaluation world of a training config: the training world's EnvParams for the
     training layout, else the target layout's defaults (T-junction: conservative always yield,
@@ -71,7 +76,7 @@ def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
         keep = {k: v for k, v in cfg.env.items()
                 if k not in ("p_aggressive", "p_yield_conservative", "p_yield_aggressive", "pedestrians")}
         base = validate_params(base.replace(**keep))
-    return base if pedestrians is None else base.replace(pedestrians=bool(pedestrians))
+    return with_pedestrians(base, pedestrians)
 
 
 def batched_params(base, ps: list[float]):
