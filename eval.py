@@ -227,6 +227,9 @@ def main(argv=None) -> int:
 
     combined = EvalTable.concat(tables)
     print(combined)
+    hits = combined.collisions()
+    if hits:
+        print("\nwhat the ego hit:\n" + hits)
     if args.compare is not None:
         from jaxnav import plots
 

@@ -107,6 +107,17 @@ def main(argv=None):
                 print(f"  within {cfg.near_m:.0f} m, {what} ({share:.0%} of the vehicle-steps): "
                       f"trait {acc[f'trait_acc_near_{g}']:.3f}, intention {acc[f'intention_acc_near_{g}']:.3f}",
                       flush=True)
+            seen = acc["vehicle_steps_near_horizontal_seen"] / max(acc["vehicle_steps_near_horizontal"], 1)
+            print(f"  of those on the crossing lanes, observed for >= {cfg.seen_s:.0f} s ({seen:.0%}): "
+                  f"trait {acc['trait_acc_near_horizontal_seen']:.3f}, "
+                  f"intention {acc['intention_acc_near_horizontal_seen']:.3f}", flush=True)
+            from jaxnav.learn.identify import trait_bayes_ceiling
+
+            ceil = {"+".join(c): trait_bayes_ceiling(env_params, c) for c in
+                    (("desired_speed",), ("intention",), ("desired_speed", "min_gap", "intention"))}
+            res["identifiability"]["trait_bayes_ceiling"] = ceil
+            print("  trait ceiling of a Bayes reader seeing a driver's class parameters exactly: "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in ceil.items()), flush=True)
         out["layouts"][layout] = res
     if args.json:
         with open(args.json, "w") as f:

@@ -92,6 +92,36 @@ def test_reduce_metrics_on_hand_made_episodes():
     assert np.isnan(m["flip_frac"])                       # nothing eligible: nan, not 0
 
 
+def test_collision_partner_on_a_hand_made_episode():
+    """A = ego + 2 vehicles (slot 2 on the stop-sign lane) + 1 pedestrian; steps 0-1 touch
+    nothing that ends the episode (a contact without a collision does not count), step 2 hits the
+    pedestrian and the stop-sign vehicle at once, step 3 (after the end) is not counted."""
+    T, A, N = 4, 4, 2
+    f = lambda *shape: np.zeros(shape, bool)
+    contact = f(T, A)
+    contact[1, 1] = True                                  # touching, no collision flagged
+    contact[2, [2, 3]] = True
+    contact[3, 1] = True                                  # after the episode ended
+    collision = np.array([0, 0, 1, 1], bool)
+    rec = dict(done=collision.copy(), goal=f(T), collision=collision, timeout=f(T),
+               present=np.ones((T, A), bool), new_agent=f(T, A), trait=np.zeros((T, N), np.int32),
+               trait_correct=f(T, N), intention_correct=f(T, N), true_pos=np.zeros((T, A, 2), np.float32),
+               contact=contact, intention=np.tile(np.array([1, 0], np.int32), (T, 1)),
+               vertical=np.tile(np.array([False, True]), (T, 1)))
+    s = E.episode_stats(jax.tree.map(jnp.asarray, rec))
+    assert [bool(s[k]) for k in E.metrics.HIT_KINDS] == [True, True, False, False]
+    m = E.reduce_metrics(jax.tree.map(lambda x: np.asarray(x)[None], s))
+    assert (m["collision_pedestrian_rate"], m["collision_stop_sign_rate"]) == (1.0, 1.0)
+    assert (m["collision_yielder_rate"], m["collision_non_yielder_rate"]) == (0.0, 0.0)
+    # the crossing vehicle (slot 1, not yielding) had it been the one hit at step 2
+    rec["contact"] = np.zeros((T, A), bool)
+    rec["contact"][2, 1] = True
+    s = E.episode_stats(jax.tree.map(jnp.asarray, rec))
+    assert [bool(s[k]) for k in E.metrics.HIT_KINDS] == [False, False, False, True]
+    # accumulators without the counts (older records): nan, not 0
+    assert np.isnan(E.reduce_metrics(_stats(goal=[1], collision=[0], timeout=[0]))["collision_yielder_rate"])
+
+
 def test_reduce_metrics_seed_axis_and_no_completion():
     s = _stats(goal=[[0, 0], [1, 0]], collision=[[1, 0], [0, 0]], timeout=[[0, 1], [0, 1]],
                steps=[[30, 250], [80, 250]])

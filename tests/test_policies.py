@@ -39,6 +39,14 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
     go, informed = tables["always_go"].rows, tables["planner_informed"].rows
     for g, i in zip(go, informed):
         assert i["collision_rate_mean"] <= g["collision_rate_mean"]
+    # every collision is attributed to what the ego hit: each kind at most the collision rate,
+    # together at least it (two at once are possible); always-go mostly hits crossing non-yielders
+    kinds = [f"collision_{k}_rate_mean" for k in ("pedestrian", "stop_sign", "yielder", "non_yielder")]
+    for t in tables.values():
+        for r in t.rows:
+            assert all(0.0 <= r[k] <= r["collision_rate_mean"] for k in kinds)
+            assert sum(r[k] for k in kinds) >= r["collision_rate_mean"] - 1e-9
+    assert go[0]["collision_non_yielder_rate_mean"] > go[0]["collision_yielder_rate_mean"]
 
 
 def test_same_scenarios_as_the_driver_loop_and_batch_independent():

@@ -16,7 +16,12 @@ import numpy as np
 from jaxnav.sim import layout as L
 
 METRICS = ("completion_rate", "collision_rate", "timeout_rate", "time_to_completion", "trait_acc",
-           "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "aggr_frac", "flip_frac")
+           "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "aggr_frac", "flip_frac",
+           "collision_pedestrian_rate", "collision_stop_sign_rate", "collision_yielder_rate",
+           "collision_non_yielder_rate")
+#: what the ego collided with, per episode (see :func:`update_stats`): a pedestrian, a vehicle
+#: of the opposing stop-sign lane, a crossing-lane vehicle that intends to yield / not to yield
+HIT_KINDS = ("hit_pedestrian", "hit_stop_sign", "hit_yielder", "hit_non_yielder")
 #: m, the radius around the intersection centre (the ego's conflict point) of the ``*_near``
 #: accuracies (as in :mod:`jaxnav.learn.identify`)
 NEAR_M = 30.0
@@ -35,6 +40,7 @@ def init_stats(num_agents: int, n_vehicles: int, horizon: int) -> dict:
         entered=i0, entered_aggressive=i0, pedestrian_steps=i0,
         ade_sum=f0, ade_count=i0, fde_sum=f0, fde_count=i0,
         flip_eligible=i0, flipped=i0, flipped_other=i0,
+        **{k: b0 for k in HIT_KINDS},
         # ring buffer of the last T_f predictions (made at step u: slot u % T_f) and whether the
         # agent each was about is still the same, present agent in the same episode
         pred=jnp.zeros((horizon, num_agents, horizon, 2), jnp.float32),
@@ -57,7 +63,11 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
       positions at t+1..t+T_f (with-ego head);
     * optional ``flip_eligible`` bool ``[N]`` (the manipulation may flip this vehicle: inferred
       conservative for ``cons2aggr``, aggressive for ``aggr2cons``) and ``flipped`` bool ``[N]``
-      (the state the policy read differs from the inferred one).
+      (the state the policy read differs from the inferred one);
+    * optional ``contact`` bool ``[A]`` (the slots the ego's footprint overlapped on the
+      transition), ``intention`` int ``[N]`` of observation ``t`` and ``vertical`` bool ``[N]``
+      (the vehicle slots of the opposing stop-sign lane): with them the episode's collision is
+      attributed to what the ego hit (``hit_*``, :data:`HIT_KINDS`; several at once are possible).
 
     Besides outcomes and ``steps`` (simulator steps, for the time to completion) it counts present
     vehicle-steps and correct inferences (all, and ``*_near`` those of vehicles within
@@ -114,6 +124,12 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
         w = t % horizon                                  # = slots[-1]: the oldest, now used up
         out["pred"] = jax.lax.dynamic_update_index_in_dim(pred, rec["mu"].astype(jnp.float32), w, 0)
         out["pred_valid"] = jax.lax.dynamic_update_index_in_dim(pv[slots], present & not_ego & alive, w, 0)
+    if "contact" in rec:
+        c = rec["contact"].astype(bool) & rec["collision"] & alive               # [A]
+        cv, vert, not_yield = c[1:1 + n], rec["vertical"].astype(bool), rec["intention"] == 1
+        hits = (c[1 + n:].any(), (cv & vert).any(), (cv & ~vert & ~not_yield).any(), (cv & ~vert & not_yield).any())
+        for k, h in zip(HIT_KINDS, hits):
+            out[k] = stats[k] | h
     out["alive"] = alive & ~rec["done"]
     return out
 
@@ -155,7 +171,10 @@ def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
     Rates are fractions of the ``E`` episodes; ``time_to_completion`` (s) averages
     ``steps * dt`` over completed episodes only (``nan`` if none); accuracies pool all present
     vehicle-steps (``*_near``: of vehicles within :data:`NEAR_M` of the centre); ADE/FDE pool all scored predictions; ``aggr_frac`` pools entered vehicles;
-    ``flip_frac`` pools eligible vehicle-steps. A ratio with nothing to count is ``nan``.
+    ``flip_frac`` pools eligible vehicle-steps; ``collision_<kind>_rate`` the fraction of
+    episodes whose collision hit a pedestrian / a stop-sign-lane vehicle / a crossing yielder /
+    a crossing non-yielder (``nan`` for accumulators without the ``hit_*`` counts). A ratio with
+    nothing to count is ``nan``.
     """
     s = {k: np.asarray(v) for k, v in stats.items()}
     goal, coll, tout = s["goal"].astype(bool), s["collision"].astype(bool), s["timeout"].astype(bool)
@@ -175,4 +194,6 @@ def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
         "fde": _ratio(s["fde_sum"].sum(-1), s["fde_count"].sum(-1)),
         "aggr_frac": _ratio(s["entered_aggressive"].sum(-1), s["entered"].sum(-1)),
         "flip_frac": _ratio(s["flipped"].sum(-1), s["flip_eligible"].sum(-1)),
+        **{f"collision_{k[4:]}_rate": (s[k].astype(bool).sum(-1) / e if k in s
+                                       else np.full(goal.shape[:-1], np.nan)) for k in HIT_KINDS},
     }

@@ -25,6 +25,7 @@ import numpy as np
 
 from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
 from jaxnav.sim import driver
+from jaxnav.sim.layout import lane_arrays
 
 DEFAULT_EVAL_KEY = 2024          # jax.random.PRNGKey(2024): the fixed evaluation scenarios
 LAYOUTS = ("four_way", "t_junction")
@@ -150,6 +151,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
     """
     n, a = env.n_vehicles, env.num_agents
     b = keys.shape[0]
+    vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
     state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
     stats0 = jax.vmap(lambda _: init_stats(a, n, horizon))(jnp.arange(b))
     decisions = -(-max_steps // decision_interval)
@@ -159,6 +161,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
         rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,
                    sim_steps=result.steps,
                    present=ob.obs[:, 6] > 0.5, new_agent=ob.new_agent, trait=ob.trait, true_pos=ob.true_pos,
+                   contact=result.contact, intention=ob.intention, vertical=vertical,
                    **step_record(ob, action, extras, result))
         return update_stats(stats, rec, t)
 

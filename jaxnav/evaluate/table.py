@@ -24,6 +24,11 @@ _COLUMNS = (  # (header, metric, format)
     ("ADE m", "ade", "{:.2f}"), ("FDE m", "fde", "{:.2f}"), ("aggr frac", "aggr_frac", "{:.2f}"),
     ("flip frac", "flip_frac", "{:.2f}"),
 )
+_HIT_COLUMNS = (  # what the ego collided with (EvalTable.collisions)
+    ("collision", "collision_rate", "{:.3f}"), ("pedestrian", "collision_pedestrian_rate", "{:.3f}"),
+    ("stop-sign lane", "collision_stop_sign_rate", "{:.3f}"), ("yielder", "collision_yielder_rate", "{:.3f}"),
+    ("non-yielder", "collision_non_yielder_rate", "{:.3f}"),
+)
 
 
 def json_safe(x):
@@ -87,10 +92,23 @@ class EvalTable:
         return cls(rows=rows, seconds=float(sum(secs)) if secs else float("nan"))
 
     def __str__(self) -> str:
+        return self._format(_COLUMNS, "rates sum to one; TTC over completed episodes")
+
+    def collisions(self) -> str:
+        """What the ego hit: the collision rate split by partner (a pedestrian, a vehicle of the
+        opposing stop-sign lane, a crossing-lane yielder / non-yielder), one row per setting;
+        the parts may sum to more than the collision rate (two hit at once). Empty string when
+        no row has the split (rows cached before it existed)."""
+        if not any(r.get("collision_yielder_rate_mean") is not None for r in self.rows):
+            return ""
+        return self._format(_HIT_COLUMNS, "fractions of all episodes; what the ego's footprint overlapped "
+                                          "on the colliding step")
+
+    def _format(self, columns, what: str) -> str:
         if not self.rows:
             return "(empty evaluation table)"
         multi = any(r.get("seeds", 1) > 1 for r in self.rows)
-        cols = [c for c in _COLUMNS if any(r.get(f"{c[1]}_mean") is not None for r in self.rows)]
+        cols = [c for c in columns if any(r.get(f"{c[1]}_mean") is not None for r in self.rows)]
         head = ["method", "p(aggr)", "layout", "peds", "manip"] + [c[0] for c in cols] + ["episodes"]
         body = []
         for r in self.rows:
@@ -113,7 +131,7 @@ class EvalTable:
         lines = [fmt_line(head), "  ".join("-" * w for w in widths)] + [fmt_line(b) for b in body]
         seeds = sorted({r.get("seeds", 1) for r in self.rows})
         note = (f"{'/'.join(map(str, seeds))} seed(s) per method" + (" (mean ± std over seeds)" if multi else "")
-                + "; rates sum to one; TTC over completed episodes")
+                + f"; {what}")
         if self.seconds is not None and np.isfinite(self.seconds):
             note += f"; evaluated in {self.seconds:.1f} s"
         return "\n".join(lines + [note])

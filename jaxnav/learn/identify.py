@@ -26,7 +26,7 @@ import optax
 from jaxnav import nets
 from jaxnav.learn import losses
 from jaxnav.sim import driver
-from jaxnav.sim.layout import lane_arrays
+from jaxnav.sim.layout import DT, lane_arrays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +41,7 @@ class IdentifyConfig:
     lr: float = 1e-3
     ego_policy: str = "mixed"
     near_m: float = 30.0
+    seen_s: float = 5.0
     seed: int = 0
 
 
@@ -125,7 +126,10 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     episode's present vehicle-steps; ``*_near`` for vehicles within ``cfg.near_m`` of the
     intersection centre, split into ``*_near_horizontal`` (the crossing lanes the ego turns
     across) and ``*_near_vertical`` (the opposing stop-sign lane, whose drivers mostly stand at
-    their line). Returns a dict of floats and vehicle-step counts (``vehicle_steps*``)."""
+    their line), and ``*_near_horizontal_seen``: crossing-lane vehicles near the centre that
+    have been observed for at least ``cfg.seen_s`` seconds (how much of the gap is the history
+    a vehicle has had time to show; not the headline measure). Returns a dict of floats and
+    vehicle-step counts (``vehicle_steps*``)."""
     from jaxnav.evaluate.policies import make_policy
 
     enc, head = _modules(env, cfg.hidden)
@@ -133,24 +137,28 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
     vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
-    groups = ("", "_near", "_near_horizontal", "_near_vertical")
+    groups = ("", "_near", "_near_horizontal", "_near_vertical", "_near_horizontal_seen")
+    seen_steps = int(round(cfg.seen_s / DT))
 
     def policy(c, ob, key):
         reset = ob.new_agent | ob.episode_start
+        age = jnp.where(reset[1:1 + n], 0, c["age"] + 1)                       # steps observed, [N]
         c_enc, emb = enc.apply({"params": params["encoder"]}, c["enc"], ob.obs, reset)
         tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
         c_pol, action, _ = ego_policy(c["pol"], ob, key)
         present = ob.obs[1:1 + n, 6] > 0.5
         near = present & (jnp.sqrt(jnp.sum(jnp.square(ob.true_pos[1:1 + n]), -1)) < cfg.near_m)
-        masks = dict(zip(groups, (present, near, near & ~vertical, near & vertical)))
+        seen = near & ~vertical & (age >= seen_steps)
+        masks = dict(zip(groups, (present, near, near & ~vertical, near & vertical, seen)))
         ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "masks": masks}
-        return {"enc": c_enc, "pol": c_pol}, action, ex
+        return {"enc": c_enc, "pol": c_pol, "age": age}, action, ex
 
     def run(keys):
         b = keys.shape[0]
         state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
         ks = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
-        carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32)}
+        carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32),
+                 "age": jnp.zeros((b, n), jnp.int32)}
 
         def fold(acc, t, ob, action, ex, r):
             alive = acc["alive"]
@@ -176,3 +184,50 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         out["intention_acc" + g] = ratio(tot["i" + g], tot["n" + g])
         out["vehicle_steps" + g] = tot["n" + g]
     return out
+
+
+CUES = ("desired_speed", "min_gap", "intention")
+
+
+def trait_bayes_ceiling(env_params, cues=CUES, samples: int = 1_000_000, seed: int = 0) -> float:
+    """The best trait accuracy any reader can reach from a driver's class parameters.
+
+    Draws ``samples`` drivers from the simulator's class model (trait ~ Bernoulli(p_aggressive),
+    intention | trait from ``p_yield_*``, desired speed ~ N(``DESIRED_SPEED_MEAN[t, i]``,
+    ``DESIRED_SPEED_STD``), minimum gap ~ U(``MIN_GAP_LOW[t, i]``, + ``MIN_GAP_WIDTH``); the
+    constants of :mod:`jaxnav.sim.params`) and classifies each by the Bayes rule on the ``cues``
+    it is given *exactly* — any of ``"desired_speed"``, ``"min_gap"``, ``"intention"`` (an
+    unobserved intention is marginalised). A reader of behaviour sees these only through motion
+    (a cruising speed, a gap kept in a queue, a slow-down for the ego), so its trait accuracy on
+    any set of vehicle-steps is at most this. Host-side numpy (an analysis, not compiled code);
+    deterministic for a given ``seed``. Returns the accuracy (float in [0.5, 1]).
+    """
+    from jaxnav.sim import params as P
+
+    unknown = set(cues) - set(CUES)
+    if unknown:
+        raise ValueError(f"unknown cue(s) {sorted(unknown)}; choose from {CUES}")
+    p_aggr = float(np.asarray(env_params.p_aggressive))
+    p_yield = np.array([float(np.asarray(env_params.p_yield_conservative)),
+                        float(np.asarray(env_params.p_yield_aggressive))])           # [trait]
+    rng = np.random.default_rng(seed)
+    trait = (rng.random(samples) < p_aggr).astype(int)
+    intention = (rng.random(samples) >= p_yield[trait]).astype(int)                  # 1 = not yield
+    mean, low = np.asarray(P.DESIRED_SPEED_MEAN, np.float64), np.asarray(P.MIN_GAP_LOW, np.float64)
+    v_des = rng.normal(mean[trait, intention], P.DESIRED_SPEED_STD)
+    gap = low[trait, intention] + P.MIN_GAP_WIDTH * rng.random(samples)
+
+    def joint(t, i):                                  # p(trait=t, intention=i, observed cues)
+        p = (p_aggr if t else 1.0 - p_aggr) * (1.0 - p_yield[t] if i else p_yield[t])
+        like = np.full(samples, p)
+        if "desired_speed" in cues:
+            like = like * np.exp(-0.5 * np.square((v_des - mean[t, i]) / P.DESIRED_SPEED_STD))
+        if "min_gap" in cues:
+            like = like * ((gap >= low[t, i]) & (gap <= low[t, i] + P.MIN_GAP_WIDTH))
+        return like
+
+    if "intention" in cues:
+        score = [np.where(intention == 1, joint(t, 1), joint(t, 0)) for t in (0, 1)]
+    else:
+        score = [joint(t, 0) + joint(t, 1) for t in (0, 1)]
+    return float(np.mean((score[1] > score[0]) == (trait == 1)))

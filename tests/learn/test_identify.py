@@ -1,6 +1,7 @@
 """The supervised identifiability run (jaxnav.learn.identify): shapes, counts and the split of
 the near vehicles into crossing lanes and the stop-sign lane."""
 
+import dataclasses
 import math
 
 import jax
@@ -40,8 +41,34 @@ def test_heldout_counts_split_into_crossing_and_stop_sign_lanes(trained):
         parts = acc[f"{k}_acc_near_horizontal"] * h + acc[f"{k}_acc_near_vertical"] * v
         assert math.isclose(parts, acc[f"{k}_acc_near"] * n, rel_tol=1e-9, abs_tol=1e-9)
         assert all(0.0 <= acc[f"{k}_acc{g}"] <= 1.0 for g in ("", "_near", "_near_horizontal", "_near_vertical"))
+    # 40 steps are less than 5 s: no vehicle has been seen that long; with 1 s, the vehicles of the
+    # reset are too young for their first 10 steps, so some but not all crossing-lane steps count
+    assert acc["vehicle_steps_near_horizontal_seen"] == 0 and math.isnan(acc["trait_acc_near_horizontal_seen"])
+    acc1 = heldout_accuracy(env, env.default_params, params, scenario_keys(6), dataclasses.replace(TINY, seen_s=1.0),
+                            max_steps=40)
+    assert 0 < acc1["vehicle_steps_near_horizontal_seen"] < acc1["vehicle_steps_near_horizontal"] == h
     # without the north branch the vertical slots stay empty: no vertical vehicle-steps at all
     tj = jaxnav.make("t_junction", **SMALL)
     acc_tj = heldout_accuracy(tj, tj.default_params, params, scenario_keys(6), TINY, max_steps=40)
     assert acc_tj["vehicle_steps_near_vertical"] == 0 and math.isnan(acc_tj["trait_acc_near_vertical"])
     assert acc_tj["vehicle_steps_near_horizontal"] == acc_tj["vehicle_steps_near"] > 0
+
+
+def test_trait_bayes_ceiling_matches_hand_computed_values():
+    from jaxnav.learn.identify import trait_bayes_ceiling
+
+    p = jaxnav.EnvParams()                                   # P(yield | trait) 0.9 / 0.1, p_aggressive 0.5
+    # intention alone: guess "aggressive" iff not yielding, right with probability 0.9
+    assert abs(trait_bayes_ceiling(p, ("intention",), samples=200_000) - 0.9) < 0.003
+    # T-junction classes (intention = trait): conservative N(8.4, 0.2) vs aggressive N(9.0, 0.2),
+    # equal priors -> threshold 8.7, accuracy Phi(0.3 / 0.2)
+    t = p.replace(p_yield_conservative=1.0, p_yield_aggressive=0.0)
+    phi = 0.5 * (1.0 + math.erf(1.5 / math.sqrt(2.0)))
+    assert abs(trait_bayes_ceiling(t, ("desired_speed",), samples=200_000) - phi) < 0.003
+    assert trait_bayes_ceiling(t, samples=10_000) == 1.0     # the intention then is the trait
+    # more cues never hurt the Bayes reader; the default four-way stays below 0.96 with all three
+    one = trait_bayes_ceiling(p, ("desired_speed",), samples=200_000)
+    every = trait_bayes_ceiling(p, samples=200_000)
+    assert one < every < 0.96
+    with pytest.raises(ValueError, match="unknown cue"):
+        trait_bayes_ceiling(p, ("colour",))
