@@ -14,7 +14,10 @@ crossing lanes and the stop-sign lane):
 * the intention accuracy of knowing the trait (intention = "not yield" iff aggressive).
 
 These are the cues the paper's classes offer through speed (desired speeds 8.4-9.0 m/s,
-std 0.2 m/s); the minimum gaps and the yield behaviour are further cues, not counted here.
+std 0.2 m/s); the minimum gaps and the yield behaviour are further cues, not counted in the
+table. Last, the trait accuracy of a Bayes reader that sees the class parameters themselves
+(desired speed, minimum gap, intention; :func:`jaxnav.learn.identify.trait_bayes_ceiling`):
+the ceiling of any reader of the drivers' motion.
 """
 
 from __future__ import annotations
@@ -97,6 +100,14 @@ def main(argv=None):
         it = float(((trait == 1) == (intention == 1))[m].mean())
         print(f"{name:18s} {int(m.sum()):9d} {m.sum() / present.sum():6.2f} {at:6.3f} {oracle:9.3f} "
               f"{sp:7.3f} (>{sp_th:.2f}) {mx:7.3f} (>{mx_th:.2f}) {it:12.3f}")
+
+    from jaxnav.learn.identify import trait_bayes_ceiling
+
+    cues = (("desired_speed",), ("min_gap",), ("intention",), ("desired_speed", "min_gap"),
+            ("desired_speed", "min_gap", "intention"))
+    print("trait accuracy of a Bayes reader that sees a driver's class parameters exactly (the most any "
+          "reader of its motion can reach): " + ", ".join(f"{'+'.join(c)} {trait_bayes_ceiling(params, c):.3f}"
+                                                            for c in cues))
 
 
 if __name__ == "__main__":

@@ -169,6 +169,7 @@ def test_trait_cue_diagnostic_runs(capsys):
     assert "4 worlds x 20 steps" in out
     for row in ("all", "within 30 m", "crossing lanes", "stop-sign lane"):
         assert row in out
+    assert "desired_speed+min_gap+intention 0.95" in out          # the four-way's ceiling, 0.958
     with pytest.raises(SystemExit) as e:
         bench.main(["--env", "p_aggressive=2"])
     assert e.value.code == 2
