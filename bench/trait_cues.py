@@ -17,7 +17,7 @@ These are the cues the paper's classes offer through speed (desired speeds 8.4-9
 std 0.2 m/s); the minimum gaps and the yield behaviour are further cues, not counted in the
 table. Last, the trait accuracy of a Bayes reader that sees the class parameters themselves
 (desired speed, minimum gap, intention; :func:`jaxnav.learn.identify.trait_bayes_ceiling`):
-the ceiling of any reader of the drivers' motion.
+the ceiling of a reader of each driver's own motion.
 """
 
 from __future__ import annotations
@@ -105,8 +105,8 @@ def main(argv=None):
 
     cues = (("desired_speed",), ("min_gap",), ("intention",), ("desired_speed", "min_gap"),
             ("desired_speed", "min_gap", "intention"))
-    print("trait accuracy of a Bayes reader that sees a driver's class parameters exactly (the most any "
-          "reader of its motion can reach): " + ", ".join(f"{'+'.join(c)} {trait_bayes_ceiling(params, c):.3f}"
+    print("trait accuracy of a Bayes reader that sees a driver's class parameters exactly (the most a "
+          "reader of its own motion can reach): " + ", ".join(f"{'+'.join(c)} {trait_bayes_ceiling(params, c):.3f}"
                                                             for c in cues))
 
 

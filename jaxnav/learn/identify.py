@@ -190,16 +190,17 @@ CUES = ("desired_speed", "min_gap", "intention")
 
 
 def trait_bayes_ceiling(env_params, cues=CUES, samples: int = 1_000_000, seed: int = 0) -> float:
-    """The best trait accuracy any reader can reach from a driver's class parameters.
+    """The best trait accuracy a reader of a driver's own motion can reach: its class parameters.
 
     Draws ``samples`` drivers from the simulator's class model (trait ~ Bernoulli(p_aggressive),
     intention | trait from ``p_yield_*``, desired speed ~ N(``DESIRED_SPEED_MEAN[t, i]``,
     ``DESIRED_SPEED_STD``), minimum gap ~ U(``MIN_GAP_LOW[t, i]``, + ``MIN_GAP_WIDTH``); the
     constants of :mod:`jaxnav.sim.params`) and classifies each by the Bayes rule on the ``cues``
     it is given *exactly* — any of ``"desired_speed"``, ``"min_gap"``, ``"intention"`` (an
-    unobserved intention is marginalised). A reader of behaviour sees these only through motion
-    (a cruising speed, a gap kept in a queue, a slow-down for the ego), so its trait accuracy on
-    any set of vehicle-steps is at most this. Host-side numpy (an analysis, not compiled code);
+    unobserved intention is marginalised). A driver's own motion shows these only partly (a
+    cruising speed, a gap kept in a queue, a slow-down for the ego), so a reader of it gets the
+    trait right at most this often. (Other agents can add a cue: an aggressive vertical driver
+    starts only when the first coming vehicle of each horizontal lane is conservative.) Host-side numpy (an analysis, not compiled code);
     deterministic for a given ``seed``. Returns the accuracy (float in [0.5, 1]).
     """
     from jaxnav.sim import params as P
