@@ -83,7 +83,7 @@ def main(argv=None):
             print("value of internal states (informed - blind completion): "
                   + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
         if not args.no_identify:
-            from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi
+            from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi, trait_bayes_ceiling
 
             cfg = IdentifyConfig() if args.identify_iterations is None else IdentifyConfig(
                 iterations=args.identify_iterations)
@@ -111,8 +111,6 @@ def main(argv=None):
             print(f"  of those on the crossing lanes, observed for >= {cfg.seen_s:.0f} s ({seen:.0%}): "
                   f"trait {acc['trait_acc_near_horizontal_seen']:.3f}, "
                   f"intention {acc['intention_acc_near_horizontal_seen']:.3f}", flush=True)
-            from jaxnav.learn.identify import trait_bayes_ceiling
-
             ceil = {"+".join(c): trait_bayes_ceiling(env_params, c) for c in
                     (("desired_speed",), ("intention",), ("desired_speed", "min_gap", "intention"))}
             res["identifiability"]["trait_bayes_ceiling"] = ceil

@@ -15,13 +15,14 @@ import numpy as np
 
 from jaxnav.sim import layout as L
 
-METRICS = ("completion_rate", "collision_rate", "timeout_rate", "time_to_completion", "trait_acc",
-           "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "aggr_frac", "flip_frac",
-           "collision_pedestrian_rate", "collision_stop_sign_rate", "collision_yielder_rate",
-           "collision_non_yielder_rate")
 #: what the ego collided with, per episode (see :func:`update_stats`): a pedestrian, a vehicle
 #: of the opposing stop-sign lane, a crossing-lane vehicle that intends to yield / not to yield
 HIT_KINDS = ("hit_pedestrian", "hit_stop_sign", "hit_yielder", "hit_non_yielder")
+#: the rate metric of each kind (``collision_pedestrian_rate``, ...), in HIT_KINDS order
+HIT_RATES = tuple(f"collision_{k[len('hit_'):]}_rate" for k in HIT_KINDS)
+METRICS = ("completion_rate", "collision_rate", "timeout_rate", "time_to_completion", "trait_acc",
+           "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "aggr_frac", "flip_frac",
+           *HIT_RATES)
 #: m, the radius around the intersection centre (the ego's conflict point) of the ``*_near``
 #: accuracies (as in :mod:`jaxnav.learn.identify`)
 NEAR_M = 30.0
@@ -194,6 +195,6 @@ def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
         "fde": _ratio(s["fde_sum"].sum(-1), s["fde_count"].sum(-1)),
         "aggr_frac": _ratio(s["entered_aggressive"].sum(-1), s["entered"].sum(-1)),
         "flip_frac": _ratio(s["flipped"].sum(-1), s["flip_eligible"].sum(-1)),
-        **{f"collision_{k[4:]}_rate": (s[k].astype(bool).sum(-1) / e if k in s
-                                       else np.full(goal.shape[:-1], np.nan)) for k in HIT_KINDS},
+        **{rate: (s[k].astype(bool).sum(-1) / e if k in s else np.full(goal.shape[:-1], np.nan))
+           for k, rate in zip(HIT_KINDS, HIT_RATES)},
     }

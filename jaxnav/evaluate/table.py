@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from jaxnav import checkpoint
-from jaxnav.evaluate.metrics import METRICS
+from jaxnav.evaluate.metrics import HIT_RATES, METRICS
 from jaxnav.evaluate.scenarios import DEFAULT_EVAL_KEY
 
 _COLUMNS = (  # (header, metric, format)
@@ -24,11 +24,8 @@ _COLUMNS = (  # (header, metric, format)
     ("ADE m", "ade", "{:.2f}"), ("FDE m", "fde", "{:.2f}"), ("aggr frac", "aggr_frac", "{:.2f}"),
     ("flip frac", "flip_frac", "{:.2f}"),
 )
-_HIT_COLUMNS = (  # what the ego collided with (EvalTable.collisions)
-    ("collision", "collision_rate", "{:.3f}"), ("pedestrian", "collision_pedestrian_rate", "{:.3f}"),
-    ("stop-sign lane", "collision_stop_sign_rate", "{:.3f}"), ("yielder", "collision_yielder_rate", "{:.3f}"),
-    ("non-yielder", "collision_non_yielder_rate", "{:.3f}"),
-)
+_HIT_COLUMNS = (("collision", "collision_rate", "{:.3f}"),) + tuple(  # EvalTable.collisions
+    (head, rate, "{:.3f}") for head, rate in zip(("pedestrian", "stop-sign lane", "yielder", "non-yielder"), HIT_RATES))
 
 
 def json_safe(x):
@@ -99,7 +96,7 @@ class EvalTable:
         opposing stop-sign lane, a crossing-lane yielder / non-yielder), one row per setting;
         the parts may sum to more than the collision rate (two hit at once). Empty string when
         no row has the split (rows cached before it existed)."""
-        if not any(r.get("collision_yielder_rate_mean") is not None for r in self.rows):
+        if not any(r.get(f"{rate}_mean") is not None for r in self.rows for rate in HIT_RATES):
             return ""
         return self._format(_HIT_COLUMNS, "fractions of all episodes; what the ego's footprint overlapped "
                                           "on the colliding step")
