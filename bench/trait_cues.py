@@ -11,7 +11,13 @@ crossing lanes and the stop-sign lane):
 * the trait accuracy of simple rules: the *oracle* "aggressive iff v* > 8.7 m/s" (what v* alone
   would tell if it were seen), and the best threshold on the vehicle's current speed and on the
   highest speed it has shown since it entered (what a reader of the speeds alone gets);
-* the intention accuracy of knowing the trait (intention = "not yield" iff aggressive).
+* the intention accuracy of knowing the trait (intention = "not yield" iff aggressive);
+* for the stop-sign lane, the share of conservative vehicle-steps (what guessing the majority
+  gets) and the best *standing rule* "conservative iff it has stood still for at least tau s"
+  (an aggressive driver crosses at its first chance, a conservative one waits for the ego to be
+  gone: how long a driver has stood at its line is a cue of its own motion that the class
+  parameters do not count), the share of those steps at the stop line and the median time the
+  drivers there have stood, by trait.
 
 These are the cues the paper's classes offer through speed (desired speeds 8.4-9.0 m/s,
 std 0.2 m/s); the minimum gaps and the yield behaviour are further cues, not counted in the
@@ -34,7 +40,20 @@ from jaxnav.cli_args import env_field  # noqa: E402
 
 NEAR_M = 30.0
 AT_DESIRED = 0.3      # m/s
+STAND_V = 0.1         # m/s, "standing still"
+DT_S = 0.1            # s, the simulator step
+AT_LINE_M = 1.5       # m, "at its stop line"
 V_SPLIT = 8.7         # m/s, between the conservative (8.4 / 8.6) and aggressive (8.8 / 9.0) means
+
+
+def standing_rule(stood_s, conservative, mask, taus=np.arange(0.0, 25.01, 0.5)):
+    """The best rule "conservative iff it has stood still for at least tau s" over ``taus``.
+
+    ``stood_s``: seconds each vehicle-step's vehicle has stood still without a break;
+    ``conservative``: its true trait is conservative; ``mask``: the vehicle-steps counted (same
+    shapes). Returns ``(accuracy, tau)``, the first best tau on ties."""
+    rules = [(float(((stood_s >= tau) == conservative)[mask].mean()), float(tau)) for tau in taus]
+    return max(rules, key=lambda r: r[0])
 
 
 def main(argv=None):
@@ -62,18 +81,21 @@ def main(argv=None):
         _, state, labels = env.reset_with_labels(k0, params)
 
         def body(c, k):
-            state, pos, vmax = c              # pos: the noise-free positions of the vehicle rows (labels)
+            state, pos, vmax, stood = c       # pos: the noise-free positions of the vehicle rows (labels)
             veh = state.vehicles
             vmax = jnp.where(veh.active, jnp.maximum(vmax, veh.v), 0.0)
-            out = (veh.v, vmax, veh.v_des, veh.trait, veh.intention, veh.active, pos)
+            stood = jnp.where(veh.active & (veh.v < STAND_V), stood + 1, 0)   # consecutive steps
+            out = (veh.v, vmax, stood, veh.s, veh.v_des, veh.trait, veh.intention, veh.active, pos)
             _, state, _, _, _, info = env.step(k, state, args.action, params)
-            vmax = jnp.where(info["new_agent"][1:1 + n], 0.0, vmax)
-            return (state, info["true_agents"][1:1 + n, :2], vmax), out
+            fresh = info["new_agent"][1:1 + n]
+            vmax = jnp.where(fresh, 0.0, vmax)
+            stood = jnp.where(fresh, 0, stood)
+            return (state, info["true_agents"][1:1 + n, :2], vmax, stood), out
 
-        c0 = (state, labels["true_agents"][1:1 + n, :2], jnp.zeros(n))
+        c0 = (state, labels["true_agents"][1:1 + n, :2], jnp.zeros(n), jnp.zeros(n, jnp.int32))
         return jax.lax.scan(body, c0, jax.random.split(k1, steps))[1]
 
-    v, vmax, vdes, trait, intention, active, pos = (np.asarray(x) for x in jax.jit(jax.vmap(roll))(
+    v, vmax, stood, s_lane, vdes, trait, intention, active, pos = (np.asarray(x) for x in jax.jit(jax.vmap(roll))(
         jax.random.split(jax.random.key(args.seed), args.batch)))
     present = active.astype(bool)
     near = present & (np.linalg.norm(pos, axis=-1) < NEAR_M)
@@ -100,6 +122,24 @@ def main(argv=None):
         it = float(((trait == 1) == (intention == 1))[m].mean())
         print(f"{name:18s} {int(m.sum()):9d} {m.sum() / present.sum():6.2f} {at:6.3f} {oracle:9.3f} "
               f"{sp:7.3f} (>{sp_th:.2f}) {mx:7.3f} (>{mx_th:.2f}) {it:12.3f}")
+
+    stop_lane = groups["  stop-sign lane"]
+    if stop_lane.any():
+        conservative = float((trait == 0)[stop_lane].mean())
+        best, tau = standing_rule(stood * DT_S, trait == 0, stop_lane)
+        standing = float((stood > 0)[stop_lane].mean())
+        print(f"stop-sign lane within {NEAR_M:.0f} m: conservative share {conservative:.3f} (majority guess "
+              f"{max(conservative, 1 - conservative):.3f}); standing still {standing:.3f}; standing rule "
+              f"'conservative iff stood >= {tau:.1f} s' {best:.3f}")
+        from jaxnav.sim import layout as L
+
+        at_line = stop_lane & (np.abs(s_lane + L.VEHICLE_LENGTH / 2 - L.VERTICAL_STOP_S) < AT_LINE_M)
+        if at_line.any():
+            med = [float(np.median(stood[at_line & (trait == k)] * DT_S)) if (at_line & (trait == k)).any()
+                   else float("nan") for k in (0, 1)]
+            print(f"  at its stop line (front within {AT_LINE_M} m): {at_line.sum() / stop_lane.sum():.3f} of these "
+                  f"steps; stood still so far, median: conservative {med[0]:.1f} s, aggressive {med[1]:.1f} s; "
+                  f"the others' mean speed {float(v[stop_lane & ~at_line].mean()) if (stop_lane & ~at_line).any() else float('nan'):.2f} m/s")
 
     from jaxnav.learn.identify import trait_bayes_ceiling
 

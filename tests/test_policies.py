@@ -170,6 +170,13 @@ def test_trait_cue_diagnostic_runs(capsys):
     for row in ("all", "within 30 m", "crossing lanes", "stop-sign lane"):
         assert row in out
     assert "desired_speed+min_gap+intention 0.95" in out          # the four-way's ceiling, 0.958
+    # the standing rule on hand-made vehicle-steps: stood 0 / 1 / 3 / 6 s, the last two conservative
+    stood = np.array([0.0, 1.0, 3.0, 6.0, 9.0])
+    cons = np.array([False, False, True, True, False])
+    mask = np.array([True, True, True, True, False])                 # the 9 s step is not counted
+    assert bench.standing_rule(stood, cons, mask) == (1.0, 1.5)      # first tau above 1 s
+    acc, tau = bench.standing_rule(stood, cons, np.ones(5, bool), taus=np.array([0.0, 2.0, 7.0]))
+    assert (acc, tau) == (0.8, 2.0)
     with pytest.raises(SystemExit) as e:
         bench.main(["--env", "p_aggressive=2"])
     assert e.value.code == 2
