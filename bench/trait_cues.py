@@ -41,7 +41,6 @@ from jaxnav.cli_args import env_field  # noqa: E402
 NEAR_M = 30.0
 AT_DESIRED = 0.3      # m/s
 STAND_V = 0.1         # m/s, "standing still"
-DT_S = 0.1            # s, the simulator step
 AT_LINE_M = 1.5       # m, "at its stop line"
 V_SPLIT = 8.7         # m/s, between the conservative (8.4 / 8.6) and aggressive (8.8 / 9.0) means
 
@@ -54,6 +53,14 @@ def standing_rule(stood_s, conservative, mask, taus=np.arange(0.0, 25.01, 0.5)):
     shapes). Returns ``(accuracy, tau)``, the first best tau on ties."""
     rules = [(float(((stood_s >= tau) == conservative)[mask].mean()), float(tau)) for tau in taus]
     return max(rules, key=lambda r: r[0])
+
+
+def _median(x):
+    return float(np.median(x)) if x.size else float("nan")
+
+
+def _mean(x):
+    return float(x.mean()) if x.size else float("nan")
 
 
 def main(argv=None):
@@ -70,6 +77,7 @@ def main(argv=None):
     import jax.numpy as jnp
 
     import jaxnav
+    from jaxnav.sim import layout as L
     from jaxnav.sim.layout import lane_arrays
 
     env = jaxnav.make(args.layout)
@@ -126,20 +134,18 @@ def main(argv=None):
     stop_lane = groups["  stop-sign lane"]
     if stop_lane.any():
         conservative = float((trait == 0)[stop_lane].mean())
-        best, tau = standing_rule(stood * DT_S, trait == 0, stop_lane)
+        stood_s = stood * L.DT
+        best, tau = standing_rule(stood_s, trait == 0, stop_lane)
         standing = float((stood > 0)[stop_lane].mean())
         print(f"stop-sign lane within {NEAR_M:.0f} m: conservative share {conservative:.3f} (majority guess "
               f"{max(conservative, 1 - conservative):.3f}); standing still {standing:.3f}; standing rule "
               f"'conservative iff stood >= {tau:.1f} s' {best:.3f}")
-        from jaxnav.sim import layout as L
-
         at_line = stop_lane & (np.abs(s_lane + L.VEHICLE_LENGTH / 2 - L.VERTICAL_STOP_S) < AT_LINE_M)
         if at_line.any():
-            med = [float(np.median(stood[at_line & (trait == k)] * DT_S)) if (at_line & (trait == k)).any()
-                   else float("nan") for k in (0, 1)]
+            med = [_median(stood_s[at_line & (trait == k)]) for k in (0, 1)]
             print(f"  at its stop line (front within {AT_LINE_M} m): {at_line.sum() / stop_lane.sum():.3f} of these "
                   f"steps; stood still so far, median: conservative {med[0]:.1f} s, aggressive {med[1]:.1f} s; "
-                  f"the others' mean speed {float(v[stop_lane & ~at_line].mean()) if (stop_lane & ~at_line).any() else float('nan'):.2f} m/s")
+                  f"the others' mean speed {_mean(v[stop_lane & ~at_line]):.2f} m/s")
 
     from jaxnav.learn.identify import trait_bayes_ceiling
 
