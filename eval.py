@@ -4,7 +4,7 @@
     python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
                    [--layout t_junction] [--pedestrians | --no-pedestrians] [--manipulate cons2aggr|aggr2cons]
                    [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
-                   [--policy always_go always_wait gap planner_informed planner_blind ...]
+                   [--policy always_go always_wait gap planner_informed planner_blind planner_knows_intention ...]
 
 Prints a table (one row per p(Aggressive); mean ± std over the run's seeds) and merges the
 results into ``<run>/eval.json`` under one key per setting (``four_way|p=0.5|peds|none|n=1000``),
@@ -67,7 +67,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--horizon", type=float, default=defaults.horizon_s, metavar="S",
                     help=f"planner lookahead in seconds (default {defaults.horizon_s})")
     ap.add_argument("--copies", type=positive_int, default=defaults.copies, metavar="K",
-                    help=f"planner_blind: copies with redrawn internal states (default {defaults.copies})")
+                    help="planner_blind, planner_knows_*: copies with redrawn internal states "
+                         f"(default {defaults.copies})")
     ap.add_argument("--critical-gap", type=float, default=defaults.critical_gap_s, metavar="S",
                     help=f"gap policy: critical time gap in seconds (default {defaults.critical_gap_s})")
     return ap

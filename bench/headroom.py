@@ -9,11 +9,13 @@ For each layout and p(Aggressive), on the fixed evaluation scenarios
 (:func:`jaxnav.evaluate.scenario_keys`): completion / collision / timeout of ``always_go``,
 ``always_wait``, ``gap``, ``planner_blind`` and ``planner_informed``
 (:mod:`jaxnav.evaluate.policies`), and the *value of internal states* = informed − blind
-completion. Then *identifiability* (:mod:`jaxnav.learn.identify`): the ISI network trained purely
-supervised on rollouts of a scripted ego (``mixed``: per episode always-go or the gap rule), its
-trait / intention accuracy on held-out scenarios, overall and within 30 m of the intersection
-centre (that split again into the crossing lanes and the opposing stop-sign lane). Prints tables
-and the seconds each took (the planners' cost per scenario included).
+completion; with ``--policies ... planner_knows_intention planner_knows_trait`` also the value of
+each state alone (knowing it − blind). Then *identifiability* (:mod:`jaxnav.learn.identify`): the
+ISI network trained purely supervised on rollouts of a scripted ego (``mixed``: per episode
+always-go or the gap rule), its trait / intention accuracy on held-out scenarios, overall and
+within 30 m of the intersection centre (that split again into the crossing lanes and the opposing
+stop-sign lane). Prints tables and the seconds each took (the planners' cost per scenario
+included).
 
 ``--env`` changes the world on top of each layout's defaults (any :class:`jaxnav.EnvParams`
 field, e.g. ``--env vehicle_spawn_rate=0.4``: the same world for the policies and the
@@ -82,6 +84,15 @@ def main(argv=None):
             res["value_of_internal_states"] = value
             print("value of internal states (informed - blind completion): "
                   + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
+        parts = [(n, what) for n, what in (("planner_knows_intention", "the intention alone"),
+                                            ("planner_knows_trait", "the trait alone")) if n in res]
+        if parts and "planner_blind" in res:
+            for name, what in parts:
+                gain = [k["completion"] - b["completion"] for k, b in
+                        zip(res[name]["rows"], res["planner_blind"]["rows"])]
+                res[f"value_of_{name.rsplit('_', 1)[1]}"] = gain
+                print(f"value of {what} ({name} - blind completion): "
+                      + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, gain)))
         if not args.no_identify:
             from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi, trait_bayes_ceiling
 

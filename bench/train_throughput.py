@@ -4,7 +4,10 @@ full method (and Base+ISI(GT), ``--methods isi_gt``), at one or several decision
 policy inputs (``--inputs flat ego_attention``).
 
     python bench/train_throughput.py [--config configs/default.yaml] [--updates 3] [--methods base full]
-                                     [--intervals 1 3] [--inputs flat ego_attention] [key=value ...]
+                                     [--intervals 1 3] [--inputs flat ego_attention] [--breakdown] [key=value ...]
+
+``--breakdown`` times the phases of one update instead, each jitted alone: the rollout (collect
+and targets), the auxiliary update and the PPO update (seconds per update and their shares).
 
 Each (method, interval, input) runs in its own process, so its peak memory (max RSS) is its own.
 
@@ -70,11 +73,48 @@ def bench(cfg, updates):
     return sps, t_compile
 
 
+def breakdown(cfg, repeats):
+    """Seconds per update of each phase, each jitted alone: the rollout (collect + targets), the
+    auxiliary update and the PPO update. Returns ``{phase: seconds}``."""
+    tr = Trainer(cfg)
+    cf = None
+    if cfg.method.counterfactual:
+        cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
+    runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
+    k = jax.random.split(jax.random.PRNGKey(2), 3)
+
+    def collect(r):
+        env_out, traj = tr._collect(r, k[0])
+        return tr._targets(r, env_out, traj, k[1])
+
+    data = jax.jit(collect)(runner)
+    carry0 = runner.env["carry"]
+    phases = {"rollout": (jax.jit(collect), (runner,))}
+    if tr.spec.separate_aux_update:
+        phases["auxiliary update"] = (jax.jit(lambda p, o, d: tr._update_auxiliary(p, o, carry0, d, k[2])),
+                                      (runner.params, runner.opt_state, data))
+    phases["PPO update"] = (jax.jit(lambda p, o, d: tr._update_policy(p, o, carry0, d, k[2], 0.01)),
+                            (runner.params, runner.opt_state, data))
+    out = {}
+    for name, (fn, fargs) in phases.items():
+        jax.block_until_ready(fn(*fargs))          # compile + one warm call
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            res = fn(*fargs)
+        jax.block_until_ready(res)
+        out[name] = (time.perf_counter() - t0) / repeats
+    return out
+
+
 def _child(args):
     """One (method, interval) measurement; prints one machine-readable line."""
     cfg = load_config(args.config, overrides=args.overrides).replace(**METHODS[args.child[0]],
                                                                      decision_interval=int(args.child[1]),
                                                                      policy_input=args.child[2])
+    if args.breakdown:
+        parts = breakdown(cfg, args.updates)
+        print("PHASES " + " ".join(f"{k.replace(' ', '_')}={v}" for k, v in parts.items()), flush=True)
+        return
     sps, tc = bench(cfg, args.updates)
     fl = encoder_flops(cfg)
     # encoder passes per decision: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
@@ -95,6 +135,8 @@ def main():
     ap.add_argument("--peak-gflops", type=float, default=170.0, help="CPU matmul ceiling for the ratio")
     ap.add_argument("--inputs", nargs="+", default=None, choices=["flat", "ego_attention"],
                     help="policy inputs to measure (default: the config's policy_input)")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="instead: seconds per update of the rollout, the auxiliary and the PPO update, each alone")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args()
@@ -114,8 +156,16 @@ def main():
         for k in intervals:
             for inp in inputs:
                 cmd = [sys.executable, __file__, "--config", args.config, "--updates", str(args.updates),
-                       "--child", name, str(k), inp, *args.overrides]
+                       "--child", name, str(k), inp, *(["--breakdown"] if args.breakdown else []), *args.overrides]
                 out = subprocess.run(cmd, capture_output=True, text=True)
+                phases = [x for x in out.stdout.splitlines() if x.startswith("PHASES ")]
+                if phases:
+                    parts = dict(x.split("=") for x in phases[-1].split()[1:])
+                    total = sum(float(v) for v in parts.values())
+                    print(f"{name:6s} {k:2d} {inp:>13s}  per update: "
+                          + ", ".join(f"{p.replace('_', ' ')} {float(v):.2f} s ({float(v) / total:.0%})"
+                                      for p, v in parts.items()) + f"; sum {total:.2f} s", flush=True)
+                    continue
                 line = [x for x in out.stdout.splitlines() if x.startswith("RESULT ")]
                 if out.returncode or not line:
                     print(f"{name:6s} {k:2d} {inp:>13s}  failed:\n{out.stderr[-2000:]}")

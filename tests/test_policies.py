@@ -89,6 +89,36 @@ def test_redrawn_internal_states_follow_the_prior():
         assert abs(p_yield_given_cons - 0.9) < 0.02
 
 
+def test_partly_informed_redraws_keep_what_the_planner_knows():
+    from jaxnav.sim import params as SP
+    veh = _scene({}, ego_s=-12.0).vehicles
+    n = veh.s.shape[0]
+    veh = jax.tree.map(lambda x: jnp.broadcast_to(x, (4000,) + x.shape), veh)
+    idx = jnp.arange(4000 * n).reshape(4000, n)
+    veh = veh.replace(trait=(idx % 2).astype(jnp.int32), intention=((idx // 2) % 2).astype(jnp.int32))
+    p_aggr = 0.7
+    params = NO_SPAWN.replace(p_aggressive=p_aggr)
+    keys = jax.random.split(jax.random.key(5), 4000)
+    for keep in ("intention", "trait"):
+        out = jax.vmap(lambda v, k: Pol.redraw_internal_states(v, k, params, keep))(veh, keys)
+        trait, intention = np.asarray(out.trait).ravel(), np.asarray(out.intention).ravel()
+        kept = np.asarray(getattr(veh, keep)).ravel()
+        np.testing.assert_array_equal(np.asarray(getattr(out, keep)).ravel(), kept)
+        if keep == "intention":     # P(aggressive | yield) = .7 * .1 / (.7 * .1 + .3 * .9) = 0.2059
+            assert abs(trait[intention == 0].mean() - 0.07 / 0.34) < 0.01
+            assert abs(trait[intention == 1].mean() - 0.63 / 0.66) < 0.01
+        else:                       # P(not yield | trait) = 0.1 / 0.9 as the prior says
+            assert abs(intention[trait == 0].mean() - 0.1) < 0.01
+            assert abs(intention[trait == 1].mean() - 0.9) < 0.01
+        v_des = np.asarray(out.v_des).ravel()   # the class parameters follow the drawn class
+        for t in (0, 1):
+            for i in (0, 1):
+                sel = (trait == t) & (intention == i)
+                assert abs(v_des[sel].mean() - SP.DESIRED_SPEED_MEAN[t, i]) < 0.02
+    with pytest.raises(ValueError, match="keep"):
+        Pol.redraw_internal_states(veh, keys[0], params, "speed")
+
+
 def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder():
     # the ego stopped at its line; an east-lane driver arriving in ~2 s, nothing else
     ego_s = L.EGO_STOP_S - 2.25 - 0.3
@@ -99,11 +129,13 @@ def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder(
                                           intention=st.vehicles.intention, true_pos=jnp.zeros((ENV.num_agents, 2)),
                                           new_agent=jnp.zeros(ENV.num_agents, bool), episode_start=jnp.asarray(False),
                                           state=st)
-        informed = Pol.planner_policy(ENV, NO_SPAWN, 6.0, 1, informed=True)
-        _, action, extras = jax.jit(informed)(jnp.int32(0), ob, jax.random.key(0))
-        decisions[intention] = (int(action), bool(extras["go_ok"]))
-    assert decisions[0] == (Pol.GO, True)              # a yielder: the go plan survives
-    assert decisions[1][1] is False and decisions[1][0] != Pol.GO
+        for knows in ("all", "intention"):                   # the intention is what decides here
+            planner = Pol.planner_policy(ENV, NO_SPAWN, 6.0, 4, knows=knows)
+            _, action, extras = jax.jit(planner)(jnp.int32(0), ob, jax.random.key(0))
+            decisions[knows, intention] = (int(action), bool(extras["go_ok"]))
+    for knows in ("all", "intention"):
+        assert decisions[knows, 0] == (Pol.GO, True)          # a yielder: the go plan survives
+        assert decisions[knows, 1][1] is False and decisions[knows, 1][0] != Pol.GO
 
 
 def test_pedestrians_follow_the_given_world_unless_overridden():

@@ -18,11 +18,17 @@ Each is an ordinary driver policy ``policy(carry, ob, key) -> (carry, action, ex
                    driver's trait, intention, desired speed and minimum gap are redrawn from the
                    prior (``p_aggressive``, ``P(yield | trait)``); a plan survives only if it
                    survives in every copy.
+``planner_knows_intention``  ``planner_blind`` that knows every driver's true intention: trait
+                   redrawn from its posterior given the intention, desired speed and minimum gap
+                   from the class so drawn.
+``planner_knows_trait``  ``planner_blind`` that knows every driver's true trait: intention redrawn
+                   from ``P(yield | trait)``, desired speed and minimum gap from the class.
 =================  =============================================================================
 
 The planners' difference is the *value of internal states*: both see the true physical state
 (positions, speeds, the vertical drivers' stop/commit flags) and differ only in knowing the
-drivers' internal states. Cost per decision: ``2 x copies x horizon_s / 0.1`` simulator
+drivers' internal states; the two ``planner_knows_*`` split that value into the part the
+intention carries and the part the trait carries. Cost per decision: ``2 x copies x horizon_s / 0.1`` simulator
 transitions (:meth:`jaxnav.sim.env.IntersectionEnv.simulate`); ``bench/headroom.py`` reports the
 seconds per scenario.
 """
@@ -46,7 +52,9 @@ from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
 
 GO, CREEP, STOP = 2, 1, 0
-POLICIES = ("always_go", "always_wait", "gap", "planner_informed", "planner_blind")
+PLANNERS = {"planner_informed": "all", "planner_blind": "none", "planner_knows_intention": "intention",
+            "planner_knows_trait": "trait"}   # name -> which internal states the planner knows
+POLICIES = ("always_go", "always_wait", "gap") + tuple(PLANNERS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,8 +67,8 @@ class PolicyOptions:
         2.5 / 3.0 s gave completion 0.59 / 0.50 / 0.45 / 0.41 with collisions 0.14 / 0.08 /
         0.07 / 0.06).
       horizon_s: planners: lookahead (s) of each simulated plan.
-      copies: ``planner_blind``: copies with redrawn internal states (``planner_informed`` uses one
-        copy of the true state).
+      copies: ``planner_blind`` and ``planner_knows_*``: copies with redrawn internal states
+        (``planner_informed`` uses one copy of the true state).
     """
 
     critical_gap_s: float = 2.5
@@ -147,12 +155,37 @@ def gap_policy(n_vehicles: int, critical_gap_s: float):
 # PRIVILEGED LOOKAHEAD PLANNERS
 # ================================================================================================
 
-def redraw_internal_states(vehicles, key, params):
-    """``vehicles`` with every driver's trait, intention, desired speed and minimum gap drawn
-    afresh from the prior of ``params`` (what a planner that does not know them must assume)."""
+def redraw_internal_states(vehicles, key, params, keep: str = "none"):
+    """``vehicles`` with the internal states a planner does not know drawn afresh, every field
+    ``[N]``. ``keep``: ``"none"`` — trait, intention, desired speed and minimum gap all from the
+    prior of ``params`` (trait ~ Bernoulli(p_aggressive), intention ~ P(yield | trait));
+    ``"intention"`` — the true intention kept and the trait drawn from its posterior given it,
+    P(aggressive | i) = p·P(i | aggr.) / (p·P(i | aggr.) + (1 − p)·P(i | cons.)); ``"trait"`` — the
+    true trait kept and the intention drawn from P(yield | trait). Desired speed and minimum gap
+    are always redrawn from the (trait, intention) class, as :func:`drivers.sample_drivers` does."""
+    if keep not in ("none", "intention", "trait"):
+        raise ValueError(f"keep must be 'none', 'intention' or 'trait', got {keep!r}")
     u = jax.random.uniform(key, (4,) + vehicles.s.shape)
     z = jax.random.normal(jax.random.fold_in(key, 1), vehicles.s.shape)
     trait, intention, v_des, s0 = drivers.sample_drivers(u[0], u[1], z, u[2], params)
+    if keep == "none":
+        return vehicles.replace(trait=trait, intention=intention, v_des=v_des, s0=s0)
+    if keep == "trait":
+        trait = vehicles.trait
+        p_yield = jnp.where(trait == 1, params.p_yield_aggressive, params.p_yield_conservative)
+        intention = (u[1] >= p_yield).astype(jnp.int32)
+    else:
+        intention = vehicles.intention
+        p = params.p_aggressive
+        like_aggr = jnp.where(intention == 0, params.p_yield_aggressive, 1.0 - params.p_yield_aggressive)
+        like_cons = jnp.where(intention == 0, params.p_yield_conservative, 1.0 - params.p_yield_conservative)
+        post = p * like_aggr / jnp.maximum(p * like_aggr + (1.0 - p) * like_cons, 1e-12)
+        trait = (u[0] < post).astype(jnp.int32)
+    # the class parameters given the (kept, drawn) class: uniforms outside [0, 1] pin
+    # sample_drivers' class draws (trait = u < p, not yield = u >= P(yield | trait)) for any p
+    u_trait = jnp.where(trait == 1, -1.0, 2.0)
+    u_intent = jnp.where(intention == 1, 2.0, -1.0)
+    trait, intention, v_des, s0 = drivers.sample_drivers(u_trait, u_intent, z, u[2], params)
     return vehicles.replace(trait=trait, intention=intention, v_des=v_des, s0=s0)
 
 
@@ -174,9 +207,12 @@ def plan_outcome(env, state, plan: int, key, params, steps: int):
     return collided.any(), jnp.where(collided.any(), survived, steps)
 
 
-def planner_policy(env, params, horizon_s: float, copies: int, informed: bool):
-    """The lookahead planner (module doc) as a privileged driver policy."""
+def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all"):
+    """The lookahead planner (module doc) as a privileged driver policy. ``knows``: which
+    internal states it is told — ``"all"`` (informed: one copy of the true state), ``"none"``
+    (blind), ``"intention"`` or ``"trait"``; the rest is redrawn (:func:`redraw_internal_states`)."""
     steps = max(1, int(round(horizon_s / L.DT)))
+    informed = knows == "all"
     n_copies = 1 if informed else int(copies)
 
     def policy(carry, ob, key):
@@ -184,7 +220,10 @@ def planner_policy(env, params, horizon_s: float, copies: int, informed: bool):
         k_redraw, k_sim = jax.random.split(key)
 
         def one_copy(k_r, k_s):
-            st = state if informed else state.replace(vehicles=redraw_internal_states(state.vehicles, k_r, params))
+            if informed:
+                st = state
+            else:
+                st = state.replace(vehicles=redraw_internal_states(state.vehicles, k_r, params, knows))
             go = plan_outcome(env, st, GO, k_s, params, steps)
             hold = plan_outcome(env, st, STOP, k_s, params, steps)
             return go, hold
@@ -225,8 +264,8 @@ def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()
         return gap_policy(env.n_vehicles, options.critical_gap_s), False
     if name == "mixed":
         return mixed_policy(env.n_vehicles, options.critical_gap_s), False
-    if name in ("planner_informed", "planner_blind"):
-        return planner_policy(env, params, options.horizon_s, options.copies, name == "planner_informed"), True
+    if name in PLANNERS:
+        return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name]), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
 
 
