@@ -484,3 +484,27 @@ def test_package_level_evaluate_is_callable(sweep):
     assert jaxnav.evaluate is E.evaluate and E.__name__ == "jaxnav.evaluate" and E.__path__
     assert not isinstance(jaxnav.evaluate, type(E))
     assert "evaluate" in jaxnav.__all__
+
+
+def test_policy_probe_reads_memories_on_the_same_decisions(run):
+    """bench/policy_probe.py: the logistic read-out on synthetic data, and the trained and the
+    initial network's memories recorded side by side along the trained policy's decisions."""
+    spec = importlib.util.spec_from_file_location("policy_probe", os.path.join(ROOT, "bench", "policy_probe.py"))
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(400, 3))
+    y = (x[:, 0] - 0.5 * x[:, 2] > 0).astype(int)                    # linearly separable
+    assert probe.logistic_probe(x[:300], y[:300], x[300:], y[300:]) >= 0.97
+    y_noise = rng.integers(0, 2, 400)                                   # nothing to read
+    assert abs(probe.logistic_probe(x[:300], y_noise[:300], x[300:], y_noise[300:]) - 0.5) < 0.12
+    rec = probe.collect(run, episodes=6, p_aggressive=0.5, seed=0)
+    b, t = rec["done"].shape
+    assert b == 6 and t == -(-250 // run.cfg.decision_interval)
+    assert rec["memory"].shape == rec["init_memory"].shape == (b, t, 4 * run.cfg.hidden)
+    assert not np.allclose(rec["memory"], rec["init_memory"])        # two nets, one trajectory
+    np.testing.assert_array_equal(rec["memory"][:, 0], 0.0)            # a fresh episode's memory
+    for name, _ in probe.LANES:
+        lane = rec["lanes"][name]
+        assert set(np.unique(lane["intention"][lane["valid"]])) <= {0, 1}
+        assert np.all(lane["to_conflict"][lane["valid"]] > 0) and np.all(lane["to_conflict"][lane["valid"]] < 40)

@@ -52,9 +52,15 @@ def _modules(env, hidden):
 
 def _sequence_logits(enc, head, params, carry0, obs, reset, n):
     """Encoder + head over ``[T, B]`` observations from carry ``[B]``: (final carry, logits)."""
-    carry, emb = nets.encode_sequence(enc, {"params": params["encoder"]}, carry0, obs, reset)
-    logits = jax.vmap(jax.vmap(lambda e: head.apply({"params": params["isi"]}, e[1:1 + n])))(emb)
-    return carry, logits
+
+    def one(c, o, r):
+        c, emb = enc.apply({"params": params["encoder"]}, c, o, r)
+        return c, head.apply({"params": params["isi"]}, emb[1:1 + n])
+
+    def body(c, x):
+        return jax.vmap(one)(c, *x)
+
+    return jax.lax.scan(body, carry0, (obs, reset))
 
 
 @functools.lru_cache(maxsize=8)

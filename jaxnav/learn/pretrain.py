@@ -67,11 +67,14 @@ class Pretrainer:
                              key=key, iteration=jnp.zeros((), jnp.int32))
 
     def _predict_sequence(self, params, carry0, obs, reset):
-        """Encoder + TP head over ``[T, b]`` steps: (final carry, mu ``[T, b, A, T_f, 2]``); the
-        encoder's LSTMs scanned, the rest on all steps at once (:func:`jaxnav.nets.encode_sequence`)."""
-        carry, emb = nets.encode_sequence(self.encoder, {"params": params["encoder"]}, carry0, obs, reset)
-        head = lambda e, o: self.head.apply({"params": params["head"]}, e, o)
-        return carry, jax.vmap(jax.vmap(head))(emb, obs)
+        def one(c, o, r):
+            c, emb = self.encoder.apply({"params": params["encoder"]}, c, o, r)
+            return c, self.head.apply({"params": params["head"]}, emb, o)
+
+        def body(c, x):
+            return jax.vmap(one)(c, *x)
+
+        return jax.lax.scan(body, carry0, (obs, reset))      # (final carry, mu [T, b, A, T_f, 2])
 
     def _iteration(self, s: PretrainState, _):
         cfg = self.cfg

@@ -30,7 +30,7 @@ from jaxnav.learn.variants import Networks, inferred_states, manipulate_states, 
 from jaxnav.sim import driver
 from jaxnav.sim.driver import Observation, observe
 
-__all__ = ["Observation", "Transition", "act", "aux_forward", "aux_heads", "cf_forward", "initial_carry", "make_policy",
+__all__ = ["Observation", "Transition", "act", "aux_forward", "cf_forward", "initial_carry", "make_policy",
            "observe", "policy_variables", "reset_envs", "rollout"]
 
 
@@ -78,26 +78,20 @@ def policy_variables(params):
     return {"params": {"actor": params["actor"], "critic": params["critic"]}}
 
 
-def aux_heads(cfg: TrainConfig, networks: Networks, aux_params, emb, obs) -> dict[str, Any]:
-    """The auxiliary heads on one scene's embeddings ``emb`` ``[A, 2*hidden]``: ``emb`` itself,
-    ``trait_logits`` / ``intention_logits`` ``[N, 2]`` (ISI head) and ``mu`` ``[A, T_f, 2]`` (TP
-    head), those the method has."""
+def aux_forward(cfg: TrainConfig, networks: Networks, aux_params, carry, obs, slot_reset):
+    """Auxiliary encoder and heads for one env step. Returns (carry, outputs dict)."""
     n = cfg.n_vehicles
-    out: dict[str, Any] = {"emb": emb}
+    out: dict[str, Any] = {}
+    if networks.aux_encoder is None:
+        return carry, out
+    carry, emb = networks.aux_encoder.apply({"params": aux_params["encoder"]}, carry, obs, slot_reset)
+    out["emb"] = emb
     if networks.isi_head is not None:
         tl, il = networks.isi_head.apply({"params": aux_params["isi"]}, emb[1:1 + n])
         out["trait_logits"], out["intention_logits"] = tl, il
     if networks.tp_head is not None:
         out["mu"] = networks.tp_head.apply({"params": aux_params["tp"]}, emb, obs)
-    return out
-
-
-def aux_forward(cfg: TrainConfig, networks: Networks, aux_params, carry, obs, slot_reset):
-    """Auxiliary encoder and heads for one env step. Returns (carry, outputs dict)."""
-    if networks.aux_encoder is None:
-        return carry, {}
-    carry, emb = networks.aux_encoder.apply({"params": aux_params["encoder"]}, carry, obs, slot_reset)
-    return carry, aux_heads(cfg, networks, aux_params, emb, obs)
+    return carry, out
 
 
 def cf_forward(networks: Networks, cf_params, carry, obs, slot_reset):

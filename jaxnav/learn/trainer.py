@@ -228,14 +228,19 @@ class Trainer:
 
     # -- sequences (for the update) ----------------------------------------------------------------
     def _aux_sequence(self, aux_params, carry0, traj):
-        """Auxiliary encoder + heads over a [T, b] sequence. Returns dict of [T, b, ...] outputs.
-        Only the encoder's LSTM levels are scanned (:func:`jaxnav.nets.encode_sequence`); the
-        message passing and the heads run on all T x b steps at once."""
+        """Auxiliary encoder + heads over a [T, b] sequence. Returns dict of [T, b, ...] outputs."""
         cfg, nw = self.cfg, self.networks
-        _, emb = nets.encode_sequence(nw.aux_encoder, {"params": aux_params["encoder"]}, carry0,
-                                      traj.obs, traj.slot_reset)
-        heads = lambda e, o: R.aux_heads(cfg, nw, aux_params, e, o)
-        return jax.vmap(jax.vmap(heads))(emb, traj.obs)
+
+        def one(c, obs, reset):
+            return R.aux_forward(cfg, nw, aux_params, c, obs, reset)
+
+        def body(c, x):
+            obs, reset = x
+            c, out = jax.vmap(one)(c, obs, reset)
+            return c, out
+
+        _, outs = jax.lax.scan(body, carry0, (traj.obs, traj.slot_reset))
+        return outs
 
     def _policy_sequence(self, params, carry0, traj, states, context):
         """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]. ``context``

@@ -1,7 +1,6 @@
 """jaxnav.nets: flax.linen networks (unbatched; batch them with ``jax.vmap``).
 
-* :class:`Encoder` -- spatio-temporal graph encoder (LSTM -> GAT/GCN/SAGE -> LSTM);
-  :func:`encode_sequence` runs it over a ``[T, B]`` sequence (the update's path).
+* :class:`Encoder` -- spatio-temporal graph encoder (LSTM -> GAT/GCN/SAGE -> LSTM).
 * :class:`InternalStateHead`, :class:`TrajectoryHead` -- 3-layer MLP heads.
 * :func:`interactivity` (eq. 14), :func:`trajectory_loss` (eq. 15).
 * :class:`Policy` (alias :class:`ActorCritic`) -- recurrent actor-critic with ``actor`` /
@@ -16,7 +15,6 @@ from .encoder import (
     Encoder,
     TypedLSTM,
     agent_types,
-    encode_sequence,
     normalised_kinematics,
     present_mask,
 )
@@ -47,7 +45,7 @@ from .policy import (
 
 __all__ = [
     "ENCODER_KINDS", "OBS_DIM", "POS_SCALE", "VEL_SCALE", "Encoder", "TypedLSTM",
-    "agent_types", "encode_sequence", "normalised_kinematics", "present_mask",
+    "agent_types", "normalised_kinematics", "present_mask",
     "GRAPH_IMPLS", "GATLayer", "GCNLayer", "SAGELayer", "build_graph", "fully_connected_edges",
     "DEFAULT_HORIZON", "TRAJ_OFFSET_SCALE", "InternalStateHead", "TrajectoryHead",
     "interactivity", "trajectory_loss",

@@ -189,90 +189,47 @@ class Encoder(nn.Module):
             "top": lstm_zeros(num_agents, self.hidden),
         }
 
-    def setup(self):
-        type_names = TYPE_NAMES if self.with_ego else TYPE_NAMES[1:]
-        segments = None
-        if self.slot_layout is not None:
-            n, m = self.slot_layout
-            segments = layout_segments(1 + n + m, self.slot_layout, self.with_ego)
-        self.bottom_lstm = TypedLSTM(self.hidden, type_names, segments)
-        if self.kind != "lstm":
-            self.graph = graph_lib.GRAPH_LAYERS[self.kind](self.hidden, impl=self.graph_impl)
-        self.top_lstm = TypedLSTM(self.hidden, type_names, segments)
-
-    def _present(self, obs):
-        present = present_mask(obs)
-        return present if self.with_ego else present.at[0].set(False)
-
-    def _check(self, obs, reset, lstm_carry):
+    @nn.compact
+    def __call__(self, carry, obs: jax.Array, reset: jax.Array, return_attention: bool = False):
         check_obs(obs)
         num = obs.shape[0]
         chex.assert_shape(reset, (num,))
-        chex.assert_shape(list(lstm_carry), (num, self.hidden))
-        if self.slot_layout is not None:
-            layout_segments(num, self.slot_layout, self.with_ego)      # raises on a mismatch
+        chex.assert_shape(
+            [carry["bottom"][0], carry["bottom"][1], carry["top"][0], carry["top"][1]],
+            (num, self.hidden),
+        )
+        types = agent_types(obs)
+        present = present_mask(obs)
+        if not self.with_ego:
+            present = present.at[0].set(False)
+        type_names = TYPE_NAMES if self.with_ego else TYPE_NAMES[1:]
 
-    def bottom(self, carry, obs: jax.Array, reset: jax.Array):
-        """Level 1 for one step: ``carry`` the bottom ``(c, h)``; returns ``(carry, v [A, hidden])``
-        (carry restarted where ``reset`` before the step and held at zero for absent slots)."""
-        self._check(obs, reset, carry)
-        present = self._present(obs)
-        carry = _restart(carry, ~jnp.asarray(reset, bool))
+        def restart(c, keep):
+            return jax.tree.map(lambda x: jnp.where(keep[:, None], x, 0.0), c)
+
+        # Restart carries of reset slots before reading this step's observation.
+        keep = ~jnp.asarray(reset, bool)
+        bottom_carry, top_carry = restart(carry["bottom"], keep), restart(carry["top"], keep)
+
         x = jnp.where(present[:, None], normalised_kinematics(obs), 0.0)
-        carry, v = self.bottom_lstm(carry, x, agent_types(obs))
-        return _restart(carry, present), jnp.where(present[:, None], v, 0.0)
+        segments = layout_segments(num, self.slot_layout, self.with_ego)
+        bottom_carry, v = TypedLSTM(self.hidden, type_names, segments, name="bottom_lstm")(
+            bottom_carry, x, types
+        )
+        v = jnp.where(present[:, None], v, 0.0)
 
-    def message(self, v: jax.Array, obs: jax.Array):
-        """Level 2 (no recurrence): ``(v-bar [A, hidden], coeff [A, A])`` from ``v``."""
         if self.kind == "lstm":
-            return v, jnp.zeros((v.shape[0], v.shape[0]), v.dtype)
-        return self.graph(v, self._present(obs))
+            v_bar, coeff = v, jnp.zeros((num, num), v.dtype)
+        else:
+            layer = graph_lib.GRAPH_LAYERS[self.kind]
+            v_bar, coeff = layer(self.hidden, impl=self.graph_impl, name="graph")(v, present)
 
-    def top(self, carry, v: jax.Array, v_bar: jax.Array, obs: jax.Array, reset: jax.Array):
-        """Level 3 for one step: ``carry`` the top ``(c, h)``; returns ``(carry, emb [A, 2*hidden])``."""
-        self._check(obs, reset, carry)
-        present = self._present(obs)
-        carry = _restart(carry, ~jnp.asarray(reset, bool))
-        carry, v_tilde = self.top_lstm(carry, v_bar, agent_types(obs))
+        top_carry, v_tilde = TypedLSTM(self.hidden, type_names, segments, name="top_lstm")(
+            top_carry, v_bar, types
+        )
         emb = jnp.where(present[:, None], jnp.concatenate([v, v_tilde], axis=-1), 0.0)
-        return _restart(carry, present), emb
-
-    def __call__(self, carry, obs: jax.Array, reset: jax.Array, return_attention: bool = False):
-        bottom, v = self.bottom(carry["bottom"], obs, reset)
-        v_bar, coeff = self.message(v, obs)
-        top, emb = self.top(carry["top"], v, v_bar, obs, reset)
-        new_carry = {"bottom": bottom, "top": top}
+        # Absent slots hold a zero carry so a new agent starts fresh.
+        new_carry = {"bottom": restart(bottom_carry, present), "top": restart(top_carry, present)}
         if return_attention:
             return new_carry, emb, coeff
         return new_carry, emb
-
-
-def _restart(carry, keep):
-    """``carry`` with the rows where ``keep`` is False set to zero."""
-    return jax.tree.map(lambda x: jnp.where(keep[:, None], x, 0.0), carry)
-
-
-def encode_sequence(encoder: Encoder, variables, carry0, obs: jax.Array, reset: jax.Array):
-    """``encoder`` over a ``[T, B]`` sequence from the carries ``carry0`` ``[B]``: the same numbers
-    as scanning :meth:`Encoder.__call__` step by step, but only the two LSTM levels are scanned —
-    the message passing, which has no recurrence, runs on all ``T x B`` scenes at once (far fewer,
-    larger operations, forward and backward). ``obs`` ``[T, B, A, 7]``, ``reset`` ``[T, B, A]``.
-    Returns ``(final carry [B], emb [T, B, A, 2*hidden])``."""
-    chex.assert_rank(obs, 4)
-    chex.assert_shape(reset, obs.shape[:3])
-    per_env = lambda method: jax.vmap(lambda *a: encoder.apply(variables, *a, method=method))
-
-    def bottom_step(c, x):
-        return per_env(Encoder.bottom)(c, *x)
-
-    bottom, v = jax.lax.scan(bottom_step, carry0["bottom"], (obs, reset))
-    t, b = obs.shape[:2]
-    flat = lambda x: x.reshape((t * b,) + x.shape[2:])
-    v_bar, _ = per_env(Encoder.message)(flat(v), flat(obs))
-    v_bar = v_bar.reshape(v.shape)
-
-    def top_step(c, x):
-        return per_env(Encoder.top)(c, *x)
-
-    top, emb = jax.lax.scan(top_step, carry0["top"], (v, v_bar, obs, reset))
-    return {"bottom": bottom, "top": top}, emb

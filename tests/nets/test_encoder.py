@@ -300,31 +300,3 @@ def test_fixed_slot_layout_fast_path_matches_column_types(with_ego):
     np.testing.assert_allclose(np.asarray(e1b), np.asarray(e2b), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="slot_layout"):
         nets.Encoder(hidden=8, slot_layout=(4, 3)).apply(variables, carry, obs, reset)
-
-
-@pytest.mark.parametrize("kind,with_ego", [("st_gat", True), ("st_gat", False), ("st_sage", True), ("lstm", True)])
-def test_encode_sequence_equals_the_step_by_step_scan(kind, with_ego):
-    """The update's path (LSTM levels scanned, message passing on all T x B scenes at once)
-    gives the step-by-step scan's embeddings, final carries and parameter gradients, with
-    restarts and absent slots in the sequence."""
-    b = get(kind, with_ego)
-    batch = np.stack([make_obs(seed=s, absent=ab) for s, ab in ((21, ()), (22, (2,)), (23, (5, 1)))], axis=1)
-    reset = np.zeros(batch.shape[:3], bool)                    # [T, B, A]
-    reset[2, 0, 3] = reset[1, 2, 0] = True
-    obs, reset = jnp.asarray(batch), jnp.asarray(reset)
-    carry = jax.tree.map(lambda x: jnp.broadcast_to(x, (3,) + x.shape) + 0.2, b.enc.initial_carry(A))
-
-    def stepwise(params):
-        step = jax.vmap(lambda c, o, r: b.enc.apply(params, c, o, r))
-        return jax.lax.scan(lambda c, x: step(c, *x), carry, (obs, reset))
-
-    sequence = lambda params: nets.encode_sequence(b.enc, params, carry, obs, reset)
-    (c1, e1), (c2, e2) = jax.jit(stepwise)(b.params), jax.jit(sequence)(b.params)
-    assert e2.shape == (T, 3, A, 2 * H)
-    np.testing.assert_allclose(np.asarray(e1), np.asarray(e2), atol=1e-5)
-    for x, y in zip(jax.tree.leaves(c1), jax.tree.leaves(c2)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-5)
-    loss = lambda fn: (lambda p: jnp.sum(jnp.sin(fn(p)[1])))
-    g1, g2 = jax.jit(jax.grad(loss(stepwise)))(b.params), jax.jit(jax.grad(loss(sequence)))(b.params)
-    for x, y in zip(jax.tree.leaves(g1), jax.tree.leaves(g2)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-5)
