@@ -37,6 +37,11 @@ import numpy as np  # noqa: E402
 from jaxnav.cli_args import env_field  # noqa: E402
 
 ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_informed")
+# (planner, JSON key, printed name) of each "value over the blind planner"
+VALUES = (("planner_informed", "value_of_internal_states", "value of internal states (informed - blind completion)"),
+          ("planner_knows_intention", "value_of_intention",
+           "value of the intention alone (planner_knows_intention - blind completion)"),
+          ("planner_knows_trait", "value_of_trait", "value of the trait alone (planner_knows_trait - blind completion)"))
 
 
 def main(argv=None):
@@ -78,21 +83,13 @@ def main(argv=None):
             cells = "  ".join(f"     {r['completion']:.3f} {r['collision']:.3f} {r['timeout']:.3f}" for r in rows)
             per = secs / (args.episodes * len(args.p_aggressive))
             print(f"{name:18s} {cells}   {per * 1e3:.1f} ms", flush=True)
-        if "planner_informed" in res and "planner_blind" in res:
-            value = [i["completion"] - b["completion"] for i, b in
-                     zip(res["planner_informed"]["rows"], res["planner_blind"]["rows"])]
-            res["value_of_internal_states"] = value
-            print("value of internal states (informed - blind completion): "
-                  + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
-        parts = [(n, what) for n, what in (("planner_knows_intention", "the intention alone"),
-                                            ("planner_knows_trait", "the trait alone")) if n in res]
-        if parts and "planner_blind" in res:
-            for name, what in parts:
-                gain = [k["completion"] - b["completion"] for k, b in
-                        zip(res[name]["rows"], res["planner_blind"]["rows"])]
-                res[f"value_of_{name.rsplit('_', 1)[1]}"] = gain
-                print(f"value of {what} ({name} - blind completion): "
-                      + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, gain)))
+        for name, key, what in VALUES:
+            if name in res and "planner_blind" in res:
+                value = [k["completion"] - b["completion"] for k, b in
+                         zip(res[name]["rows"], res["planner_blind"]["rows"])]
+                res[key] = value
+                print(f"{what}: "
+                      + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
         if not args.no_identify:
             from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi, trait_bayes_ceiling
 

@@ -96,12 +96,13 @@ def collect(run_dir, episodes, p_aggressive, seed):
         for name, lane in LANES:
             cand = before & (lanes["lane"] == lane)
             idx = jnp.argmax(jnp.where(cand, front, -jnp.inf))
-            out[name] = dict(valid=cand.any(), intention=veh.intention[idx], speed=veh.v[idx],
+            out[name] = dict(valid=cand.any(), intention=veh.intention[idx],
                              to_conflict=lanes["ego_conflict_s"][idx] - front[idx], slot=idx)
         feats = lambda m: jnp.concatenate([m["actor"][0], m["actor"][1], m["critic"][0], m["critic"][1]])
         ego_to_line = L.EGO_STOP_S - (st.ego.s + E.HALF_LEN)
-        return dict(memory=feats(ex["memory"][0]), init_memory=feats(ex["memory"][1]), lanes=out, committed=st.ego.s > L.EGO_COMMIT_S, done=res.done,
-                    ego=jnp.stack([ego_to_line, st.ego.v]), speeds=veh.v)
+        return dict(memory=feats(ex["memory"][0]), init_memory=feats(ex["memory"][1]), lanes=out,
+                    committed=st.ego.s > L.EGO_COMMIT_S, done=res.done, ego=jnp.stack([ego_to_line, st.ego.v]),
+                    speeds=veh.v)
 
     def run(ks):
         state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(ks), env_params)

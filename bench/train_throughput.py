@@ -52,12 +52,18 @@ def encoder_flops(cfg, with_ego=True):
     return float(cost.get("flops", 0.0))
 
 
-def bench(cfg, updates):
+def _trainer_and_runner(cfg):
+    """A :class:`Trainer` for ``cfg`` and its initial runner (fresh counterfactual params if the
+    method has them)."""
     tr = Trainer(cfg)
     cf = None
     if cfg.method.counterfactual:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
-    runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
+    return tr, jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
+
+
+def bench(cfg, updates):
+    tr, runner = _trainer_and_runner(cfg)
     upd = tr.update_fn()
     t0 = time.perf_counter()
     compiled = upd.lower(runner).compile()
@@ -76,11 +82,7 @@ def bench(cfg, updates):
 def breakdown(cfg, repeats):
     """Seconds per update of each phase, each jitted alone: the rollout (collect + targets), the
     auxiliary update and the PPO update. Returns ``{phase: seconds}``."""
-    tr = Trainer(cfg)
-    cf = None
-    if cfg.method.counterfactual:
-        cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
-    runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
+    tr, runner = _trainer_and_runner(cfg)
     k = jax.random.split(jax.random.PRNGKey(2), 3)
 
     def collect(r):
@@ -93,7 +95,8 @@ def breakdown(cfg, repeats):
     if tr.spec.separate_aux_update:
         phases["auxiliary update"] = (jax.jit(lambda p, o, d: tr._update_auxiliary(p, o, carry0, d, k[2])),
                                       (runner.params, runner.opt_state, data))
-    phases["PPO update"] = (jax.jit(lambda p, o, d: tr._update_policy(p, o, carry0, d, k[2], 0.01)),
+    ent_coef = tr.ent_coef(runner.update)
+    phases["PPO update"] = (jax.jit(lambda p, o, d: tr._update_policy(p, o, carry0, d, k[2], ent_coef)),
                             (runner.params, runner.opt_state, data))
     out = {}
     for name, (fn, fargs) in phases.items():

@@ -201,7 +201,8 @@ def trait_bayes_ceiling(env_params, cues=CUES, samples: int = 1_000_000, seed: i
     cruising speed, a gap kept in a queue, a slow-down for the ego), so a reader of it gets the
     trait right at most this often. (Other agents can add a cue: an aggressive vertical driver
     starts only when the first coming vehicle of each horizontal lane is conservative.)
-    Host-side numpy (an analysis, not compiled code); deterministic for a given ``seed``. Returns the accuracy (float in [0.5, 1]).
+    Host-side numpy (an analysis, not compiled code); deterministic for a given ``seed``.
+    Returns the accuracy (float in [0.5, 1]).
     """
     from jaxnav.sim import params as P
 
