@@ -250,6 +250,15 @@ def _check(cfg: TrainConfig) -> None:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
     if cfg.num_envs % cfg.num_minibatches:
         raise ConfigError(f"config key 'num_minibatches' ({cfg.num_minibatches}) must divide 'num_envs' ({cfg.num_envs})")
+    # future-trajectory targets need t + horizon inside the segment (jaxnav.learn.targets)
+    if cfg.horizon >= cfg.rollout_len:
+        raise ConfigError(f"config key 'rollout_len' ({cfg.rollout_len}) must exceed 'horizon' "
+                          f"({cfg.horizon}): the trajectory targets reach 'horizon' decisions ahead "
+                          f"inside each rollout segment")
+    if cfg.interactivity and cfg.horizon >= cfg.pretrain_rollout_len:
+        raise ConfigError(f"config key 'pretrain_rollout_len' ({cfg.pretrain_rollout_len}) must exceed "
+                          f"'horizon' ({cfg.horizon}): the w/o-ego predictor's targets reach 'horizon' "
+                          f"decisions ahead inside each pre-training segment")
     if cfg.tp == "weighted" and not cfg.interactivity:
         raise ConfigError("config key 'tp': 'weighted' needs interactivity: true (the weights are the "
                           "interactivity scores); use tp: equal for an unweighted predictor")

@@ -109,3 +109,17 @@ def test_discount_is_stated_per_second_and_old_keys_are_named():
     assert up.decision_interval == 1 and not up.bootstrap_truncation and up.lr_schedule == "constant"
     with pytest.raises(ConfigError, match="decision_interval"):
         load_config(None, ["decision_interval=0"])
+
+
+def test_rollout_shorter_than_the_prediction_horizon_is_a_config_error():
+    """The targets look ``horizon`` decisions ahead inside a segment: a shorter segment is named
+    at load time (it used to fail deep in the targets with a broadcasting error)."""
+    with pytest.raises(ConfigError, match="'rollout_len' \\(8\\) must exceed 'horizon' \\(10\\)"):
+        load_config(None, ["rollout_len=8"])
+    with pytest.raises(ConfigError, match="rollout_len"):
+        load_config(None, ["rollout_len=10", "horizon=10"])
+    with pytest.raises(ConfigError, match="pretrain_rollout_len"):
+        load_config(None, ["pretrain_rollout_len=10"])
+    # without the counterfactual predictor no pre-training runs, so its segment is not checked
+    assert load_config(None, ["pretrain_rollout_len=10", "isi=none", "tp=none", "interactivity=false"])
+    assert load_config(None, ["rollout_len=11"]).rollout_len == 11
