@@ -2,7 +2,8 @@
 """Evaluate trained methods on the fixed test scenarios: ``python eval.py --run runs/<name>``.
 
     python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
-                   [--layout t_junction] [--pedestrians | --no-pedestrians] [--manipulate cons2aggr|aggr2cons]
+                   [--layout t_junction] [--pedestrians | --no-pedestrians]
+                   [--manipulate cons2aggr|aggr2cons|hide_intention|hide_trait]
                    [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
                    [--policy always_go always_wait gap planner_informed planner_blind planner_knows_intention ...]
 
@@ -17,7 +18,7 @@ evaluates checkpoint ``N`` of ``--run`` instead of the newest (e.g. the older on
 when the newest is damaged); its ``eval.json`` rows record ``checkpoint_step`` ``N``.
 ``--policy NAME ...`` adds scripted policies and privileged planners
 (:mod:`jaxnav.evaluate.policies`) as rows on the same scenarios, in the world of the first run
-(or the layout's defaults without one); ``--horizon``, ``--copies`` and ``--critical-gap`` set
+(or the layout's defaults without one); ``--horizon``, ``--copies``, ``--quorum`` and ``--critical-gap`` set
 their parameters.
 
 Exit status 2 on bad input (unknown option or value, probability outside [0, 1], a missing or
@@ -48,8 +49,12 @@ def parser() -> argparse.ArgumentParser:
                       help="test with pedestrians (default: as the test world has it; the T-junction has none)")
     peds.add_argument("--no-pedestrians", dest="pedestrians", action="store_const", const=False,
                       help="test without pedestrians")
-    ap.add_argument("--manipulate", choices=["none", "cons2aggr", "aggr2cons"], default="none",
-                    help="flip inferred traits with probability 0.5 (paper §VIII-C)")
+    from jaxnav.evaluate.scenarios import MANIPULATIONS
+
+    ap.add_argument("--manipulate", choices=list(MANIPULATIONS), default="none",
+                    help="cons2aggr / aggr2cons: flip inferred traits with probability 0.5 (paper §VIII-C); "
+                         "hide_intention / hide_trait: redraw that state of what the policy reads from "
+                         "its conditional given the other (ISI(GT) too)")
     ap.add_argument("--render", type=int, default=0, metavar="K", help="render K scenarios (PNG frames + GIFs)")
     ap.add_argument("--compare", nargs="+", default=None, metavar="RUN", help="runs to compare side by side")
     ap.add_argument("--batch-size", type=positive_int, default=None, metavar="B",
@@ -69,6 +74,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--copies", type=positive_int, default=defaults.copies, metavar="K",
                     help="planner_blind, planner_knows_*: copies with redrawn internal states "
                          f"(default {defaults.copies})")
+    ap.add_argument("--quorum", type=float, default=defaults.quorum, metavar="Q",
+                    help="planners: fraction of copies in which a plan must survive "
+                         f"(default {defaults.quorum}: all; lower is a risk-taking planner)")
     ap.add_argument("--critical-gap", type=float, default=defaults.critical_gap_s, metavar="S",
                     help=f"gap policy: critical time gap in seconds (default {defaults.critical_gap_s})")
     return ap
@@ -147,7 +155,8 @@ def _policies(run_dir, args):
     from jaxnav.learn.run import load_run_config
     from jaxnav.sim import make
 
-    options = PolicyOptions(critical_gap_s=args.critical_gap, horizon_s=args.horizon, copies=args.copies)
+    options = PolicyOptions(critical_gap_s=args.critical_gap, horizon_s=args.horizon, copies=args.copies,
+                            quorum=args.quorum)
     if run_dir is not None:
         cfg = load_run_config(run_dir)
         layout = args.layout or cfg.layout

@@ -365,6 +365,11 @@ def test_bad_arguments_are_clear_errors(run, no_compile):
     fake = TrainResult(cfg=base, params=run.params, cf_params=None, metrics=[], run_dir="")
     with pytest.raises(ValueError, match="inferred"):
         E.evaluate(fake, episodes=4, manipulate="cons2aggr")
+    with pytest.raises(ValueError, match="reads internal states"):      # Base reads none to hide
+        E.evaluate(fake, episodes=4, manipulate="hide_intention")
+    gt = TrainResult(cfg=base.replace(isi="gt"), params=run.params, cf_params=None, metrics=[], run_dir="")
+    with pytest.raises(ValueError, match="inferred"):                   # no trait flips of true states
+        E.evaluate(gt, episodes=4, manipulate="aggr2cons")
 
 
 @pytest.mark.slow

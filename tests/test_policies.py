@@ -149,6 +149,24 @@ def test_pedestrians_follow_the_given_world_unless_overridden():
         np.testing.assert_array_equal(forced.episode_stats[k], default.episode_stats[k])
 
 
+def test_plan_choice_counts_the_quorum_of_copies():
+    """go when the go plan survives in at least a fraction ``quorum`` of the copies; else hold
+    when holding is safe; else the plan whose worst copy survives longer (ties go)."""
+    hit = lambda *b: jnp.asarray(b, bool)
+    t = lambda *v: jnp.asarray(v, jnp.int32)
+    go_hit, go_t = hit(False, False, False, True), t(60, 60, 60, 12)      # go survives in 3 of 4
+    hold_hit, hold_t = hit(False, False, False, False), t(60, 60, 60, 60)
+    choose = lambda q, *a: tuple(bool(x) for x in Pol.plan_choice(*a, quorum=q))
+    assert choose(1.0, go_hit, go_t, hold_hit, hold_t) == (False, True, False)    # worst case: hold
+    assert choose(0.75, go_hit, go_t, hold_hit, hold_t) == (True, True, True)     # 3 of 4 suffice
+    assert choose(0.8, go_hit, go_t, hold_hit, hold_t) == (False, True, False)
+    # neither safe: the plan whose worst copy lasts longer (hold collides at step 5, go at 12)
+    hold_hit, hold_t = hit(True, False, False, False), t(5, 60, 60, 60)
+    assert choose(1.0, go_hit, go_t, hold_hit, hold_t) == (False, False, True)
+    assert choose(1.0, go_hit, go_t, hold_hit, t(30, 60, 60, 60)) == (False, False, False)
+    assert choose(1.0, go_hit, go_t, hold_hit, t(12, 60, 60, 60)) == (False, False, True)   # a tie goes
+
+
 def test_bad_input_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown policy"):
         Pol.evaluate_policy("teleport", episodes=2)
@@ -156,6 +174,9 @@ def test_bad_input_is_a_clear_error():
         Pol.evaluate_policy("always_go", episodes=2, p_aggressive=[1.5])
     with pytest.raises(ValueError, match="copies"):
         Pol.PolicyOptions(copies=0)
+    for q in (0.0, 1.5):
+        with pytest.raises(ValueError, match="quorum"):
+            Pol.PolicyOptions(quorum=q)
 
 
 @pytest.mark.slow

@@ -36,6 +36,20 @@ def check_p(p_aggressive) -> list[float] | None:
     return [float(v) for v in values]
 
 
+def check_manipulation(manipulate: str, spec, who: str = "") -> None:
+    """Raise ``ValueError`` unless the method (``spec``) can take ``manipulate``: the trait flips
+    (§VIII-C) act on inferred states, the hidings on any states its policy reads."""
+    from jaxnav.learn.variants import HIDINGS
+
+    source = spec.states("test")
+    if manipulate in HIDINGS and source not in ("gt", "inferred"):
+        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads internal states "
+                         f"(isi gt or a-e); {who}")
+    if manipulate not in HIDINGS and manipulate != "none" and source != "inferred":
+        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal "
+                         f"states (isi a-e); {who}")
+
+
 def check_args(episodes, layout, manipulate, batch_size, action_override):
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
@@ -113,7 +127,10 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
         else the layout's defaults — the T-junction has none, as in §VIII-D).
       manipulate: ``"none"``, ``"cons2aggr"`` or ``"aggr2cons"`` (§VIII-C): flip the inferred
         trait the policy reads with probability 0.5 — one draw per vehicle slot per scenario, so a
-        flipped vehicle stays flipped (methods with inferred test states).
+        flipped vehicle stays flipped (methods with inferred test states); ``"hide_intention"``
+        or ``"hide_trait"``: replace that state of the (true or inferred) states the policy
+        reads by a draw from its conditional given the other, one draw per slot per scenario
+        (:func:`jaxnav.learn.variants.hide_states`): what the state is worth to the policy.
       key: the evaluation key (int seed or PRNG key); default :data:`DEFAULT_EVAL_KEY`.
       batch_size: scenarios per compiled call (default: all); results do not depend on it.
       seeds: which of the run's seeds to evaluate (default: all).
@@ -140,9 +157,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     cfg = result.cfg
     layout = cfg.layout if layout is None else layout
     spec = cfg.method
-    if manipulate != "none" and spec.states("test") != "inferred":
-        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal "
-                         f"states (isi a-e); {method_name(result)} has isi={cfg.isi!r}")
+    check_manipulation(manipulate, spec, f"{method_name(result)} has isi={cfg.isi!r}")
     base = eval_env_params(cfg, layout, pedestrians)
     if ps is None:
         ps = [float(np.asarray(base.p_aggressive))]

@@ -17,7 +17,8 @@ Each is an ordinary driver policy ``policy(carry, ob, key) -> (carry, action, ex
 ``planner_blind``  the same lookahead on ``copies`` (4) copies of the state in which every
                    driver's trait, intention, desired speed and minimum gap are redrawn from the
                    prior (``p_aggressive``, ``P(yield | trait)``); a plan survives only if it
-                   survives in every copy.
+                   survives in every copy (or, with ``quorum`` q < 1, in at least a fraction q
+                   of them: a risk-taking blind planner).
 ``planner_knows_intention``  ``planner_blind`` that knows every driver's true intention: trait
                    redrawn from its posterior given the intention, desired speed and minimum gap
                    from the class so drawn.
@@ -69,17 +70,23 @@ class PolicyOptions:
       horizon_s: planners: lookahead (s) of each simulated plan.
       copies: ``planner_blind`` and ``planner_knows_*``: copies with redrawn internal states
         (``planner_informed`` uses one copy of the true state).
+      quorum: the fraction of copies in which a plan must survive to count as safe (1.0: every
+        copy, the worst case; lower values trade collisions for fewer time-outs). With one
+        copy (``planner_informed``) any quorum in (0, 1] is the same rule.
     """
 
     critical_gap_s: float = 2.5
     horizon_s: float = 6.0
     copies: int = 4
+    quorum: float = 1.0
 
     def __post_init__(self):
         if not self.critical_gap_s > 0 or not self.horizon_s > 0:
             raise ValueError(f"critical_gap_s and horizon_s must be > 0, got {self}")
         if int(self.copies) < 1:
             raise ValueError(f"copies must be >= 1, got {self.copies!r}")
+        if not 0.0 < self.quorum <= 1.0:
+            raise ValueError(f"quorum must lie in (0, 1], got {self.quorum!r}")
 
 
 def _no_extras(n):
@@ -207,10 +214,24 @@ def plan_outcome(env, state, plan: int, key, params, steps: int):
     return collided.any(), jnp.where(collided.any(), survived, steps)
 
 
-def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all"):
+def plan_choice(go_hit, go_t, hold_hit, hold_t, quorum: float = 1.0):
+    """The planners' rule over ``[K]`` copies' outcomes (collided bool, steps survived int) of the
+    ``go`` and ``hold`` plans: a plan is *safe* when it survives in at least a fraction ``quorum``
+    of the copies (1.0: in every copy); go if ``go`` is safe, else hold if ``hold`` is safe, else
+    whichever survives longer in its worst copy (ties go). Returns ``(go_ok, hold_ok, go)``
+    bools."""
+    # the small margin keeps e.g. quorum 0.75 of 4 copies at exactly 3 despite float rounding
+    go_ok = jnp.mean(~go_hit) >= quorum - 1e-6
+    hold_ok = jnp.mean(~hold_hit) >= quorum - 1e-6
+    prefer_hold = hold_ok | (hold_t.min() > go_t.min())
+    return go_ok, hold_ok, go_ok | ~prefer_hold
+
+
+def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all", quorum: float = 1.0):
     """The lookahead planner (module doc) as a privileged driver policy. ``knows``: which
     internal states it is told — ``"all"`` (informed: one copy of the true state), ``"none"``
-    (blind), ``"intention"`` or ``"trait"``; the rest is redrawn (:func:`redraw_internal_states`)."""
+    (blind), ``"intention"`` or ``"trait"``; the rest is redrawn (:func:`redraw_internal_states`).
+    A plan is safe when it survives in at least a fraction ``quorum`` of the copies."""
     steps = max(1, int(round(horizon_s / L.DT)))
     informed = knows == "all"
     n_copies = 1 if informed else int(copies)
@@ -230,9 +251,8 @@ def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all
 
         (go_hit, go_t), (hold_hit, hold_t) = jax.vmap(one_copy)(jax.random.split(k_redraw, n_copies),
                                                                 jax.random.split(k_sim, n_copies))
-        go_ok, hold_ok = ~go_hit.any(), ~hold_hit.any()
-        prefer_hold = hold_ok | (hold_t.min() > go_t.min())
-        action = jnp.where(go_ok, GO, jnp.where(prefer_hold, hold_action(state.ego.s), GO)).astype(jnp.int32)
+        go_ok, hold_ok, go = plan_choice(go_hit, go_t, hold_hit, hold_t, quorum)
+        action = jnp.where(go, GO, hold_action(state.ego.s)).astype(jnp.int32)
         return carry, action, {"go_ok": go_ok, "hold_ok": hold_ok}
 
     return policy
@@ -265,7 +285,7 @@ def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()
     if name == "mixed":
         return mixed_policy(env.n_vehicles, options.critical_gap_s), False
     if name in PLANNERS:
-        return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name]), True
+        return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name], options.quorum), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
 
 

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.evaluate.api import check_args, check_p, load, method_name
+from jaxnav.evaluate.api import check_args, check_manipulation, check_p, load, method_name
 from jaxnav.evaluate.scenarios import compiled_method_trace, eval_env_params, scenario_keys
 from jaxnav.sim import layout as L
 
@@ -62,8 +62,7 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
     cfg = result.cfg
     layout = cfg.layout if layout is None else layout
     spec = cfg.method
-    if manipulate != "none" and spec.states("test") != "inferred":
-        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal states")
+    check_manipulation(manipulate, spec, f"isi={cfg.isi!r}")
     base = eval_env_params(cfg, layout, pedestrians)
     if ps is not None:
         base = base.replace(p_aggressive=ps[0])

@@ -29,7 +29,7 @@ from jaxnav.sim.layout import lane_arrays
 
 DEFAULT_EVAL_KEY = 2024          # jax.random.PRNGKey(2024): the fixed evaluation scenarios
 LAYOUTS = ("four_way", "t_junction")
-MANIPULATIONS = ("none", "cons2aggr", "aggr2cons")
+MANIPULATIONS = ("none", "cons2aggr", "aggr2cons", "hide_intention", "hide_trait")
 
 
 # ================================================================================================
@@ -199,7 +199,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         rec = dict(trait_correct=ex["trait_correct"], intention_correct=ex["intention_correct"])
         if has_tp:
             rec["mu"] = ex["mu_with"]
-        if manipulate != "none":
+        if manipulate in ("cons2aggr", "aggr2cons"):
             trait_logits = ex["trait_logits"]
             inferred = inferred_states(trait_logits, jnp.zeros_like(trait_logits))
             cons = inferred[:, 0] >= 0.5                 # same rule as manipulate_states
@@ -211,7 +211,8 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         def policy(c, ob, k):
             # one manipulation draw per slot per scenario (the key rides in the carry)
             carry, action, ex = R.act(cfg, networks, params, cf_params, c["net"], ob, k, phase="test",
-                                      manipulate=manipulate, greedy=greedy, manipulate_key=c["manip"])
+                                      manipulate=manipulate, greedy=greedy, manipulate_key=c["manip"],
+                                      prior=R.state_prior(env_params))
             action = jnp.where(override >= 0, override, action).astype(action.dtype)
             ex = {**ex, "p_conservative": jax.nn.softmax(ex["trait_logits"], -1)[:, 0]}
             return {"net": carry, "manip": c["manip"]}, action, ex

@@ -26,7 +26,7 @@ from flax import struct
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
-from jaxnav.learn.variants import Networks, inferred_states, manipulate_states, one_hot_states
+from jaxnav.learn.variants import HIDINGS, Networks, hide_states, inferred_states, manipulate_states, one_hot_states
 from jaxnav.sim import driver
 from jaxnav.sim.driver import Observation, observe
 
@@ -101,13 +101,23 @@ def cf_forward(networks: Networks, cf_params, carry, obs, slot_reset):
     return carry, jax.lax.stop_gradient(mu)
 
 
+def state_prior(env_params):
+    """``(p_aggressive, P(yield | cons.), P(yield | aggr.))`` of a world, for
+    :func:`jaxnav.learn.variants.hide_states`."""
+    return env_params.p_aggressive, env_params.p_yield_conservative, env_params.p_yield_aggressive
+
+
 def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Observation, key,
-        phase: str = "train", manipulate: str = "none", greedy: bool = False, manipulate_key=None):
+        phase: str = "train", manipulate: str = "none", greedy: bool = False, manipulate_key=None,
+        prior=None):
     """One act step for one environment (see module doc). Returns (carry, action, extras).
 
-    ``manipulate`` (test phase, §VIII-C) flips inferred states with probability 0.5; the flips
-    are drawn from ``manipulate_key`` (default: this step's key) — pass a key that is constant
-    over an episode so that each vehicle slot keeps its flip decision instead of flickering.
+    ``manipulate`` (test phase): ``cons2aggr`` / ``aggr2cons`` (§VIII-C) flip inferred traits
+    with probability 0.5; ``hide_intention`` / ``hide_trait`` replace that state of the ground
+    truth or inferred states the policy reads by a draw from its conditional given the other
+    (:func:`jaxnav.learn.variants.hide_states`; ``prior`` = :func:`state_prior` of the world).
+    Draws come from ``manipulate_key`` (default: this step's key) — pass a key that is constant
+    over an episode so that each vehicle slot keeps its draw instead of flickering.
     """
     n = cfg.n_vehicles
     obs = ob.obs
@@ -128,12 +138,17 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     spec = cfg.method
     source = spec.states(phase)
     k_pol, k_man = jax.random.split(key)
+    k_man = k_man if manipulate_key is None else manipulate_key
     if source == "gt":
         states = one_hot_states(ob.trait, ob.intention)
     elif source == "inferred":
         states = inferred_states(aux["trait_logits"], aux["intention_logits"])
-        states = manipulate_states(states, k_man if manipulate_key is None else manipulate_key, manipulate)
-    else:
+        states = manipulate_states(states, k_man, manipulate)
+    if source in ("gt", "inferred") and manipulate in HIDINGS:
+        if prior is None:
+            raise ValueError(f"manipulate={manipulate!r} needs the world's prior (rollout.state_prior)")
+        states = hide_states(states, k_man, manipulate, *prior)
+    elif source not in ("gt", "inferred"):
         states = jnp.zeros((n, 4), jnp.float32)
     context = aux["emb"][0] if spec.shared_encoder else None
     pcarry, logits, value = networks.policy.apply(

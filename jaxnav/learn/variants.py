@@ -54,8 +54,9 @@ def inferred_states(trait_logits, intention_logits):
 
 def manipulate_states(probs, key, mode: str, fraction: float = 0.5):
     """§VIII-C: flip inferred conservative vehicles to aggressive (``cons2aggr``) or the reverse
-    (``aggr2cons``), each with probability ``fraction``. ``probs`` ``[N, 4]`` (trait first)."""
-    if mode == "none":
+    (``aggr2cons``), each with probability ``fraction``. ``probs`` ``[N, 4]`` (trait first); any
+    other mode (``"none"``, :data:`HIDINGS`) passes them through."""
+    if mode not in TRAIT_FLIPS:
         return probs
     p_cons = probs[:, 0]
     is_cons = p_cons >= 0.5
@@ -63,3 +64,37 @@ def manipulate_states(probs, key, mode: str, fraction: float = 0.5):
     sel = (is_cons if mode == "cons2aggr" else ~is_cons) & flip
     swapped = jnp.concatenate([probs[:, 1:2], probs[:, 0:1], probs[:, 2:]], -1)
     return jnp.where(sel[:, None], swapped, probs)
+
+
+TRAIT_FLIPS = ("cons2aggr", "aggr2cons")
+HIDINGS = ("hide_intention", "hide_trait")
+
+
+def hide_states(states, key, mode: str, p_aggressive, p_yield_conservative, p_yield_aggressive):
+    """What one internal state is worth to a policy: the state ``mode`` names replaced by a draw
+    from its conditional given the other, as the policy reads that other (the planners'
+    :func:`jaxnav.evaluate.policies.redraw_internal_states` in the policy's input).
+
+    ``states`` ``[N, 4]`` (P(cons.), P(aggr.), P(yield), P(not yield): one-hot for ground truth,
+    probabilities for inferred states). ``hide_intention``: the intention one-hot, yield drawn
+    with P(yield) = P(cons.)·P(yield | cons.) + P(aggr.)·P(yield | aggr.); ``hide_trait``: the
+    trait one-hot, aggressive drawn with P(yield)·P(aggr. | yield) + P(not yield)·P(aggr. | not
+    yield) (Bayes with prior ``p_aggressive``). ``"none"`` and the trait flips pass through.
+    Draws from ``key``: pass one constant over an episode so each slot keeps its draw."""
+    if mode not in HIDINGS:
+        return states
+    u = jax.random.uniform(key, (2,) + states.shape[:1])
+    p_cons, p_aggr, p_yield, p_not = states[:, 0], states[:, 1], states[:, 2], states[:, 3]
+    if mode == "hide_intention":
+        q_yield = p_cons * p_yield_conservative + p_aggr * p_yield_aggressive
+        yields = (u[0] < q_yield).astype(jnp.float32)
+        return jnp.stack([p_cons, p_aggr, yields, 1.0 - yields], -1)
+    p = p_aggressive
+
+    def posterior_aggr(like_aggr, like_cons):
+        return p * like_aggr / jnp.maximum(p * like_aggr + (1.0 - p) * like_cons, 1e-12)
+
+    q_aggr = (p_yield * posterior_aggr(p_yield_aggressive, p_yield_conservative)
+              + p_not * posterior_aggr(1.0 - p_yield_aggressive, 1.0 - p_yield_conservative))
+    aggr = (u[1] < q_aggr).astype(jnp.float32)
+    return jnp.stack([1.0 - aggr, aggr, p_yield, p_not], -1)

@@ -11,7 +11,7 @@ from jaxnav.learn import rollout as R
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.run import get_trainer
 from jaxnav.learn.trainer import make_train
-from jaxnav.learn.variants import manipulate_states
+from jaxnav.learn.variants import hide_states, manipulate_states
 from tests.learn.conftest import tiny
 
 pytestmark = pytest.mark.slow   # trains or compiles whole runs (see pyproject markers)
@@ -204,6 +204,61 @@ def test_manipulation_flips_the_stated_fraction():
     became_cons = out[:, 0] >= 0.5
     assert abs(became_cons[~was_cons].mean() - 0.5) < 0.02 and became_cons[was_cons].all()
     np.testing.assert_allclose(out[:, :2].sum(-1), 1.0, rtol=1e-6)
+
+
+def test_hiding_draws_the_state_from_its_conditional():
+    """hide_intention: P(yield) from the trait the policy reads (0.9 conservative, 0.1 aggressive;
+    a 50/50 belief 0.5); hide_trait at p = 0.7: P(aggr. | yield) = 0.07 / 0.34, P(aggr. | not
+    yield) = 0.63 / 0.66 (Bayes). The other state passes through untouched."""
+    n = 40000
+    cons = jnp.arange(n) % 4
+    trait_p = jnp.where(cons == 0, 1.0, jnp.where(cons == 1, 0.0, 0.5))[:, None]
+    states = jnp.concatenate([trait_p, 1 - trait_p, jnp.where(cons[:, None] == 3, 1.0, 0.0) * jnp.ones((n, 1)),
+                              jnp.where(cons[:, None] == 3, 0.0, 1.0) * jnp.ones((n, 1))], -1)
+    prior = (0.7, 0.9, 0.1)
+    out = np.asarray(hide_states(states, jax.random.PRNGKey(3), "hide_intention", *prior))
+    np.testing.assert_array_equal(out[:, :2], np.asarray(states)[:, :2])
+    assert set(np.unique(out[:, 2])) == {0.0, 1.0} and np.all(out[:, 2] + out[:, 3] == 1.0)
+    c = np.asarray(cons)
+    for k, p_yield in ((0, 0.9), (1, 0.1), (2, 0.5)):
+        assert abs(out[c == k, 2].mean() - p_yield) < 0.02
+    out = np.asarray(hide_states(states, jax.random.PRNGKey(4), "hide_trait", *prior))
+    np.testing.assert_array_equal(out[:, 2:], np.asarray(states)[:, 2:])
+    yields = np.asarray(states)[:, 2] == 1.0
+    assert abs(out[yields, 1].mean() - 0.07 / 0.34) < 0.02
+    assert abs(out[~yields, 1].mean() - 0.63 / 0.66) < 0.02
+    # the same key draws the same states (one draw per slot per scenario); "none" and the trait
+    # flips are not hidings
+    again = np.asarray(hide_states(states, jax.random.PRNGKey(4), "hide_trait", *prior))
+    np.testing.assert_array_equal(out, again)
+    for mode in ("none", "cons2aggr"):
+        np.testing.assert_array_equal(np.asarray(hide_states(states, jax.random.PRNGKey(4), mode, *prior)),
+                                      np.asarray(states))
+    np.testing.assert_array_equal(np.asarray(manipulate_states(states, jax.random.PRNGKey(4), "hide_trait")),
+                                  np.asarray(states))
+
+
+def test_act_hides_the_true_intention_with_one_draw_per_episode():
+    """ISI(GT) at test with ``hide_intention``: the policy reads the true trait and an intention
+    drawn once per slot (the episode's manipulation key), whatever the step's key."""
+    cfg = tiny(**VARIANTS["gt"])
+    tr = get_trainer(cfg)
+    runner = tr.init(jax.random.PRNGKey(0))
+    ob = jax.tree.map(lambda x: x[0], runner.env["ob"])
+    carry = jax.tree.map(lambda x: x[0], runner.env["carry"])
+    prior = R.state_prior(tr.env_params)
+    act = lambda k, mk, mode: R.act(cfg, tr.networks, runner.params, {}, carry, ob, jax.random.PRNGKey(k),
+                                    phase="test", manipulate=mode, manipulate_key=jax.random.PRNGKey(mk),
+                                    prior=prior)[2]["states"]
+    true = np.asarray(act(1, 9, "none"))
+    hidden = np.asarray(act(1, 9, "hide_intention"))
+    np.testing.assert_array_equal(hidden[:, :2], true[:, :2])
+    np.testing.assert_array_equal(hidden, np.asarray(act(2, 9, "hide_intention")))      # another step key
+    draws = np.stack([np.asarray(act(1, mk, "hide_intention"))[:, 2] for mk in range(40)])
+    assert 0 < draws.mean() < 1 and np.all(draws.std(0) > 0)        # the key draws, not the truth
+    with pytest.raises(ValueError, match="prior"):
+        R.act(cfg, tr.networks, runner.params, {}, carry, ob, jax.random.PRNGKey(1), phase="test",
+              manipulate="hide_intention")
 
 
 def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
