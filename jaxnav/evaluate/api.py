@@ -149,6 +149,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
       jaxnav.checkpoint.CheckpointError: a missing or damaged run directory (naming the path).
     """
     from jaxnav.learn.run import compiled_config
+    from jaxnav.learn.variants import TRAIT_FLIPS
 
     t0 = time.perf_counter()
     check_args(episodes, layout, manipulate, batch_size, action_override)
@@ -198,7 +199,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
                 v = None
             elif m in ("ade", "fde") and not nets_has_tp:
                 v = None
-            elif m == "flip_frac" and manipulate == "none":
+            elif m == "flip_frac" and manipulate not in TRAIT_FLIPS:
                 v = None
             else:
                 v = np.asarray(metrics[m][i], np.float64)
