@@ -243,18 +243,21 @@ def test_act_hides_the_true_intention_with_one_draw_per_episode():
     drawn once per slot (the episode's manipulation key), whatever the step's key."""
     cfg = tiny(**VARIANTS["gt"])
     tr = get_trainer(cfg)
-    runner = tr.init(jax.random.PRNGKey(0))
+    runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
     ob = jax.tree.map(lambda x: x[0], runner.env["ob"])
     carry = jax.tree.map(lambda x: x[0], runner.env["carry"])
     prior = R.state_prior(tr.env_params)
-    act = lambda k, mk, mode: R.act(cfg, tr.networks, runner.params, {}, carry, ob, jax.random.PRNGKey(k),
-                                    phase="test", manipulate=mode, manipulate_key=jax.random.PRNGKey(mk),
+    def states(mode, k, mk):     # step keys k [K], episode keys mk [K] -> states read [K, N, 4]
+        one = lambda k1, mk1: R.act(cfg, tr.networks, runner.params, {}, carry, ob, jax.random.PRNGKey(k1),
+                                    phase="test", manipulate=mode, manipulate_key=jax.random.PRNGKey(mk1),
                                     prior=prior)[2]["states"]
-    true = np.asarray(act(1, 9, "none"))
-    hidden = np.asarray(act(1, 9, "hide_intention"))
-    np.testing.assert_array_equal(hidden[:, :2], true[:, :2])
-    np.testing.assert_array_equal(hidden, np.asarray(act(2, 9, "hide_intention")))      # another step key
-    draws = np.stack([np.asarray(act(1, mk, "hide_intention"))[:, 2] for mk in range(40)])
+        return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(k), jnp.asarray(mk)))
+
+    true = states("none", [1], [9])[0]
+    hidden = states("hide_intention", [1, 2] + [1] * 40, [9, 9] + list(range(40)))
+    np.testing.assert_array_equal(hidden[0, :, :2], true[:, :2])
+    np.testing.assert_array_equal(hidden[0], hidden[1])                        # another step key
+    draws = hidden[2:, :, 2]
     assert 0 < draws.mean() < 1 and np.all(draws.std(0) > 0)        # the key draws, not the truth
     with pytest.raises(ValueError, match="prior"):
         R.act(cfg, tr.networks, runner.params, {}, carry, ob, jax.random.PRNGKey(1), phase="test",
