@@ -190,7 +190,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
     for one seed's params of a trained method; ``override >= 0`` replaces the policy's action
     (the networks still run, so the inference metrics stay meaningful)."""
     from jaxnav.learn import rollout as R
-    from jaxnav.learn.variants import inferred_states
+    from jaxnav.learn.variants import TRAIT_FLIPS, inferred_states
 
     has_tp = networks.tp_head is not None
     horizon = cfg.horizon if has_tp else 1
@@ -199,7 +199,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         rec = dict(trait_correct=ex["trait_correct"], intention_correct=ex["intention_correct"])
         if has_tp:
             rec["mu"] = ex["mu_with"]
-        if manipulate in ("cons2aggr", "aggr2cons"):
+        if manipulate in TRAIT_FLIPS:
             trait_logits = ex["trait_logits"]
             inferred = inferred_states(trait_logits, jnp.zeros_like(trait_logits))
             cons = inferred[:, 0] >= 0.5                 # same rule as manipulate_states
