@@ -39,13 +39,13 @@ def check_p(p_aggressive) -> list[float] | None:
 def check_manipulation(manipulate: str, spec, who: str = "") -> None:
     """Raise ``ValueError`` unless the method (``spec``) can take ``manipulate``: the trait flips
     (§VIII-C) act on inferred states, the hidings on any states its policy reads."""
-    from jaxnav.learn.variants import HIDINGS
+    from jaxnav.learn.variants import HIDINGS, TRAIT_FLIPS
 
     source = spec.states("test")
     if manipulate in HIDINGS and source not in ("gt", "inferred"):
         raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads internal states "
                          f"(isi gt or a-e); {who}")
-    if manipulate not in HIDINGS and manipulate != "none" and source != "inferred":
+    if manipulate in TRAIT_FLIPS and source != "inferred":
         raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal "
                          f"states (isi a-e); {who}")
 

@@ -48,6 +48,7 @@ from jaxnav.evaluate.metrics import METRICS, reduce_metrics
 from jaxnav.evaluate.scenarios import (batched_params, eval_key, in_chunks, run_scenarios, scenario_keys,
                                        with_pedestrians)
 from jaxnav.evaluate.table import EvalTable
+from jaxnav.learn.variants import p_aggressive_given_intention
 from jaxnav.sim import drivers
 from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
@@ -183,10 +184,8 @@ def redraw_internal_states(vehicles, key, params, keep: str = "none"):
         intention = (u[1] >= p_yield).astype(jnp.int32)
     else:
         intention = vehicles.intention
-        p = params.p_aggressive
-        like_aggr = jnp.where(intention == 0, params.p_yield_aggressive, 1.0 - params.p_yield_aggressive)
-        like_cons = jnp.where(intention == 0, params.p_yield_conservative, 1.0 - params.p_yield_conservative)
-        post = p * like_aggr / jnp.maximum(p * like_aggr + (1.0 - p) * like_cons, 1e-12)
+        post = p_aggressive_given_intention(intention == 0, params.p_aggressive, params.p_yield_conservative,
+                                            params.p_yield_aggressive)
         trait = (u[0] < post).astype(jnp.int32)
     # the class parameters given the (kept, drawn) class: uniforms outside [0, 1] pin
     # sample_drivers' class draws (trait = u < p, not yield = u >= P(yield | trait)) for any p

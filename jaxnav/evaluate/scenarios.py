@@ -24,12 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
+from jaxnav.learn.variants import HIDINGS, TRAIT_FLIPS
 from jaxnav.sim import driver
 from jaxnav.sim.layout import lane_arrays
 
 DEFAULT_EVAL_KEY = 2024          # jax.random.PRNGKey(2024): the fixed evaluation scenarios
 LAYOUTS = ("four_way", "t_junction")
-MANIPULATIONS = ("none", "cons2aggr", "aggr2cons", "hide_intention", "hide_trait")
+MANIPULATIONS = ("none",) + TRAIT_FLIPS + HIDINGS
 
 
 # ================================================================================================
@@ -190,7 +191,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
     for one seed's params of a trained method; ``override >= 0`` replaces the policy's action
     (the networks still run, so the inference metrics stay meaningful)."""
     from jaxnav.learn import rollout as R
-    from jaxnav.learn.variants import TRAIT_FLIPS, inferred_states
+    from jaxnav.learn.variants import inferred_states
 
     has_tp = networks.tp_head is not None
     horizon = cfg.horizon if has_tp else 1

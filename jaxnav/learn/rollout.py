@@ -144,12 +144,12 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     elif source == "inferred":
         states = inferred_states(aux["trait_logits"], aux["intention_logits"])
         states = manipulate_states(states, k_man, manipulate)
-    if source in ("gt", "inferred") and manipulate in HIDINGS:
+    else:
+        states = jnp.zeros((n, 4), jnp.float32)
+    if source != "none" and manipulate in HIDINGS:
         if prior is None:
             raise ValueError(f"manipulate={manipulate!r} needs the world's prior (rollout.state_prior)")
         states = hide_states(states, k_man, manipulate, *prior)
-    elif source not in ("gt", "inferred"):
-        states = jnp.zeros((n, 4), jnp.float32)
     context = aux["emb"][0] if spec.shared_encoder else None
     pcarry, logits, value = networks.policy.apply(
         policy_variables(params), carry["policy"], obs, ob.episode_start,

@@ -70,6 +70,14 @@ TRAIT_FLIPS = ("cons2aggr", "aggr2cons")
 HIDINGS = ("hide_intention", "hide_trait")
 
 
+def p_aggressive_given_intention(yields, p_aggressive, p_yield_conservative, p_yield_aggressive):
+    """Bayes: P(aggressive | the driver yields (``yields`` True) or not), prior ``p_aggressive``."""
+    like_aggr = jnp.where(yields, p_yield_aggressive, 1.0 - p_yield_aggressive)
+    like_cons = jnp.where(yields, p_yield_conservative, 1.0 - p_yield_conservative)
+    num = p_aggressive * like_aggr
+    return num / jnp.maximum(num + (1.0 - p_aggressive) * like_cons, 1e-12)
+
+
 def hide_states(states, key, mode: str, p_aggressive, p_yield_conservative, p_yield_aggressive):
     """What one internal state is worth to a policy: the state ``mode`` names replaced by a draw
     from its conditional given the other, as the policy reads that other (the planners'
@@ -89,12 +97,7 @@ def hide_states(states, key, mode: str, p_aggressive, p_yield_conservative, p_yi
         q_yield = p_cons * p_yield_conservative + p_aggr * p_yield_aggressive
         yields = (u[0] < q_yield).astype(jnp.float32)
         return jnp.stack([p_cons, p_aggr, yields, 1.0 - yields], -1)
-    p = p_aggressive
-
-    def posterior_aggr(like_aggr, like_cons):
-        return p * like_aggr / jnp.maximum(p * like_aggr + (1.0 - p) * like_cons, 1e-12)
-
-    q_aggr = (p_yield * posterior_aggr(p_yield_aggressive, p_yield_conservative)
-              + p_not * posterior_aggr(1.0 - p_yield_aggressive, 1.0 - p_yield_conservative))
+    q_aggr = (p_yield * p_aggressive_given_intention(True, p_aggressive, p_yield_conservative, p_yield_aggressive)
+              + p_not * p_aggressive_given_intention(False, p_aggressive, p_yield_conservative, p_yield_aggressive))
     aggr = (u[1] < q_aggr).astype(jnp.float32)
     return jnp.stack([1.0 - aggr, aggr, p_yield, p_not], -1)
