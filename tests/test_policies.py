@@ -32,7 +32,11 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
         assert [r["p_aggressive"] for r in t.rows] == [0.5, 0.9] and all(r["method"] == name for r in t.rows)
         for r in t.rows:
             total = r["completion_rate_mean"] + r["collision_rate_mean"] + r["timeout_rate_mean"]
-            assert abs(total - 1.0) < 1e-9 and r["trait_acc_mean"] is None
+            assert abs(total - 1.0) < 1e-9 and r["ade_mean"] is None
+            if name in Pol.INFERS:      # the filter's most likely states: real accuracies
+                assert all(0.0 <= r[f"{m}_mean"] <= 1.0 for m in ("trait_acc", "intention_acc", "trait_acc_near"))
+            else:
+                assert r["trait_acc_mean"] is None
     wait = tables["always_wait"].rows[0]
     assert wait["completion_rate_mean"] == 0.0 and wait["timeout_rate_mean"] == 1.0
     # the informed planner completes at least as often as driving blind, with fewer collisions

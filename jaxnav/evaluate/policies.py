@@ -24,6 +24,11 @@ Each is an ordinary driver policy ``policy(carry, ob, key) -> (carry, action, ex
                    from the class so drawn.
 ``planner_knows_trait``  ``planner_blind`` that knows every driver's true trait: intention redrawn
                    from ``P(yield | trait)``, desired speed and minimum gap from the class.
+``planner_motion``  ``planner_blind`` whose copies draw the internal states from a Bayes
+                   filter's posterior given every driver's motion so far
+                   (:mod:`jaxnav.evaluate.belief`) instead of the prior: the best a reader of the
+                   motion who knows the driver model exactly can do. Its inference metrics are
+                   the posterior's most likely trait and intention.
 =================  =============================================================================
 
 The planners' difference is the *value of internal states*: both see the true physical state
@@ -56,7 +61,8 @@ from jaxnav.sim import layout as L
 GO, CREEP, STOP = 2, 1, 0
 PLANNERS = {"planner_informed": "all", "planner_blind": "none", "planner_knows_intention": "intention",
             "planner_knows_trait": "trait"}   # name -> which internal states the planner knows
-POLICIES = ("always_go", "always_wait", "gap") + tuple(PLANNERS)
+POLICIES = ("always_go", "always_wait", "gap") + tuple(PLANNERS) + ("planner_motion",)
+INFERS = ("planner_motion",)   # policies whose extras carry inferred states (inference metrics)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,6 +232,21 @@ def plan_choice(go_hit, go_t, hold_hit, hold_t, quorum: float = 1.0):
     return go_ok, hold_ok, go_ok | ~prefer_hold
 
 
+def _planned_action(env, state, params, copy_state, key, n_copies: int, steps: int, quorum: float):
+    """Simulate ``go`` and ``hold`` from ``n_copies`` copies ``copy_state(k) -> EnvState`` of
+    the world and choose by :func:`plan_choice`: ``(action int32, go_ok, hold_ok)``."""
+    k_redraw, k_sim = jax.random.split(key)
+
+    def one_copy(k_r, k_s):
+        st = copy_state(k_r)
+        return plan_outcome(env, st, GO, k_s, params, steps), plan_outcome(env, st, STOP, k_s, params, steps)
+
+    (go_hit, go_t), (hold_hit, hold_t) = jax.vmap(one_copy)(jax.random.split(k_redraw, n_copies),
+                                                            jax.random.split(k_sim, n_copies))
+    go_ok, hold_ok, go = plan_choice(go_hit, go_t, hold_hit, hold_t, quorum)
+    return jnp.where(go, GO, hold_action(state.ego.s)).astype(jnp.int32), go_ok, hold_ok
+
+
 def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all", quorum: float = 1.0):
     """The lookahead planner (module doc) as a privileged driver policy. ``knows``: which
     internal states it is told — ``"all"`` (informed: one copy of the true state), ``"none"``
@@ -237,24 +258,58 @@ def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all
 
     def policy(carry, ob, key):
         state = ob.state
-        k_redraw, k_sim = jax.random.split(key)
 
-        def one_copy(k_r, k_s):
+        def copy_state(k):
             if informed:
-                st = state
-            else:
-                st = state.replace(vehicles=redraw_internal_states(state.vehicles, k_r, params, knows))
-            go = plan_outcome(env, st, GO, k_s, params, steps)
-            hold = plan_outcome(env, st, STOP, k_s, params, steps)
-            return go, hold
+                return state
+            return state.replace(vehicles=redraw_internal_states(state.vehicles, k, params, knows))
 
-        (go_hit, go_t), (hold_hit, hold_t) = jax.vmap(one_copy)(jax.random.split(k_redraw, n_copies),
-                                                                jax.random.split(k_sim, n_copies))
-        go_ok, hold_ok, go = plan_choice(go_hit, go_t, hold_hit, hold_t, quorum)
-        action = jnp.where(go, GO, hold_action(state.ego.s)).astype(jnp.int32)
+        action, go_ok, hold_ok = _planned_action(env, state, params, copy_state, key, n_copies, steps, quorum)
         return carry, action, {"go_ok": go_ok, "hold_ok": hold_ok}
 
     return policy
+
+
+def motion_planner_policy(env, params, horizon_s: float, copies: int, quorum: float = 1.0):
+    """``planner_motion``: the blind planner whose copies draw every driver's internal states
+    from the Bayes filter of :mod:`jaxnav.evaluate.belief` — the posterior given the motion
+    seen so far — instead of the prior. Its carry (:func:`motion_planner_carry`) holds the
+    previous true state, the action taken from it and the filter's weights ``[P, N]``. Extras:
+    ``trait_correct`` / ``intention_correct`` ``[N]`` of the posterior's most likely state."""
+    from jaxnav.evaluate import belief
+
+    steps = max(1, int(round(horizon_s / L.DT)))
+    n = env.n_vehicles
+    parts = belief.particles()
+    vertical = jnp.asarray(L.lane_arrays(env.layout, n)["vertical"])
+
+    def policy(carry, ob, key):
+        state = ob.state
+        k_filter, k_plan = jax.random.split(key)
+        new_vehicle = ob.new_agent[1:1 + n]
+        log_w = belief.update(env, params, parts, carry["log_w"], carry["prev"], carry["action"], state, new_vehicle,
+                              k_filter, vertical)
+        log_w = jnp.where(ob.episode_start, belief.prior_log_weights(parts, params, n), log_w)
+        copy_state = lambda k: state.replace(vehicles=belief.draw_states(parts, params, log_w, k, state.vehicles))
+        action, go_ok, hold_ok = _planned_action(env, state, params, copy_state, k_plan, int(copies), steps, quorum)
+        p_aggr, p_not_yield = belief.class_posterior(parts, log_w)
+        extras = {"go_ok": go_ok, "hold_ok": hold_ok, "p_conservative": 1.0 - p_aggr,
+                  "trait_correct": (p_aggr > 0.5) == (state.vehicles.trait == 1),
+                  "intention_correct": (p_not_yield > 0.5) == (state.vehicles.intention == 1)}
+        return {"prev": state, "action": action, "log_w": log_w}, action, extras
+
+    return policy
+
+
+def motion_planner_carry(env, params, b: int):
+    """The initial carry of :func:`motion_planner_policy` for ``b`` scenarios (zeros: the first
+    step of an episode restarts the filter from the prior)."""
+    from jaxnav.evaluate import belief
+
+    shapes = jax.eval_shape(lambda k: env.reset(k, params)[1], jax.random.PRNGKey(0))
+    prev = jax.tree.map(lambda s: jnp.zeros((b,) + s.shape, s.dtype), shapes)
+    p = len(belief.particles()["trait"])
+    return {"prev": prev, "action": jnp.zeros((b,), jnp.int32), "log_w": jnp.zeros((b, p, env.n_vehicles))}
 
 
 def mixed_policy(n_vehicles: int, critical_gap_s: float):
@@ -285,6 +340,8 @@ def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()
         return mixed_policy(env.n_vehicles, options.critical_gap_s), False
     if name in PLANNERS:
         return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name], options.quorum), True
+    if name == "planner_motion":
+        return motion_planner_policy(env, params, options.horizon_s, options.copies, options.quorum), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
 
 
@@ -300,11 +357,17 @@ def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int,
 
     env = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians)
 
+    def step_record(ob, action, extras, result):
+        if name in INFERS:
+            return {k: extras[k] for k in ("trait_correct", "intention_correct")}
+        return _no_extras(n_vehicles)
+
     def run(env_params, keys):
         policy, privileged = make_policy(name, env, env_params, options)
-        carry0 = jnp.zeros((keys.shape[0],), jnp.int32)
+        b = keys.shape[0]
+        carry0 = motion_planner_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
         stats, _ = run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1,
-                                 step_record=lambda ob, a, ex, r: _no_extras(n_vehicles), privileged=privileged)
+                                 step_record=step_record, privileged=privileged)
         return stats
 
     return jax.jit(jax.vmap(run, in_axes=(0, None)))
@@ -319,8 +382,9 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
 
     ``env_params`` defaults to the layout's defaults; ``pedestrians`` (``True`` / ``False``)
     overrides its ``pedestrians``, ``None`` keeps it; ``p_aggressive`` (one value or a list)
-    overrides its ``p_aggressive``. Inference and prediction metrics are
-    ``None`` (a scripted policy has no heads). ``devices`` splits the scenarios over a device
+    overrides its ``p_aggressive``. Prediction metrics are ``None`` (a scripted
+    policy has no heads), and so are the inference metrics except for ``planner_motion``'s
+    filter. ``devices`` splits the scenarios over a device
     mesh as for :func:`jaxnav.evaluate`. Raises ``ValueError`` for an unknown policy or
     layout, a probability outside [0, 1] or a bad episode count.
     """
@@ -351,7 +415,8 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
                    policy_options=dataclasses.asdict(options))
         per_seed = {}
         for m in METRICS:
-            if m in ("trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "flip_frac"):
+            if m in ("ade", "fde", "flip_frac") or (name not in INFERS and m in (
+                    "trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near")):
                 row[f"{m}_mean"] = row[f"{m}_std"] = None
                 continue
             v = float(np.asarray(metrics[m][i]).reshape(-1)[0])

@@ -1,0 +1,138 @@
+"""A Bayes filter over every driver's internal state, read from its motion alone.
+
+What could a reader who knows the simulator's driver model *exactly* infer about each driver's
+trait and intention from the motion it has seen? This module answers it with a particle filter
+per vehicle slot, for the privileged ``planner_motion`` (:mod:`jaxnav.evaluate.policies`) and
+as the identifiability a learned inference network could at best approach.
+
+**Particles.** Per slot, the same ``P = 4 x K`` fixed hypotheses (:func:`particles`): for each
+class (trait, intention), ``K`` (desired speed, minimum gap) pairs at the class's quantiles — the
+desired-speed normal at ``(k + 1/2) / K``, the minimum-gap uniform at a permuted quantile (a
+Latin hypercube), both through :func:`jaxnav.sim.drivers.sample_drivers`, so they follow the
+simulator's class tables. A slot's prior weights (:func:`prior_log_weights`) are the class
+prior ``P(trait) P(intention | trait)`` of the world's params, uniform within a class.
+
+**Likelihood.** The IIDM is deterministic given the state and the ego's action, so each
+hypothesis predicts the slot's next speed and its vertical-lane ``stopped`` / ``committed``
+flags exactly: one :meth:`~jaxnav.sim.env.IntersectionEnv.simulate` transition of the previous
+true state with the hypothesis in place (:func:`update`). A horizontal driver's motion depends
+on no other driver's internal state, so one transition with every horizontal slot set to its
+hypothesis serves them all; a vertical driver's crossing decision reads the horizontal drivers'
+traits, so a second transition sets only the vertical slots and keeps the horizontal drivers'
+true states (the filter is then an *upper* bound for a reader who would not know them). The
+mismatch is scored as Gaussian speed noise of std :data:`SPEED_NOISE` per step (0.05 m/s,
+i.e. 0.5 m/s^2 of acceleration: the grid's hypotheses never match a driver's continuous
+desired speed and gap exactly, and a sharper likelihood would let that mismatch outvote the
+class evidence) and a flag that disagrees with probability :data:`FLAG_ERROR`. A slot that
+took a new vehicle, or is empty, restarts from the prior.
+
+Shapes: weights are ``[P, N]`` log-probabilities normalised over ``P`` per slot.
+"""
+
+from __future__ import annotations
+
+import statistics
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import logsumexp
+from jax.scipy.stats import norm
+
+from jaxnav.sim import drivers
+
+K_PER_CLASS = 8         # hypotheses per (trait, intention) class
+SPEED_NOISE = 0.05      # m/s per 0.1 s step: std of the Gaussian speed likelihood
+FLAG_ERROR = 0.01       # probability that a vertical driver's stopped / committed flag disagrees
+CLASSES = ((0, 0), (0, 1), (1, 0), (1, 1))     # (trait, intention), the particles' class order
+
+
+def particles(k: int = K_PER_CLASS) -> dict:
+    """The ``P = 4 k`` hypotheses as numpy arrays ``[P]``: ``trait``, ``intention`` (int32),
+    ``z`` (the desired speed's standard-normal quantile) and ``u`` (the minimum gap's uniform
+    quantile), class-major in :data:`CLASSES` order."""
+    q = (np.arange(k) + 0.5) / k
+    z = np.asarray([statistics.NormalDist().inv_cdf(x) for x in q], np.float32)   # host constants
+    u = q[(np.arange(k) * 3 + 1) % k] if k > 1 else q     # a fixed permutation: a Latin hypercube
+    trait = np.repeat([c[0] for c in CLASSES], k).astype(np.int32)
+    intention = np.repeat([c[1] for c in CLASSES], k).astype(np.int32)
+    return dict(trait=trait, intention=intention, z=np.tile(z, 4), u=np.tile(u, 4).astype(np.float32))
+
+
+def particle_drivers(parts: dict, params):
+    """``(trait, intention, v_des, s0)`` ``[P]`` of the hypotheses under ``params`` (the class
+    tables of :func:`jaxnav.sim.drivers.sample_drivers`; uniforms outside [0, 1] pin its class
+    draws to the hypothesis' class)."""
+    u_trait = jnp.where(parts["trait"] == 1, -1.0, 2.0)
+    u_intent = jnp.where(parts["intention"] == 1, 2.0, -1.0)
+    return drivers.sample_drivers(u_trait, u_intent, jnp.asarray(parts["z"]), jnp.asarray(parts["u"]), params)
+
+
+def prior_log_weights(parts: dict, params, n: int) -> jax.Array:
+    """``[P, n]`` log prior: ``log P(trait) + log P(intention | trait) - log K``."""
+    trait, intention = jnp.asarray(parts["trait"]), jnp.asarray(parts["intention"])
+    p_aggr = jnp.where(trait == 1, params.p_aggressive, 1.0 - params.p_aggressive)
+    p_yield = jnp.where(trait == 1, params.p_yield_aggressive, params.p_yield_conservative)
+    p_int = jnp.where(intention == 0, p_yield, 1.0 - p_yield)
+    k = trait.shape[0] // 4
+    logp = jnp.log(jnp.maximum(p_aggr * p_int, 1e-12)) - jnp.log(float(k))
+    logp = logp - logsumexp(logp)
+    return jnp.broadcast_to(logp[:, None], (trait.shape[0], n))
+
+
+def with_hypotheses(vehicles, hyp, replace):
+    """``vehicles`` with slots ``replace`` (bool ``[N]``) given the hypothesis ``hyp``
+    ``(trait, intention, v_des, s0)``, each ``[N]``."""
+    trait, intention, v_des, s0 = hyp
+    pick = lambda h, t: jnp.where(replace, h, t)
+    return vehicles.replace(trait=pick(trait, vehicles.trait), intention=pick(intention, vehicles.intention),
+                            v_des=pick(v_des, vehicles.v_des), s0=pick(s0, vehicles.s0))
+
+
+def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_vehicle, key, vertical):
+    """The posterior after one transition ``prev_state --prev_action--> state``.
+
+    Args:
+      log_w: ``[P, N]`` weights before it. prev_state, state: true EnvStates (unbatched).
+      new_vehicle: bool ``[N]``, slots that took a new vehicle in the transition.
+      key: any key (the drivers' dynamics draw nothing). vertical: bool ``[N]`` static lanes.
+    Returns:
+      ``[P, N]`` normalised log weights; new and empty slots hold the prior.
+    """
+    n = env.n_vehicles
+    chex_shape = (len(parts["trait"]), n)
+    assert log_w.shape == chex_shape, f"log weights {log_w.shape}, expected {chex_shape}"
+    hyp = particle_drivers(parts, params)                          # 4 x [P]
+
+    def predict(h):                                                 # h: 4 scalars -> next vehicles
+        h_n = tuple(jnp.broadcast_to(x, (n,)) for x in h)
+        out = []
+        for replace in (~vertical, vertical):
+            st = prev_state.replace(vehicles=with_hypotheses(prev_state.vehicles, h_n, replace))
+            out.append(env.simulate(key, st, prev_action, params)[0].vehicles)
+        pick = lambda a, b: jnp.where(vertical, b, a)
+        return pick(out[0].v, out[1].v), pick(out[0].stopped, out[1].stopped), pick(out[0].committed, out[1].committed)
+
+    v, stopped, committed = jax.vmap(predict)(hyp)                  # [P, N]
+    obs = state.vehicles
+    ll = norm.logpdf(v, obs.v[None], SPEED_NOISE)
+    flag_ll = jnp.log(FLAG_ERROR)
+    ll = ll + jnp.where(stopped != obs.stopped[None], flag_ll, 0.0) + jnp.where(committed != obs.committed[None], flag_ll, 0.0)
+    seen = prev_state.vehicles.active & obs.active & ~new_vehicle
+    log_w = log_w + jnp.where(seen[None], ll, 0.0)
+    log_w = log_w - logsumexp(log_w, axis=0, keepdims=True)
+    return jnp.where(seen[None], log_w, prior_log_weights(parts, params, n))
+
+
+def class_posterior(parts: dict, log_w) -> tuple[jax.Array, jax.Array]:
+    """``(P(aggressive), P(not yield))`` per slot ``[N]`` from the weights ``[P, N]``."""
+    w = jnp.exp(log_w)
+    return (w * (jnp.asarray(parts["trait"]) == 1)[:, None]).sum(0), (w * (jnp.asarray(parts["intention"]) == 1)[:, None]).sum(0)
+
+
+def draw_states(parts: dict, params, log_w, key, vehicles):
+    """``vehicles`` with every slot's trait, intention, desired speed and minimum gap drawn from
+    its posterior (one hypothesis per slot, independently)."""
+    idx = jax.random.categorical(key, log_w.T, axis=-1)             # [N]
+    hyp = tuple(x[idx] for x in particle_drivers(parts, params))
+    return with_hypotheses(vehicles, hyp, jnp.ones_like(vehicles.active))
