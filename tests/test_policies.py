@@ -22,8 +22,11 @@ SMALL = dict(n_vehicles=4, n_pedestrians=2)
 @pytest.fixture(scope="module")
 def tables():
     opts = Pol.PolicyOptions(horizon_s=3.0, copies=2)
+    # the planner_knows_* run blind's program with other redraws (tested below, unit by unit):
+    # leaving them out saves two compiles
+    names = [n for n in Pol.POLICIES if not n.startswith("planner_knows_")]
     return {name: Pol.evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
-            for name in Pol.POLICIES}
+            for name in names}
 
 
 @pytest.mark.slow
@@ -134,7 +137,9 @@ def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder(
                                           new_agent=jnp.zeros(ENV.num_agents, bool), episode_start=jnp.asarray(False),
                                           state=st)
         for knows in ("all", "intention"):                   # the intention is what decides here
-            planner = Pol.planner_policy(ENV, NO_SPAWN, 6.0, 4, knows=knows)
+            name = {"all": "planner_informed", "intention": "planner_knows_intention"}[knows]
+            planner, privileged = Pol.make_policy(name, ENV, NO_SPAWN, Pol.PolicyOptions(horizon_s=6.0, copies=4))
+            assert privileged
             _, action, extras = jax.jit(planner)(jnp.int32(0), ob, jax.random.key(0))
             decisions[knows, intention] = (int(action), bool(extras["go_ok"]))
     for knows in ("all", "intention"):
