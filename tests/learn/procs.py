@@ -10,9 +10,15 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 def env(**extra):
     """The environment of a check's process: this one's, without jaxnav / JAX distributed / XLA
-    settings, with the repository on ``PYTHONPATH``, plus ``extra``."""
+    settings (but for XLA's optimisation level), with the repository on ``PYTHONPATH``, plus
+    ``extra`` (its ``XLA_FLAGS`` added to that level)."""
     out = {k: v for k, v in os.environ.items() if not k.startswith(("JAXNAV_", "JAX_COORDINATOR", "XLA_FLAGS"))}
     out.update(PYTHONPATH=ROOT + os.pathsep + out.get("PYTHONPATH", ""), **extra)
+    # the suite's optimisation level (tests/conftest.py) carries over; other XLA flags do not
+    level = [f for f in os.environ.get("XLA_FLAGS", "").split() if f.startswith("--xla_backend_optimization_level")]
+    flags = " ".join(level + out.get("XLA_FLAGS", "").split())
+    if flags:
+        out["XLA_FLAGS"] = flags
     return out
 
 
