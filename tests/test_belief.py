@@ -100,6 +100,26 @@ def test_a_new_vehicle_restarts_from_the_prior(update):
     assert out[0, 0] > prior[0, 0] + 1.0                            # slot 0 kept its evidence
 
 
+def test_the_filter_reads_no_true_internal_state(update):
+    # a crossing driver and a stopped stop-sign driver whose start reads its trait: scrambling
+    # every true trait, intention, desired speed and gap of the state before the step leaves the
+    # posterior exactly as it was (the filter holds its believed drivers in their place)
+    vert = int(np.flatnonzero(np.asarray(VERTICAL))[0])
+    st = _scene({0: (15.0, 8.5, 0, 0, False), vert: (L.VERTICAL_STOP_S - 2.25 - 0.3, 0.0, 1, 1, True)},
+                ego_s=-12.0)
+    nxt = ENV.simulate(jax.random.key(1), st, jnp.int32(0), NO_SPAWN)[0]
+    log_w = B.prior_log_weights(PARTS, NO_SPAWN, N)
+    no_new = jnp.zeros(N, bool)
+    veh = st.vehicles
+    scrambled = st.replace(vehicles=veh.replace(trait=1 - veh.trait, intention=1 - veh.intention,
+                                                v_des=veh.v_des + 0.7, s0=veh.s0 - 1.0))
+    a = np.asarray(update(log_w, st, jnp.int32(0), nxt, no_new, NO_SPAWN))
+    b = np.asarray(update(log_w, scrambled, jnp.int32(0), nxt, no_new, NO_SPAWN))
+    np.testing.assert_array_equal(a, b)
+    for slot in (0, vert):                                          # and it did learn something
+        assert not np.allclose(a[:, slot], np.asarray(log_w[:, slot])), slot
+
+
 def test_draws_follow_the_weights():
     veh = _scene({}, ego_s=-12.0).vehicles
     one_hot = jnp.full((4 * B.K_PER_CLASS, N), -jnp.inf).at[5].set(0.0)

@@ -18,8 +18,9 @@ flags exactly: one :meth:`~jaxnav.sim.env.IntersectionEnv.simulate` transition o
 true state with the hypothesis in place (:func:`update`). A horizontal driver's motion depends
 on no other driver's internal state, so one transition with every horizontal slot set to its
 hypothesis serves them all; a vertical driver's crossing decision reads the horizontal drivers'
-traits, so a second transition sets only the vertical slots and keeps the horizontal drivers'
-true states (the filter is then an *upper* bound for a reader who would not know them). The
+traits, so a second transition sets only the vertical slots. In each, the slots not under
+test hold their *believed* driver — the most likely hypothesis of the weights before the step,
+never the true internal state — so the filter reads the true physical state only. The
 mismatch is scored as Gaussian speed noise of std :data:`SPEED_NOISE` per step (0.05 m/s,
 i.e. 0.5 m/s^2 of acceleration: the grid's hypotheses never match a driver's continuous
 desired speed and gap exactly, and a sharper likelihood would let that mismatch outvote the
@@ -104,11 +105,15 @@ def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_
     assert log_w.shape == chex_shape, f"log weights {log_w.shape}, expected {chex_shape}"
     hyp = particle_drivers(parts, params)                          # 4 x [P]
 
+    # the other lanes' drivers in each transition: believed, not true (the most likely hypothesis)
+    best = jnp.argmax(log_w, axis=0)                                # [N]
+    believed = with_hypotheses(prev_state.vehicles, tuple(x[best] for x in hyp), jnp.ones_like(vertical))
+
     def predict(h):                                                 # h: 4 scalars -> next vehicles
         h_n = tuple(jnp.broadcast_to(x, (n,)) for x in h)
         out = []
         for replace in (~vertical, vertical):
-            st = prev_state.replace(vehicles=with_hypotheses(prev_state.vehicles, h_n, replace))
+            st = prev_state.replace(vehicles=with_hypotheses(believed, h_n, replace))
             out.append(env.simulate(key, st, prev_action, params)[0].vehicles)
         pick = lambda a, b: jnp.where(vertical, b, a)
         return pick(out[0].v, out[1].v), pick(out[0].stopped, out[1].stopped), pick(out[0].committed, out[1].committed)
