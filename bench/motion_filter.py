@@ -1,8 +1,10 @@
 """How well the motion filter of ``planner_motion`` reads each lane's drivers.
 
     python bench/motion_filter.py [--episodes 500] [--p-aggressive 0.5] [--layout four_way]
+                                  [--ego planner_motion | mixed | always_go | gap]
 
-Drives ``planner_motion`` on the fixed evaluation scenarios and prints the filter's trait and
+Drives ``planner_motion`` (or, with ``--ego``, a scripted ego the filter only watches: ``mixed``
+is the identifiability run's) on the fixed evaluation scenarios and prints the filter's trait and
 intention accuracy (the posterior's most likely state, :mod:`jaxnav.evaluate.belief`) within
 30 m of the centre, split into the crossing (horizontal) lanes and the stop-sign (vertical)
 lane, beside the share of vehicle-steps each holds. The split is read through the evaluation's
@@ -30,7 +32,32 @@ from jaxnav.sim import layout as L  # noqa: E402
 from jaxnav.sim import make  # noqa: E402
 
 
-def make_counter(env, params):
+def observed(env, params, ego: str, b: int):
+    """``(policy, carry0)``: scripted ``ego`` drives; the motion filter watches beside it (its
+    extras are the filter's, as ``planner_motion``'s)."""
+    from jaxnav.evaluate import belief
+
+    drive, _ = Pol.make_policy(ego, env, params)
+    parts = belief.particles()
+    n = env.n_vehicles
+    vertical = jnp.asarray(L.lane_arrays(env.layout, n)["vertical"])
+
+    def policy(carry, ob, key):
+        k_ego, k_filter = jax.random.split(key)
+        f = carry["filter"]
+        log_w = belief.update(env, params, parts, f["log_w"], f["prev"], f["action"], ob.state, ob.new_agent[1:1 + n],
+                              k_filter, vertical)
+        log_w = jnp.where(ob.episode_start, belief.prior_log_weights(parts, params, n), log_w)
+        ego_carry, action, _ = drive(carry["ego"], ob, k_ego)
+        p_aggr, p_not_yield = belief.class_posterior(parts, log_w)
+        extras = {"trait_correct": (p_aggr > 0.5) == (ob.state.vehicles.trait == 1),
+                  "intention_correct": (p_not_yield > 0.5) == (ob.state.vehicles.intention == 1)}
+        return {"ego": ego_carry, "filter": {"prev": ob.state, "action": action, "log_w": log_w}}, action, extras
+
+    return policy, {"ego": jnp.zeros((b,), jnp.int32), "filter": Pol.motion_planner_carry(env, params, b)}
+
+
+def make_counter(env, params, ego: str = "planner_motion"):
     """``count(keys, in_lane bool [N], intention bool) -> ((correct & lane) / all, lane / all)``
     within 30 m: one compiled program for every lane and state."""
     def step_record(in_lane, intention):
@@ -40,8 +67,11 @@ def make_counter(env, params):
         return rec
 
     def run(env_params, k, in_lane, intention):
-        policy, _ = Pol.make_policy("planner_motion", env, env_params, Pol.PolicyOptions())
-        carry0 = Pol.motion_planner_carry(env, env_params, k.shape[0])
+        if ego == "planner_motion":
+            policy, _ = Pol.make_policy("planner_motion", env, env_params, Pol.PolicyOptions())
+            carry0 = Pol.motion_planner_carry(env, env_params, k.shape[0])
+        else:
+            policy, carry0 = observed(env, env_params, ego, k.shape[0])
         return run_scenarios(env, policy, carry0, env_params, k, int(params.max_steps), horizon=1,
                              step_record=step_record(in_lane, intention), privileged=True)[0]
 
@@ -61,13 +91,16 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=500)
     ap.add_argument("--p-aggressive", type=float, default=0.5)
     ap.add_argument("--layout", default="four_way", choices=("four_way", "t_junction"))
+    ap.add_argument("--ego", default="planner_motion", choices=("planner_motion", "mixed", "always_go", "gap"),
+                    help="who drives the ego (the filter only watches a scripted one; mixed: the "
+                         "identifiability run's ego)")
     args = ap.parse_args(argv)
     env = make(args.layout)
     params = env.default_params.replace(p_aggressive=args.p_aggressive)
     keys = scenario_keys(args.episodes)
     t0 = time.perf_counter()
-    print(f"{args.layout}, p(aggressive) {args.p_aggressive}, {args.episodes} scenarios, within 30 m:")
-    count = make_counter(env, params)
+    print(f"{args.layout}, p(aggressive) {args.p_aggressive}, {args.episodes} scenarios, ego {args.ego}, within 30 m:")
+    count = make_counter(env, params, args.ego)
     vertical = np.asarray(L.lane_arrays(env.layout, env.n_vehicles)["vertical"])
     for lane in ("horizontal", "vertical"):
         accs, share = [], None

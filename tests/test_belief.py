@@ -132,3 +132,17 @@ def test_draws_follow_the_weights():
     prior = B.prior_log_weights(PARTS, params, N)
     draws = jax.vmap(lambda k: B.draw_states(PARTS, params, prior, k, veh).trait)(jax.random.split(jax.random.key(1), 4000))
     assert abs(np.asarray(draws).mean() - 0.2) < 0.01
+
+
+def test_lane_bench_reads_shares_that_sum_to_one(capsys):
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "motion_filter.py")
+    spec = importlib.util.spec_from_file_location("motion_filter", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    bench.main(["--episodes", "2", "--ego", "mixed"])
+    out = capsys.readouterr().out
+    shares = [float(line.split(":")[1].split()[0]) for line in out.splitlines() if " lanes:" in line]
+    assert len(shares) == 2 and abs(sum(shares) - 1.0) < 1e-6, out
