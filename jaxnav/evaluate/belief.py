@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import statistics
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -101,8 +102,7 @@ def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_
       ``[P, N]`` normalised log weights; new and empty slots hold the prior.
     """
     n = env.n_vehicles
-    chex_shape = (len(parts["trait"]), n)
-    assert log_w.shape == chex_shape, f"log weights {log_w.shape}, expected {chex_shape}"
+    chex.assert_shape(log_w, (len(parts["trait"]), n))
     hyp = particle_drivers(parts, params)                          # 4 x [P]
 
     # the other lanes' drivers in each transition: believed, not true (the most likely hypothesis)
