@@ -25,6 +25,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxnav.evaluate import belief  # noqa: E402
 from jaxnav.evaluate import policies as Pol  # noqa: E402
 from jaxnav.evaluate.metrics import reduce_metrics  # noqa: E402
 from jaxnav.evaluate.scenarios import batched_params, run_scenarios, scenario_keys  # noqa: E402
@@ -32,29 +33,19 @@ from jaxnav.sim import layout as L  # noqa: E402
 from jaxnav.sim import make  # noqa: E402
 
 
-def observed(env, params, ego: str, b: int):
-    """``(policy, carry0)``: scripted ``ego`` drives; the motion filter watches beside it (its
-    extras are the filter's, as ``planner_motion``'s)."""
-    from jaxnav.evaluate import belief
-
+def observed(env, params, ego: str):
+    """``(policy, initial carry)``: scripted ``ego`` drives; the motion filter watches beside it
+    (its extras are the filter's, as ``planner_motion``'s)."""
     drive, _ = Pol.make_policy(ego, env, params)
     parts = belief.particles()
-    n = env.n_vehicles
-    vertical = jnp.asarray(L.lane_arrays(env.layout, n)["vertical"])
 
     def policy(carry, ob, key):
         k_ego, k_filter = jax.random.split(key)
-        f = carry["filter"]
-        log_w = belief.update(env, params, parts, f["log_w"], f["prev"], f["action"], ob.state, ob.new_agent[1:1 + n],
-                              k_filter, vertical)
-        log_w = jnp.where(ob.episode_start, belief.prior_log_weights(parts, params, n), log_w)
+        log_w, extras = belief.observe(env, params, parts, carry["filter"], ob, k_filter)
         ego_carry, action, _ = drive(carry["ego"], ob, k_ego)
-        p_aggr, p_not_yield = belief.class_posterior(parts, log_w)
-        extras = {"trait_correct": (p_aggr > 0.5) == (ob.state.vehicles.trait == 1),
-                  "intention_correct": (p_not_yield > 0.5) == (ob.state.vehicles.intention == 1)}
-        return {"ego": ego_carry, "filter": {"prev": ob.state, "action": action, "log_w": log_w}}, action, extras
+        return {"ego": ego_carry, "filter": belief.next_carry(ob, action, log_w)}, action, extras
 
-    return policy, {"ego": jnp.zeros((b,), jnp.int32), "filter": Pol.motion_planner_carry(env, params, b)}
+    return policy, lambda b: {"ego": jnp.zeros((b,), jnp.int32), "filter": belief.initial_carry(env, params, b)}
 
 
 def make_counter(env, params, ego: str = "planner_motion"):
@@ -69,9 +60,10 @@ def make_counter(env, params, ego: str = "planner_motion"):
     def run(env_params, k, in_lane, intention):
         if ego == "planner_motion":
             policy, _ = Pol.make_policy("planner_motion", env, env_params, Pol.PolicyOptions())
-            carry0 = Pol.motion_planner_carry(env, env_params, k.shape[0])
+            carry0 = belief.initial_carry(env, env_params, k.shape[0])
         else:
-            policy, carry0 = observed(env, env_params, ego, k.shape[0])
+            policy, init = observed(env, env_params, ego)
+            carry0 = init(k.shape[0])
         return run_scenarios(env, policy, carry0, env_params, k, int(params.max_steps), horizon=1,
                              step_record=step_record(in_lane, intention), privileged=True)[0]
 

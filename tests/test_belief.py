@@ -18,7 +18,7 @@ VERTICAL = jnp.asarray(L.lane_arrays(ENV.layout, N)["vertical"])
 @pytest.fixture(scope="module")
 def update():
     def f(log_w, prev, action, state, new, params):
-        return B.update(ENV, params, PARTS, log_w, prev, action, state, new, jax.random.key(0), VERTICAL)
+        return B.update(ENV, params, PARTS, log_w, prev, action, state, new, jax.random.key(0))
     return jax.jit(f)
 
 

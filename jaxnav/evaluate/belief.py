@@ -42,6 +42,7 @@ from jax.scipy.special import logsumexp
 from jax.scipy.stats import norm
 
 from jaxnav.sim import drivers
+from jaxnav.sim import layout as L
 
 K_PER_CLASS = 8         # hypotheses per (trait, intention) class
 SPEED_NOISE = 0.05      # m/s per 0.1 s step: std of the Gaussian speed likelihood
@@ -91,18 +92,19 @@ def with_hypotheses(vehicles, hyp, replace):
                             v_des=pick(v_des, vehicles.v_des), s0=pick(s0, vehicles.s0))
 
 
-def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_vehicle, key, vertical):
+def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_vehicle, key):
     """The posterior after one transition ``prev_state --prev_action--> state``.
 
     Args:
       log_w: ``[P, N]`` weights before it. prev_state, state: true EnvStates (unbatched).
       new_vehicle: bool ``[N]``, slots that took a new vehicle in the transition.
-      key: any key (the drivers' dynamics draw nothing). vertical: bool ``[N]`` static lanes.
+      key: any key (the drivers' dynamics draw nothing).
     Returns:
       ``[P, N]`` normalised log weights; new and empty slots hold the prior.
     """
     n = env.n_vehicles
     chex.assert_shape(log_w, (len(parts["trait"]), n))
+    vertical = jnp.asarray(L.lane_arrays(env.layout, n)["vertical"])          # static
     hyp = particle_drivers(parts, params)                          # 4 x [P]
 
     # the other lanes' drivers in each transition: believed, not true (the most likely hypothesis)
@@ -141,3 +143,37 @@ def draw_states(parts: dict, params, log_w, key, vehicles):
     idx = jax.random.categorical(key, log_w.T, axis=-1)             # [N]
     hyp = tuple(x[idx] for x in particle_drivers(parts, params))
     return with_hypotheses(vehicles, hyp, jnp.ones_like(vehicles.active))
+
+
+# ================================================================================================
+# THE FILTER BESIDE A DRIVER
+# ================================================================================================
+
+def initial_carry(env, params, b: int) -> dict:
+    """The filter's carry for ``b`` scenarios: ``prev`` (the true state of the last step),
+    ``action`` (the ego's action from it) and ``log_w`` ``[b, P, N]``; zeros, which the first
+    step of an episode replaces by the prior (:func:`observe`)."""
+    shapes = jax.eval_shape(lambda k: env.reset(k, params)[1], jax.random.PRNGKey(0))
+    prev = jax.tree.map(lambda s: jnp.zeros((b,) + s.shape, s.dtype), shapes)
+    return {"prev": prev, "action": jnp.zeros((b,), jnp.int32),
+            "log_w": jnp.zeros((b, len(particles()["trait"]), env.n_vehicles))}
+
+
+def observe(env, params, parts: dict, carry: dict, ob, key):
+    """The posterior at privileged observation ``ob`` (one scenario), from :func:`initial_carry`'s
+    carry of the step before (the prior at an episode's start). Returns ``(log_w [P, N],
+    extras)``: ``p_conservative``, and ``trait_correct`` / ``intention_correct`` ``[N]`` of the
+    posterior's most likely state. After acting, the next carry is :func:`next_carry`."""
+    n = env.n_vehicles
+    log_w = update(env, params, parts, carry["log_w"], carry["prev"], carry["action"], ob.state,
+                   ob.new_agent[1:1 + n], key)
+    log_w = jnp.where(ob.episode_start, prior_log_weights(parts, params, n), log_w)
+    p_aggr, p_not_yield = class_posterior(parts, log_w)
+    veh = ob.state.vehicles
+    return log_w, {"p_conservative": 1.0 - p_aggr, "trait_correct": (p_aggr > 0.5) == (veh.trait == 1),
+                   "intention_correct": (p_not_yield > 0.5) == (veh.intention == 1)}
+
+
+def next_carry(ob, action, log_w) -> dict:
+    """The carry :func:`observe` takes at the next step."""
+    return {"prev": ob.state, "action": action, "log_w": log_w}

@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxnav.evaluate import belief
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
 from jaxnav.evaluate.scenarios import (batched_params, eval_key, in_chunks, run_scenarios, scenario_keys,
                                        with_pedestrians)
@@ -273,43 +274,22 @@ def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all
 def motion_planner_policy(env, params, horizon_s: float, copies: int, quorum: float = 1.0):
     """``planner_motion``: the blind planner whose copies draw every driver's internal states
     from the Bayes filter of :mod:`jaxnav.evaluate.belief` — the posterior given the motion
-    seen so far — instead of the prior. Its carry (:func:`motion_planner_carry`) holds the
-    previous true state, the action taken from it and the filter's weights ``[P, N]``. Extras:
+    seen so far — instead of the prior. Its carry holds the
+    previous true state, the action taken from it and the filter's weights ``[P, N]``
+    (:func:`jaxnav.evaluate.belief.initial_carry`). Extras:
     ``trait_correct`` / ``intention_correct`` ``[N]`` of the posterior's most likely state."""
-    from jaxnav.evaluate import belief
-
     steps = max(1, int(round(horizon_s / L.DT)))
-    n = env.n_vehicles
     parts = belief.particles()
-    vertical = jnp.asarray(L.lane_arrays(env.layout, n)["vertical"])
 
     def policy(carry, ob, key):
         state = ob.state
         k_filter, k_plan = jax.random.split(key)
-        new_vehicle = ob.new_agent[1:1 + n]
-        log_w = belief.update(env, params, parts, carry["log_w"], carry["prev"], carry["action"], state, new_vehicle,
-                              k_filter, vertical)
-        log_w = jnp.where(ob.episode_start, belief.prior_log_weights(parts, params, n), log_w)
+        log_w, extras = belief.observe(env, params, parts, carry, ob, k_filter)
         copy_state = lambda k: state.replace(vehicles=belief.draw_states(parts, params, log_w, k, state.vehicles))
         action, go_ok, hold_ok = _planned_action(env, state, params, copy_state, k_plan, int(copies), steps, quorum)
-        p_aggr, p_not_yield = belief.class_posterior(parts, log_w)
-        extras = {"go_ok": go_ok, "hold_ok": hold_ok, "p_conservative": 1.0 - p_aggr,
-                  "trait_correct": (p_aggr > 0.5) == (state.vehicles.trait == 1),
-                  "intention_correct": (p_not_yield > 0.5) == (state.vehicles.intention == 1)}
-        return {"prev": state, "action": action, "log_w": log_w}, action, extras
+        return belief.next_carry(ob, action, log_w), action, {"go_ok": go_ok, "hold_ok": hold_ok, **extras}
 
     return policy
-
-
-def motion_planner_carry(env, params, b: int):
-    """The initial carry of :func:`motion_planner_policy` for ``b`` scenarios (zeros: the first
-    step of an episode restarts the filter from the prior)."""
-    from jaxnav.evaluate import belief
-
-    shapes = jax.eval_shape(lambda k: env.reset(k, params)[1], jax.random.PRNGKey(0))
-    prev = jax.tree.map(lambda s: jnp.zeros((b,) + s.shape, s.dtype), shapes)
-    p = len(belief.particles()["trait"])
-    return {"prev": prev, "action": jnp.zeros((b,), jnp.int32), "log_w": jnp.zeros((b, p, env.n_vehicles))}
 
 
 def mixed_policy(n_vehicles: int, critical_gap_s: float):
@@ -365,7 +345,7 @@ def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int,
     def run(env_params, keys):
         policy, privileged = make_policy(name, env, env_params, options)
         b = keys.shape[0]
-        carry0 = motion_planner_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
+        carry0 = belief.initial_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
         stats, _ = run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1,
                                  step_record=step_record, privileged=privileged)
         return stats
