@@ -52,11 +52,24 @@ def main(argv=None):
     ap.add_argument("--policies", nargs="+", default=list(ORDER))
     ap.add_argument("--no-identify", action="store_true", help="skip the supervised identifiability run")
     ap.add_argument("--identify-iterations", type=int, default=None)
+    ap.add_argument("--identify", nargs="+", default=[], metavar="FIELD=VALUE",
+                    help="IdentifyConfig overrides for the identifiability run, e.g. motion_inputs=true "
+                         "relative_edges=true epochs=8 lr=2e-3")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ap.add_argument("--env", nargs="+", type=env_field, default=[], metavar="FIELD=VALUE",
                     help="EnvParams overrides on top of each layout's defaults, e.g. vehicle_spawn_rate=0.4")
     args = ap.parse_args(argv)
     overrides = dict(args.env)
+    from jaxnav.learn.identify import identify_config
+    try:
+        ident = dict(item.split("=", 1) for item in args.identify if "=" in item)
+        if len(ident) != len(args.identify):
+            raise ValueError(f"--identify items must look like field=value, got {args.identify}")
+        if args.identify_iterations is not None:
+            ident["iterations"] = args.identify_iterations
+        identify_cfg = identify_config(ident)
+    except ValueError as e:
+        ap.error(str(e))
 
     import jax
 
@@ -91,10 +104,9 @@ def main(argv=None):
                 print(f"{what}: "
                       + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
         if not args.no_identify:
-            from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi, trait_bayes_ceiling
+            from jaxnav.learn.identify import heldout_accuracy, train_isi, trait_bayes_ceiling
 
-            cfg = IdentifyConfig() if args.identify_iterations is None else IdentifyConfig(
-                iterations=args.identify_iterations)
+            cfg = identify_cfg
             t0 = time.perf_counter()
             params, hist = train_isi(env, env_params, cfg)
             jax.block_until_ready(params)                 # dispatch is asynchronous

@@ -43,11 +43,52 @@ class IdentifyConfig:
     near_m: float = 30.0
     seen_s: float = 5.0
     seed: int = 0
+    motion_inputs: bool = False
+    encoder: str = "st_gat"
+    relative_edges: bool = False
 
 
-def _modules(env, hidden):
-    enc = nets.Encoder(kind="st_gat", hidden=hidden, with_ego=True, slot_layout=(env.n_vehicles, env.n_pedestrians))
-    return enc, nets.InternalStateHead(hidden=hidden)
+def identify_config(overrides: dict | None = None) -> IdentifyConfig:
+    """:class:`IdentifyConfig` with ``overrides`` (field -> value; strings such as ``"true"`` or
+    ``"300"`` are converted to the field's type, as ``bench/headroom.py --identify`` passes
+    them). An unknown field or a value of the wrong kind is a ``ValueError`` naming it."""
+    fields = {f.name: f for f in dataclasses.fields(IdentifyConfig)}
+    kinds = {"bool": bool, "int": int, "float": float, "str": str}
+    out = {}
+    for name, value in (overrides or {}).items():
+        if name not in fields:
+            raise ValueError(f"unknown IdentifyConfig field {name!r}; choose from {sorted(fields)}")
+        kind = kinds[fields[name].type] if isinstance(fields[name].type, str) else fields[name].type
+        if isinstance(value, str) and kind is not str:
+            text = value.strip().lower()
+            if kind is bool:
+                if text not in ("true", "false", "1", "0"):
+                    raise ValueError(f"IdentifyConfig.{name} must be true or false, got {value!r}")
+                value = text in ("true", "1")
+            else:
+                try:
+                    value = kind(text)
+                except ValueError:
+                    raise ValueError(f"IdentifyConfig.{name} must be a{'n' if kind is int else ''} "
+                                     f"{kind.__name__}, got {value!r}") from None
+        if kind is bool and not isinstance(value, bool) or kind in (int, float) and isinstance(value, bool):
+            raise ValueError(f"IdentifyConfig.{name} must be a {kind.__name__}, got {value!r}")
+        out[name] = kind(value)
+    cfg = IdentifyConfig(**out)
+    from jaxnav.evaluate.policies import POLICIES
+    if cfg.ego_policy not in POLICIES + ("mixed",):
+        raise ValueError(f"IdentifyConfig.ego_policy must be one of {POLICIES + ('mixed',)}, got {cfg.ego_policy!r}")
+    nets.Encoder(kind=cfg.encoder, relative_edges=cfg.relative_edges)       # checks kind / combination
+    for name in ("hidden", "num_envs", "rollout_len", "iterations", "epochs"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"IdentifyConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    return cfg
+
+
+def _modules(env, cfg: IdentifyConfig):
+    enc = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=True, slot_layout=(env.n_vehicles, env.n_pedestrians),
+                       motion_inputs=cfg.motion_inputs, relative_edges=cfg.relative_edges)
+    return enc, nets.InternalStateHead(hidden=cfg.hidden)
 
 
 def _sequence_logits(enc, head, params, carry0, obs, reset, n):
@@ -67,7 +108,7 @@ def _sequence_logits(enc, head, params, carry0, obs, reset, n):
 def _trainer(env, cfg: IdentifyConfig, env_params):
     from jaxnav.evaluate.policies import make_policy
 
-    enc, head = _modules(env, cfg.hidden)
+    enc, head = _modules(env, cfg)
     n, a, b = env.n_vehicles, env.num_agents, cfg.num_envs
     tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(cfg.lr))
     policy, privileged = make_policy(cfg.ego_policy, env, env_params)
@@ -132,7 +173,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     vehicle-step counts (``vehicle_steps*``)."""
     from jaxnav.evaluate.policies import make_policy
 
-    enc, head = _modules(env, cfg.hidden)
+    enc, head = _modules(env, cfg)
     n, a = env.n_vehicles, env.num_agents
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)

@@ -18,6 +18,13 @@ Per step, for every present slot:
 3. top level: ``v~_i = {Ego,Vehicle,Pedestrian}-LSTM^2(v-bar_i)`` with the same sharing;
 4. ``emb_i = [v_i || v~_i]`` (``[A, 2*hidden]``).
 
+With ``motion_inputs=True`` the bottom LSTMs also read each slot's change of velocity since
+the previous observation, ``[dvx, dvy] / DV_SCALE`` (zero at a slot's first observation): the
+acceleration a driver's parameters act through (the IIDM's free-road and gap terms), which the
+plain input shows only as a difference of two noisy inputs 10^3 times smaller than the
+positions. The carry then holds the previous velocities (``carry["prev"]``, ``[A, 3]``:
+``vx, vy, valid``).
+
 Recurrent state is per slot. Where ``reset[i]`` is set, slot ``i``'s carries (both levels)
 are restarted to zeros **before** the step's observation is read. An absent slot's carry is
 held at zero, so an agent that enters an empty slot starts fresh even without ``reset``.
@@ -43,6 +50,7 @@ OBS_DIM = 7
 X, Y, VX, VY, IS_VEHICLE, IS_PEDESTRIAN, PRESENT = range(OBS_DIM)
 POS_SCALE = 30.0  # m: positions (about +-60 m) are divided by this inside the nets
 VEL_SCALE = 10.0  # m/s: velocities (up to ~10 m/s) are divided by this inside the nets
+DV_SCALE = 0.1    # m/s: a change of velocity between observations (motion_inputs) is divided by this
 
 EGO, VEHICLE, PEDESTRIAN = 0, 1, 2
 TYPE_NAMES = ("ego", "vehicle", "pedestrian")
@@ -70,6 +78,20 @@ def normalised_kinematics(obs: jax.Array) -> jax.Array:
     """float ``[..., A, 4]``: ``[x, y]/POS_SCALE`` and ``[vx, vy]/VEL_SCALE`` (dimensionless)."""
     scale = jnp.array([POS_SCALE, POS_SCALE, VEL_SCALE, VEL_SCALE], obs.dtype)
     return obs[..., :4] / scale
+
+
+def velocity_change(obs: jax.Array, prev: jax.Array, present: jax.Array):
+    """Change of velocity since the previous observation (``motion_inputs``).
+
+    ``obs`` ``[A, 7]``, ``prev`` ``[A, 3]`` (previous ``vx, vy`` in m/s and a 0/1 ``valid`` flag),
+    ``present`` bool ``[A]``. Returns ``(dv, new_prev)``: ``dv`` float ``[A, 2]`` =
+    ``(v - v_prev) / DV_SCALE`` where the slot was seen before, else 0; ``new_prev`` ``[A, 3]``
+    (this step's velocities, valid where present)."""
+    vel = obs[:, VX:VY + 1]
+    valid = (prev[:, 2:3] > 0.5) & present[:, None]
+    dv = jnp.where(valid, (vel - prev[:, :2]) / DV_SCALE, 0.0)
+    new_prev = jnp.where(present[:, None], jnp.concatenate([vel, jnp.ones_like(vel[:, :1])], -1), 0.0)
+    return dv, new_prev
 
 
 def lstm_zeros(num: int, hidden: int) -> tuple[jax.Array, jax.Array]:
@@ -154,6 +176,11 @@ class Encoder(nn.Module):
       with_ego: ``False`` gives the counterfactual encoder that never sees row 0.
       graph_impl: ``"dense"`` (default, faster on CPU) or ``"segment"`` (jraph reference);
         same parameters, same outputs.
+      relative_edges: ``kind="st_gat"`` only: relational messages with dynamic attention
+        (:class:`jaxnav.nets.graph.GATLayer` ``relative=True``; the edge ``j -> i`` carries
+        ``k_j - k_i`` of the normalised kinematics). jaxnav's extension, not the paper's GAT.
+      motion_inputs: the bottom LSTMs also read each slot's change of velocity since the
+        previous observation (:func:`velocity_change`); the carry gains ``"prev"``.
       slot_layout: optional static ``(N, M)``: rows 1..N are vehicles and the next M
         pedestrians (the simulator's fixed layout). The LSTMs then multiply each block by its
         own type's weights only (a third of the work) instead of reading types from the columns;
@@ -172,10 +199,14 @@ class Encoder(nn.Module):
     with_ego: bool = True
     graph_impl: str = "dense"
     slot_layout: tuple[int, int] | None = None
+    motion_inputs: bool = False
+    relative_edges: bool = False
 
     def __post_init__(self):
         if self.kind not in ENCODER_KINDS:
             raise ValueError(f"kind must be one of {ENCODER_KINDS}, got {self.kind!r}")
+        if self.relative_edges and self.kind != "st_gat":
+            raise ValueError(f"relative_edges needs kind='st_gat', got {self.kind!r}")
         if self.graph_impl not in graph_lib.GRAPH_IMPLS:
             raise ValueError(
                 f"graph_impl must be one of {graph_lib.GRAPH_IMPLS}, got {self.graph_impl!r}"
@@ -183,11 +214,15 @@ class Encoder(nn.Module):
         super().__post_init__()
 
     def initial_carry(self, num_agents: int):
-        """Zero carry: ``{"bottom": (c, h), "top": (c, h)}``, each float32 ``[A, hidden]``."""
-        return {
+        """Zero carry: ``{"bottom": (c, h), "top": (c, h)}``, each float32 ``[A, hidden]``
+        (and ``"prev"`` ``[A, 3]`` with ``motion_inputs``)."""
+        carry = {
             "bottom": lstm_zeros(num_agents, self.hidden),
             "top": lstm_zeros(num_agents, self.hidden),
         }
+        if self.motion_inputs:
+            carry["prev"] = jnp.zeros((num_agents, 3), jnp.float32)
+        return carry
 
     @nn.compact
     def __call__(self, carry, obs: jax.Array, reset: jax.Array, return_attention: bool = False):
@@ -212,6 +247,9 @@ class Encoder(nn.Module):
         bottom_carry, top_carry = restart(carry["bottom"], keep), restart(carry["top"], keep)
 
         x = jnp.where(present[:, None], normalised_kinematics(obs), 0.0)
+        if self.motion_inputs:
+            dv, prev = velocity_change(obs, restart(carry["prev"], keep), present)
+            x = jnp.concatenate([x, dv], axis=-1)
         segments = layout_segments(num, self.slot_layout, self.with_ego)
         bottom_carry, v = TypedLSTM(self.hidden, type_names, segments, name="bottom_lstm")(
             bottom_carry, x, types
@@ -222,7 +260,11 @@ class Encoder(nn.Module):
             v_bar, coeff = v, jnp.zeros((num, num), v.dtype)
         else:
             layer = graph_lib.GRAPH_LAYERS[self.kind]
-            v_bar, coeff = layer(self.hidden, impl=self.graph_impl, name="graph")(v, present)
+            if self.relative_edges:
+                kin = jnp.where(present[:, None], normalised_kinematics(obs), 0.0)
+                v_bar, coeff = layer(self.hidden, impl=self.graph_impl, relative=True, name="graph")(v, present, kin)
+            else:
+                v_bar, coeff = layer(self.hidden, impl=self.graph_impl, name="graph")(v, present)
 
         top_carry, v_tilde = TypedLSTM(self.hidden, type_names, segments, name="top_lstm")(
             top_carry, v_bar, types
@@ -230,6 +272,8 @@ class Encoder(nn.Module):
         emb = jnp.where(present[:, None], jnp.concatenate([v, v_tilde], axis=-1), 0.0)
         # Absent slots hold a zero carry so a new agent starts fresh.
         new_carry = {"bottom": restart(bottom_carry, present), "top": restart(top_carry, present)}
+        if self.motion_inputs:
+            new_carry["prev"] = prev
         if return_attention:
             return new_carry, emb, coeff
         return new_carry, emb

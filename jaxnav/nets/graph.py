@@ -29,6 +29,14 @@ Choices (documented deviations/decisions):
   of the bottom-level feature). A present node with no present neighbour gets
   ``sigma(0) = 0``. Single head, ``LeakyReLU(0.2)`` logits, ``sigma = ELU`` (as in GAT).
   ``add_self_edges=True`` gives the original Velickovic variant.
+* ``relative=True`` (jaxnav's extension, not the paper's): the edge ``j -> i`` also carries the
+  sender's kinematics relative to the receiver, ``r_ij = k_j - k_i`` (normalised positions and
+  velocities, ``[A, A, 4]``), and the attention is *dynamic* (GATv2, Brody et al. 2022):
+  ``alpha_ij = softmax_j a^T LeakyReLU(Q v_i + W v_j + U r_ij)``,
+  ``out_i = ELU(sum_j alpha_ij (W v_j + U r_ij))``. The paper's additive logits
+  ``a_dst^T W v_i + a_src^T W v_j`` rank every receiver's neighbours in (nearly) the same order
+  (the receiver's term cancels in the softmax), and its messages carry only the sender, so a
+  node cannot pick out, say, the vehicle just ahead of it nor read its gap to it.
 * GCN (appendix): ``sigma(D^-1/2 (A+I) D^-1/2 V W)`` over present nodes, ``sigma = ReLU``.
 * GraphSAGE (appendix): ``sigma(W [v_i || mean_{j in N(i)} v_j])``, then L2-normalised;
   mean of an empty neighbourhood is 0, ``sigma = ReLU``.
@@ -124,19 +132,27 @@ class GATLayer(nn.Module):
     ``out_i = ELU(sum_j alpha_ij W v_j)``.
     Params: ``W`` (Dense kernel ``[F, features]``), ``a`` ``[2*features]`` (first half
     applies to the receiver, second half to the sender).
+
+    ``relative=True``: the relational, dynamic-attention form of the module docstring; the call
+    then needs ``kinematics`` ``[A, K]`` (each node's normalised state; ``r_ij = k_j - k_i``)
+    and the params are ``W``, ``Q`` (``[F, features]``), ``U`` (``[K, features]``), all without
+    bias, and ``a`` ``[features]``.
     """
 
     features: int
     impl: str = "dense"
     add_self_edges: bool = False
     negative_slope: float = 0.2
+    relative: bool = False
 
     @nn.compact
-    def __call__(self, nodes: jax.Array, present: jax.Array):
+    def __call__(self, nodes: jax.Array, present: jax.Array, kinematics: jax.Array | None = None):
         _check(nodes, present, self.impl)
         num = nodes.shape[0]
         h = nn.Dense(self.features, use_bias=False, name="W")(nodes)
         h = jnp.where(present[:, None], h, 0.0)
+        if self.relative:
+            return self._relative(nodes, h, present, kinematics)
         a = self.param("a", nn.initializers.lecun_normal(), (2 * self.features, 1))[:, 0]
         a_dst, a_src = a[: self.features], a[self.features :]
         leaky = functools.partial(jax.nn.leaky_relu, negative_slope=self.negative_slope)
@@ -173,6 +189,43 @@ class GATLayer(nn.Module):
                 graph.receivers,
                 num + 1,
             )
+            alpha = _edges_to_dense(weights, graph, num)
+        out = jnp.where(present[:, None], out, 0.0)
+        return out, alpha
+
+    def _relative(self, nodes, h, present, kinematics):
+        if kinematics is None:
+            raise ValueError("GATLayer(relative=True) needs the nodes' kinematics [A, K]")
+        num = nodes.shape[0]
+        chex.assert_rank(kinematics, 2)
+        chex.assert_shape(kinematics, (num, None))
+        q = nn.Dense(self.features, use_bias=False, name="Q")(nodes)
+        u = nn.Dense(self.features, use_bias=False, name="U")
+        a = self.param("a", nn.initializers.lecun_normal(), (self.features, 1))[:, 0]
+        leaky = functools.partial(jax.nn.leaky_relu, negative_slope=self.negative_slope)
+        if self.impl == "dense":
+            mask = neighbour_mask(present, self.add_self_edges)
+            msg = h[None, :, :] + u(kinematics[None, :, :] - kinematics[:, None, :])       # [i, j, F]
+            logits = leaky(q[:, None, :] + msg) @ a
+            logits = jnp.where(mask, logits, _NEG)
+            e = jnp.exp(logits - jnp.max(logits, axis=1, keepdims=True)) * mask
+            alpha = e / jnp.maximum(jnp.sum(e, axis=1, keepdims=True), 1e-30)
+            out = jax.nn.elu(jnp.einsum("ij,ijf->if", alpha, msg))
+        else:
+            graph = build_graph(h, present)
+            if self.add_self_edges:
+                idx = jnp.where(present, jnp.arange(num), num).astype(jnp.int32)
+                graph = graph._replace(
+                    senders=jnp.concatenate([graph.senders, idx]),
+                    receivers=jnp.concatenate([graph.receivers, idx]),
+                    edges=jnp.concatenate([graph.edges, present.astype(h.dtype)]),
+                )
+            kin = jnp.concatenate([kinematics, jnp.zeros((1, kinematics.shape[1]), kinematics.dtype)], 0)
+            qp = jnp.concatenate([q, jnp.zeros((1, self.features), q.dtype)], 0)
+            msg = graph.nodes[graph.senders] + u(kin[graph.senders] - kin[graph.receivers])   # [E, F]
+            logits = leaky(qp[graph.receivers] + msg) @ a
+            weights = jraph.segment_softmax(logits, graph.receivers, num + 1) * graph.edges
+            out = jax.nn.elu(jraph.segment_sum(weights[:, None] * msg, graph.receivers, num + 1)[:num])
             alpha = _edges_to_dense(weights, graph, num)
         out = jnp.where(present[:, None], out, 0.0)
         return out, alpha

@@ -72,3 +72,29 @@ def test_trait_bayes_ceiling_matches_hand_computed_values():
     assert one < every < 0.96
     with pytest.raises(ValueError, match="unknown cue"):
         trait_bayes_ceiling(p, ("colour",))
+
+
+def test_identify_config_overrides_are_checked():
+    from jaxnav.learn.identify import identify_config
+
+    cfg = identify_config({"motion_inputs": "true", "relative_edges": "1", "epochs": "8", "lr": "2e-3"})
+    assert cfg == dataclasses.replace(IdentifyConfig(), motion_inputs=True, relative_edges=True, epochs=8, lr=2e-3)
+    assert identify_config() == IdentifyConfig()
+    for bad, what in (({"epoch": 8}, "unknown IdentifyConfig field 'epoch'"), ({"epochs": "8.5"}, "epochs must be an int"),
+                      ({"motion_inputs": "yes please"}, "motion_inputs must be true or false"),
+                      ({"lr": True}, "lr must be a float"), ({"iterations": 0}, "iterations must be >= 1"),
+                      ({"ego_policy": "yolo"}, "ego_policy must be one of"),
+                      ({"encoder": "lstm", "relative_edges": True}, "relative_edges needs kind='st_gat'")):
+        with pytest.raises(ValueError, match=what):
+            identify_config(bad)
+
+
+def test_motion_inputs_and_relative_edges_train_and_evaluate():
+    env = jaxnav.make("four_way", **SMALL)
+    cfg = dataclasses.replace(TINY, motion_inputs=True, relative_edges=True, iterations=2)
+    params, (loss, _, _) = train_isi(env, env.default_params, cfg)
+    assert np.all(np.isfinite(np.asarray(loss)))
+    assert set(params["encoder"]["graph"]) == {"W", "Q", "U", "a"}
+    assert params["encoder"]["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6     # kinematics + velocity change
+    acc = heldout_accuracy(env, env.default_params, params, scenario_keys(4), cfg, max_steps=20)
+    assert acc["vehicle_steps_near"] > 0 and 0.0 <= acc["trait_acc_near"] <= 1.0

@@ -300,3 +300,66 @@ def test_fixed_slot_layout_fast_path_matches_column_types(with_ego):
     np.testing.assert_allclose(np.asarray(e1b), np.asarray(e2b), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="slot_layout"):
         nets.Encoder(hidden=8, slot_layout=(4, 3)).apply(variables, carry, obs, reset)
+
+
+def test_velocity_change_by_hand():
+    # slot 0: seen before at (1, 2) m/s, now (1.3, 1.9) -> dv (0.3, -0.1) / DV_SCALE;
+    # slot 1: first observation (prev invalid) -> 0; slot 2: absent -> 0 and no valid prev
+    obs = np.zeros((3, 7), np.float32)
+    obs[0, 2:4], obs[1, 2:4], obs[2, 2:4] = (1.3, 1.9), (5.0, 0.0), (7.0, 7.0)
+    prev = np.array([[1.0, 2.0, 1.0], [0.0, 0.0, 0.0], [6.0, 6.0, 1.0]], np.float32)
+    present = np.array([True, True, False])
+    dv, new_prev = nets.encoder.velocity_change(jnp.asarray(obs), jnp.asarray(prev), jnp.asarray(present))
+    np.testing.assert_allclose(np.asarray(dv), [[0.3 / nets.encoder.DV_SCALE, -0.1 / nets.encoder.DV_SCALE],
+                                                [0, 0], [0, 0]], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(new_prev), [[1.3, 1.9, 1.0], [5.0, 0.0, 1.0], [0, 0, 0]], rtol=1e-6)
+
+
+def test_motion_inputs_read_the_velocity_change_and_restart():
+    enc = nets.Encoder(kind="lstm", hidden=H, motion_inputs=True)
+    obs = make_obs(seed=11)
+    carry0 = enc.initial_carry(A)
+    assert carry0["prev"].shape == (A, 3)
+    params = fast_params(enc, carry0, obs[0], np.zeros(A, bool))
+    assert params["params"]["bottom_lstm"]["vehicle"]["kernel_in"].shape == (6, 4 * H)   # 4 kinematics + dv
+    run = jax.jit(functools.partial(_scan, enc))
+    none = np.zeros((T, A), bool)
+    carry, emb = run(params, carry0, jnp.asarray(obs), jnp.asarray(none))
+    present = obs[-1, :, 6] > 0.5
+    np.testing.assert_array_equal(np.asarray(carry["prev"])[present, :2], obs[-1, present, 2:4])
+    # the same positions and velocities at step 2 after a different velocity at step 1: a
+    # different embedding at step 2 (the change of velocity is read) ...
+    obs2 = obs.copy()
+    obs2[1, 1, 2:4] += 0.5
+    _, emb2 = run(params, carry0, jnp.asarray(obs2), jnp.asarray(none))
+    assert not np.allclose(np.asarray(emb2)[2, 1], np.asarray(emb)[2, 1])
+    # ... but a reset of slot 1 at step 2 forgets step 1 entirely: equal to a fresh run
+    reset = none.copy()
+    reset[2, 1] = True
+    _, e_a = run(params, carry0, jnp.asarray(obs), jnp.asarray(reset))
+    _, e_b = run(params, carry0, jnp.asarray(obs2), jnp.asarray(reset))
+    np.testing.assert_allclose(np.asarray(e_a)[2:, 1], np.asarray(e_b)[2:, 1], atol=1e-6)
+    _, e_fresh = run(params, carry0, jnp.asarray(fresh_from(obs, 2)), jnp.asarray(none))
+    np.testing.assert_allclose(np.asarray(e_a)[2:, 1], np.asarray(e_fresh)[:T - 2, 1], atol=1e-6)
+
+
+def test_relative_edges_wiring():
+    with pytest.raises(ValueError, match="relative_edges"):
+        nets.Encoder(kind="st_gcn", relative_edges=True)
+    enc = nets.Encoder(kind="st_gat", hidden=H, relative_edges=True)
+    obs = make_obs(seed=12, absent=(3,))
+    params = fast_params(enc, enc.initial_carry(A), obs[0], np.zeros(A, bool))
+    assert set(params["params"]["graph"]) == {"W", "Q", "U", "a"}
+    run = jax.jit(functools.partial(_scan, enc))
+    none = jnp.zeros((T, A), bool)
+    _, emb = run(params, enc.initial_carry(A), jnp.asarray(obs), none)
+    emb = np.asarray(emb)
+    assert np.all(emb[:, 3] == 0) and np.all(np.isfinite(emb))
+    # the top level hears where the others are relative to it: moving slot 1 alone changes
+    # slot 2's top-level embedding at the same step, leaves its bottom level alone
+    obs2 = obs.copy()
+    obs2[0, 1, 0] += 3.0
+    _, emb2 = run(params, enc.initial_carry(A), jnp.asarray(obs2), none)
+    emb2 = np.asarray(emb2)
+    np.testing.assert_array_equal(emb2[0, 2, :H], emb[0, 2, :H])
+    assert not np.allclose(emb2[0, 2, H:], emb[0, 2, H:])

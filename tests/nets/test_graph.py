@@ -105,3 +105,63 @@ def test_sage_output_unit_norm():
     p = np.asarray(present)
     assert np.all((np.abs(norms[p] - 1.0) < 1e-5) | (norms[p] == 0.0))
     np.testing.assert_allclose(np.asarray(coeff)[p].sum(1), 1.0, atol=1e-6)
+
+
+def _relative(impl, num=6, absent=(2,), seed=0):
+    x, present = _inputs(num, absent, seed)
+    kin = jnp.where(present[:, None], jax.random.normal(jax.random.key(seed + 1), (num, 4)), 0.0)
+    layer = graph.GATLayer(H, impl=impl, relative=True)
+    params = layer.init(jax.random.key(3), x, present, kin)
+    return layer, params, x, present, kin
+
+
+def test_relative_gat_dense_matches_segment_and_masks():
+    d, params, x, present, kin = _relative("dense")
+    s = graph.GATLayer(H, impl="segment", relative=True)
+    out_d, a_d = d.apply(params, x, present, kin)
+    out_s, a_s = s.apply(params, x, present, kin)
+    np.testing.assert_allclose(np.asarray(out_d), np.asarray(out_s), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(a_d), np.asarray(a_s), atol=1e-6)
+    assert set(params["params"]) == {"W", "Q", "U", "a"}
+    a = np.asarray(a_d)
+    np.testing.assert_allclose(a[np.asarray(present)].sum(1), 1.0, atol=1e-6)
+    assert np.all(a[2] == 0) and np.all(a[:, 2] == 0) and np.all(np.diag(a) == 0)
+    assert np.all(np.asarray(out_d)[2] == 0)
+
+
+def test_relative_gat_hears_relative_kinematics_and_attends_per_receiver():
+    layer, params, x, present, kin = _relative("dense", absent=())
+    out, alpha = layer.apply(params, x, present, kin)
+    # shifting every node's kinematics by the same amount changes no relative one: nothing moves
+    out2, alpha2 = layer.apply(params, x, present, kin + 0.7)
+    np.testing.assert_allclose(np.asarray(out2), np.asarray(out), atol=1e-5)
+    # moving one sender changes what every receiver hears from it
+    out3, _ = layer.apply(params, x, present, kin.at[4].add(1.0))
+    assert np.all(np.abs(np.asarray(out3) - np.asarray(out))[[0, 1, 2, 3, 5]].max(1) > 1e-4)
+
+
+def test_relative_gat_picks_a_neighbour_per_receiver_by_hand():
+    # W = Q = 0 and U, a chosen so the logit of j -> i is -0.8 * 5 |x_j - x_i|: every node attends
+    # to its nearest neighbour in x, a different sender for different receivers — which the
+    # paper's additive logits (one ranking of the senders for all receivers) cannot do.
+    num = 4
+    x = jnp.ones((num, 3))
+    present = jnp.ones(num, bool)
+    kin = jnp.zeros((num, 4)).at[:, 0].set(jnp.array([0.0, 1.0, 5.0, 6.0]))
+    layer = graph.GATLayer(H, relative=True)
+    params = jax.tree.map(jnp.zeros_like, layer.init(jax.random.key(0), x, present, kin))
+    p = params["params"]
+    p["U"]["kernel"] = p["U"]["kernel"].at[0, 0].set(5.0).at[0, 1].set(-5.0)
+    p["a"] = p["a"].at[0, 0].set(-1.0).at[1, 0].set(-1.0)
+    out, alpha = layer.apply(params, x, present, kin)
+    assert np.asarray(alpha).argmax(1).tolist() == [1, 0, 3, 2]
+    # the message carries the relative position: node 0 hears +1 m (its neighbour ahead), node 1 -1 m
+    w = np.asarray(alpha)
+    expect = np.einsum("ij,ij->i", w, 5.0 * (np.asarray(kin)[None, :, 0] - np.asarray(kin)[:, None, 0]))
+    np.testing.assert_allclose(np.asarray(out)[:, 0], np.where(expect > 0, expect, np.expm1(expect)), rtol=1e-5)
+
+
+def test_relative_gat_needs_kinematics():
+    x, present = _inputs()
+    with pytest.raises(ValueError, match="kinematics"):
+        graph.GATLayer(H, relative=True).init(jax.random.key(0), x, present)
