@@ -51,6 +51,8 @@ class TrainConfig:
     hidden: int = 64
     horizon: int = 10                 # T_f, predicted future points, one per decision interval
     policy_input: Literal["flat", "ego_attention"] = "flat"   # how the policy reads the rows (nets.policy)
+    encoder_motion_inputs: bool = False   # encoders also read each slot's change of velocity (nets.Encoder)
+    encoder_relative_edges: bool = False  # st_gat with relational messages, dynamic attention (nets.Encoder)
     # --- RL -------------------------------------------------------------------------------------
     total_env_steps: int = 2_000_000  # simulator steps (0.1 s) per seed
     decision_interval: int = 1        # simulator steps per policy decision (the action is held)
@@ -248,6 +250,8 @@ def _check(cfg: TrainConfig) -> None:
     for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
+    if cfg.encoder_relative_edges and cfg.encoder != "st_gat":
+        raise ConfigError(f"config key 'encoder_relative_edges' needs encoder 'st_gat', got {cfg.encoder!r}")
     if cfg.num_envs % cfg.num_minibatches:
         raise ConfigError(f"config key 'num_minibatches' ({cfg.num_minibatches}) must divide 'num_envs' ({cfg.num_envs})")
     # future-trajectory targets need t + horizon inside the segment (jaxnav.learn.targets)

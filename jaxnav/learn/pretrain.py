@@ -41,7 +41,9 @@ class Pretrainer:
         self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
         self.env_params = cfg.env_params().replace(ego=False)
         self.encoder = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=False,
-                                    slot_layout=(cfg.n_vehicles, cfg.n_pedestrians))
+                                    slot_layout=(cfg.n_vehicles, cfg.n_pedestrians),
+                                    motion_inputs=cfg.encoder_motion_inputs,
+                                    relative_edges=cfg.encoder_relative_edges)
         self.head = nets.TrajectoryHead(horizon=cfg.horizon, hidden=cfg.hidden)
         self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr_aux, eps=1e-5))
         self.iterations_per_chunk = iterations_per_chunk

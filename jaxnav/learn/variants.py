@@ -31,7 +31,9 @@ def build_networks(cfg: TrainConfig) -> Networks:
     """The flax modules ``cfg.method`` has (sizes from ``cfg``)."""
     h, spec = cfg.hidden, cfg.method
     slots = (cfg.n_vehicles, cfg.n_pedestrians)        # the simulator's fixed slot layout
-    encoder = lambda with_ego: nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=with_ego, slot_layout=slots)
+    encoder = lambda with_ego: nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=with_ego, slot_layout=slots,
+                                            motion_inputs=cfg.encoder_motion_inputs,
+                                            relative_edges=cfg.encoder_relative_edges)
     return Networks(
         policy=nets.Policy(hidden=h, arch=cfg.policy_input),
         aux_encoder=encoder(True) if spec.aux_encoder else None,

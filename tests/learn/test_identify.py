@@ -98,3 +98,30 @@ def test_motion_inputs_and_relative_edges_train_and_evaluate():
     assert params["encoder"]["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6     # kinematics + velocity change
     acc = heldout_accuracy(env, env.default_params, params, scenario_keys(4), cfg, max_steps=20)
     assert acc["vehicle_steps_near"] > 0 and 0.0 <= acc["trait_acc_near"] <= 1.0
+
+
+def _bench(name):
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "bench",
+                        f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_stop_lane_bench_bin_rule_by_hand_and_shares(capsys):
+    bench = _bench("stop_lane_cues")
+    # bins [9.0, 9.25): labels 0, 0, 1 -> 2 right; [20.0, 20.25): 1, 1 -> 2 right; [30, 30.25): 0 -> 1 right
+    pos = np.array([9.0, 9.1, 9.2, 20.0, 20.1, 30.0])
+    lab = np.array([0, 0, 1, 1, 1, 0])
+    assert bench.best_bin_rule(pos, lab) == 5 / 6
+    assert bench.best_bin_rule(pos, lab, width=100.0) == 3 / 6
+    assert math.isnan(bench.best_bin_rule(pos[:0], lab[:0]))
+    bench.main(["--episodes", "3", "--ego", "always_wait"])
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()
+            if line.startswith(("first,", "queued,", "moving"))]
+    shares = [float(r[2] if r[0] != "moving" else r[1]) for r in rows]
+    assert len(shares) == 3 and abs(sum(shares) - 1.0) < 2e-3 and all(0 <= s <= 1 for s in shares)
