@@ -3,7 +3,7 @@ value of internal states, and how identifiable those states are.
 
     python bench/headroom.py [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
                              [--layouts four_way t_junction] [--no-identify] [--json out.json]
-                             [--env FIELD=VALUE ...]
+                             [--env FIELD=VALUE ...] [--identify FIELD=VALUE ...]
 
 For each layout and p(Aggressive), on the fixed evaluation scenarios
 (:func:`jaxnav.evaluate.scenario_keys`): completion / collision / timeout of ``always_go``,
@@ -19,7 +19,10 @@ included).
 
 ``--env`` changes the world on top of each layout's defaults (any :class:`jaxnav.EnvParams`
 field, e.g. ``--env vehicle_spawn_rate=0.4``: the same world for the policies and the
-identifiability run), so the headroom of a variant world is one command.
+identifiability run), so the headroom of a variant world is one command. ``--identify`` sets
+fields of :class:`jaxnav.learn.identify.IdentifyConfig` (checked): by default the paper's encoder
+at 4.8·10⁵ supervised steps (about 6 min here); the best reading found (docs/evaluation.md) is
+``--identify motion_inputs=true epochs=8 lr=2e-3 iterations=450`` (about 30 min).
 """
 
 from __future__ import annotations

@@ -117,6 +117,18 @@ def _edges_to_dense(values: jax.Array, graph: jraph.GraphsTuple, num: int) -> ja
     return full[:num, :num]
 
 
+def _with_self_edges(graph: jraph.GraphsTuple, present: jax.Array) -> jraph.GraphsTuple:
+    """``graph`` (from :func:`build_graph`) plus one self edge per present node (absent ones
+    redirected to the dummy node)."""
+    num = present.shape[0]
+    idx = jnp.where(present, jnp.arange(num), num).astype(jnp.int32)
+    return graph._replace(
+        senders=jnp.concatenate([graph.senders, idx]),
+        receivers=jnp.concatenate([graph.receivers, idx]),
+        edges=jnp.concatenate([graph.edges, present.astype(graph.edges.dtype)]),
+    )
+
+
 def _check(nodes, present, impl):
     chex.assert_rank(nodes, 2)
     chex.assert_shape(present, (nodes.shape[0],))
@@ -167,12 +179,7 @@ class GATLayer(nn.Module):
         else:
             graph = build_graph(h, present)
             if self.add_self_edges:
-                idx = jnp.where(present, jnp.arange(num), num).astype(jnp.int32)
-                graph = graph._replace(
-                    senders=jnp.concatenate([graph.senders, idx]),
-                    receivers=jnp.concatenate([graph.receivers, idx]),
-                    edges=jnp.concatenate([graph.edges, present.astype(h.dtype)]),
-                )
+                graph = _with_self_edges(graph, present)
 
             def logit_fn(sent, received, edges):
                 del edges
@@ -214,12 +221,7 @@ class GATLayer(nn.Module):
         else:
             graph = build_graph(h, present)
             if self.add_self_edges:
-                idx = jnp.where(present, jnp.arange(num), num).astype(jnp.int32)
-                graph = graph._replace(
-                    senders=jnp.concatenate([graph.senders, idx]),
-                    receivers=jnp.concatenate([graph.receivers, idx]),
-                    edges=jnp.concatenate([graph.edges, present.astype(h.dtype)]),
-                )
+                graph = _with_self_edges(graph, present)
             kin = jnp.concatenate([kinematics, jnp.zeros((1, kinematics.shape[1]), kinematics.dtype)], 0)
             qp = jnp.concatenate([q, jnp.zeros((1, self.features), q.dtype)], 0)
             msg = graph.nodes[graph.senders] + u(kin[graph.senders] - kin[graph.receivers])   # [E, F]

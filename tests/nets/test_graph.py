@@ -117,11 +117,14 @@ def _relative(impl, num=6, absent=(2,), seed=0):
 
 def test_relative_gat_dense_matches_segment_and_masks():
     d, params, x, present, kin = _relative("dense")
-    s = graph.GATLayer(H, impl="segment", relative=True)
-    out_d, a_d = d.apply(params, x, present, kin)
-    out_s, a_s = s.apply(params, x, present, kin)
-    np.testing.assert_allclose(np.asarray(out_d), np.asarray(out_s), atol=1e-5)
-    np.testing.assert_allclose(np.asarray(a_d), np.asarray(a_s), atol=1e-6)
+    for self_edges in (True, False):             # the default (no self loops) last: its outputs are checked below
+        d = graph.GATLayer(H, relative=True, add_self_edges=self_edges)
+        s = graph.GATLayer(H, impl="segment", relative=True, add_self_edges=self_edges)
+        out_d, a_d = d.apply(params, x, present, kin)
+        out_s, a_s = s.apply(params, x, present, kin)
+        np.testing.assert_allclose(np.asarray(out_d), np.asarray(out_s), atol=1e-5)
+        np.testing.assert_allclose(np.asarray(a_d), np.asarray(a_s), atol=1e-6)
+        assert np.all((np.diag(np.asarray(a_d)) > 0) == (np.asarray(present) & self_edges))
     assert set(params["params"]) == {"W", "Q", "U", "a"}
     a = np.asarray(a_d)
     np.testing.assert_allclose(a[np.asarray(present)].sum(1), 1.0, atol=1e-6)
