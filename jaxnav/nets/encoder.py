@@ -21,8 +21,8 @@ Per step, for every present slot:
 With ``motion_inputs=True`` the bottom LSTMs also read each slot's change of velocity since
 the previous observation, ``[dvx, dvy] / DV_SCALE`` (zero at a slot's first observation): the
 acceleration a driver's parameters act through (the IIDM's free-road and gap terms), which the
-plain input shows only as a difference of two noisy inputs 10^3 times smaller than the
-positions. The carry then holds the previous velocities (``carry["prev"]``, ``[A, 3]``:
+plain input shows only as a difference of two noisy inputs (10^-3 to 10^-2, beside
+positions of order 1). The carry then holds the previous velocities (``carry["prev"]``, ``[A, 3]``:
 ``vx, vy, valid``).
 
 Recurrent state is per slot. Where ``reset[i]`` is set, slot ``i``'s carries (both levels)
