@@ -12,7 +12,10 @@ import jaxnav
 from jaxnav.evaluate.scenarios import scenario_keys
 from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi
 
-TINY = IdentifyConfig(hidden=8, num_envs=4, rollout_len=12, iterations=3, epochs=2)
+# the module's run uses both encoder extensions (the richer path; the paper's encoder differs only
+# in the Encoder's flags, checked by test_modules_follow_the_config and tests/nets)
+TINY = IdentifyConfig(hidden=8, num_envs=4, rollout_len=12, iterations=3, epochs=2, motion_inputs=True,
+                      relative_edges=True)
 SMALL = dict(n_vehicles=4, n_pedestrians=2)
 
 
@@ -89,15 +92,16 @@ def test_identify_config_overrides_are_checked():
             identify_config(bad)
 
 
-def test_motion_inputs_and_relative_edges_train_and_evaluate():
-    env = jaxnav.make("four_way", **SMALL)
-    cfg = dataclasses.replace(TINY, motion_inputs=True, relative_edges=True, iterations=2)
-    params, (loss, _, _) = train_isi(env, env.default_params, cfg)
-    assert np.all(np.isfinite(np.asarray(loss)))
+def test_modules_follow_the_config(trained):
+    from jaxnav.learn.identify import _modules
+
+    env, params, _ = trained
     assert set(params["encoder"]["graph"]) == {"W", "Q", "U", "a"}
     assert params["encoder"]["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6     # kinematics + velocity change
-    acc = heldout_accuracy(env, env.default_params, params, scenario_keys(4), cfg, max_steps=20)
-    assert acc["vehicle_steps_near"] > 0 and 0.0 <= acc["trait_acc_near"] <= 1.0
+    enc, _ = _modules(env, IdentifyConfig())
+    assert (enc.kind, enc.motion_inputs, enc.relative_edges) == ("st_gat", False, False)
+    enc, _ = _modules(env, dataclasses.replace(IdentifyConfig(), encoder="lstm", motion_inputs=True))
+    assert (enc.kind, enc.motion_inputs, enc.relative_edges) == ("lstm", True, False)
 
 
 def _bench(name):

@@ -7,7 +7,6 @@ import pytest
 from flax import struct
 
 import jaxnav
-from jaxnav.config import ConfigError
 from jaxnav.learn import rollout as R
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.run import get_trainer
@@ -179,9 +178,7 @@ def optax_global_norm(tree):
 
 @pytest.mark.parametrize("over", [dict(algo="a2c", isi="none", tp="none", interactivity=False),
                                   dict(encoder="lstm", isi="a", tp="equal", interactivity=False),
-                                  dict(encoder="st_gcn"), dict(encoder="st_sage"),
-                                  dict(encoder_motion_inputs=True, encoder_relative_edges=True, tp="equal",
-                                       interactivity=False)])
+                                  dict(encoder="st_gcn"), dict(encoder="st_sage")])
 def test_other_algorithms_and_encoders_update(over, cf_params):
     cfg = tiny(**over)
     tr = get_trainer(cfg)
@@ -192,16 +189,6 @@ def test_other_algorithms_and_encoders_update(over, cf_params):
     new_runner, metrics = tr.update_fn()(runner)
     assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
     assert not _tree_equal(runner.params["actor"], new_runner.params["actor"])
-    if cfg.encoder_motion_inputs:
-        enc = runner.params["aux"]["encoder"]
-        assert set(enc["graph"]) == {"W", "Q", "U", "a"} and enc["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6
-
-
-def test_encoder_options_are_checked():
-    with pytest.raises(ConfigError, match="encoder_relative_edges"):
-        tiny(encoder="lstm", encoder_relative_edges=True)
-    with pytest.raises(ConfigError, match="encoder_motion_inputs"):
-        tiny(encoder_motion_inputs="sometimes")
 
 
 def test_manipulation_flips_the_stated_fraction():
