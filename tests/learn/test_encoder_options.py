@@ -1,26 +1,26 @@
 """The encoder extensions in the learner (``encoder_motion_inputs``, ``encoder_relative_edges``):
-one PPO update of the ISI method with both, and the config check (its own file, so that the
-test scheduler can place it beside the big trainer file)."""
+the config reaches both encoders and the carries, and bad values are refused. (No compile: the
+extensions themselves are tested in ``tests/nets``, trained in ``tests/learn/test_identify.py``.)"""
 
-import jax
-import numpy as np
 import pytest
 
 from jaxnav.config import ConfigError
-from jaxnav.learn.run import get_trainer
+from jaxnav.learn import rollout as R
+from jaxnav.learn.pretrain import Pretrainer
+from jaxnav.learn.variants import build_networks
 from tests.learn.conftest import tiny
 
 
-def test_update_with_both_extensions_is_finite_and_uses_them():
-    cfg = tiny(encoder_motion_inputs=True, encoder_relative_edges=True, tp="equal", interactivity=False)
-    tr = get_trainer(cfg)
-    runner = jax.jit(lambda k: tr.init(k, None))(jax.random.PRNGKey(4))
-    new_runner, metrics = tr.update_fn()(runner)
-    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
-    enc, new_enc = runner.params["aux"]["encoder"], new_runner.params["aux"]["encoder"]
-    assert set(enc["graph"]) == {"W", "Q", "U", "a"}
-    assert enc["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6          # kinematics + velocity change
-    assert not np.allclose(np.asarray(enc["graph"]["U"]["kernel"]), np.asarray(new_enc["graph"]["U"]["kernel"]))
+def test_both_encoders_and_their_carries_follow_the_config():
+    for on in (True, False):
+        cfg = tiny(encoder_motion_inputs=on, encoder_relative_edges=on)      # the full method: both encoders
+        nw = build_networks(cfg)
+        for enc in (nw.aux_encoder, nw.cf_encoder, Pretrainer(cfg).encoder):
+            assert (enc.motion_inputs, enc.relative_edges) == (on, on)
+        carry = R.initial_carry(cfg, nw, 1 + cfg.n_vehicles + cfg.n_pedestrians)
+        assert ("prev" in carry["aux"]) == on and ("prev" in carry["cf"]) == on
+        if on:
+            assert carry["aux"]["prev"].shape == (1 + cfg.n_vehicles + cfg.n_pedestrians, 3)
 
 
 def test_encoder_options_are_checked():
