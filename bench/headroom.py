@@ -63,15 +63,14 @@ def main(argv=None):
                     help="EnvParams overrides on top of each layout's defaults, e.g. vehicle_spawn_rate=0.4")
     args = ap.parse_args(argv)
     overrides = dict(args.env)
+    from jaxnav.config import parse_overrides
     from jaxnav.learn.identify import identify_config
     try:
-        ident = dict(item.split("=", 1) for item in args.identify if "=" in item)
-        if len(ident) != len(args.identify):
-            raise ValueError(f"--identify items must look like field=value, got {args.identify}")
+        ident = parse_overrides(args.identify)                 # "field=value" strings, values as YAML
         if args.identify_iterations is not None:
             ident["iterations"] = args.identify_iterations
         identify_cfg = identify_config(ident)
-    except ValueError as e:
+    except ValueError as e:                                     # ConfigError is one
         ap.error(str(e))
 
     import jax

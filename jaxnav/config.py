@@ -155,7 +155,10 @@ _HINTS = typing.get_type_hints(TrainConfig)
 _ENV_FIELDS = {f.name: f for f in dataclasses.fields(EnvParams)}
 
 
-def _coerce(key: str, value: Any, hint) -> Any:
+def coerce_value(key: str, value: Any, hint) -> Any:
+    """``value`` as type ``hint`` (a ``Literal``, bool, int, float, str or dict; strings such as
+    ``"true"`` or ``"300"`` converted), else a ``ConfigError`` naming ``key``. Shared by the
+    training config and the other checked configs (``jaxnav.learn.identify.identify_config``)."""
     origin = get_origin(hint)
     if origin is Literal:
         choices = get_args(hint)
@@ -223,7 +226,7 @@ def _coerce_env(env: dict) -> dict:
             raise ConfigError(f"unknown config key 'env.{k}'; EnvParams fields are {sorted(_ENV_FIELDS)}")
         default = getattr(defaults, k)
         hint = bool if isinstance(default, bool) else int if isinstance(default, int) else float
-        out[k] = _coerce(f"env.{k}", v, hint)
+        out[k] = coerce_value(f"env.{k}", v, hint)
     try:
         validate_params(defaults.replace(**out))
     except ValueError as e:
@@ -285,7 +288,7 @@ def from_dict(d: dict) -> TrainConfig:
         if k == "devices":
             kwargs[k] = _coerce_devices(v)
             continue
-        kwargs[k] = _coerce_env(v) if k == "env" else _coerce(k, v, _HINTS[k])
+        kwargs[k] = _coerce_env(v) if k == "env" else coerce_value(k, v, _HINTS[k])
     cfg = TrainConfig(**kwargs)
     _check(cfg)
     return cfg

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import typing
 
 import jax
 import jax.numpy as jnp
@@ -50,34 +51,20 @@ class IdentifyConfig:
 
 def identify_config(overrides: dict | None = None) -> IdentifyConfig:
     """:class:`IdentifyConfig` with ``overrides`` (field -> value; strings such as ``"true"`` or
-    ``"300"`` are converted to the field's type, as ``bench/headroom.py --identify`` passes
-    them). An unknown field or a value of the wrong kind is a ``ValueError`` naming it."""
-    fields = {f.name: f for f in dataclasses.fields(IdentifyConfig)}
-    kinds = {"bool": bool, "int": int, "float": float, "str": str}
-    out = {}
-    for name, value in (overrides or {}).items():
-        if name not in fields:
-            raise ValueError(f"unknown IdentifyConfig field {name!r}; choose from {sorted(fields)}")
-        kind = kinds[fields[name].type] if isinstance(fields[name].type, str) else fields[name].type
-        if isinstance(value, str) and kind is not str:
-            text = value.strip().lower()
-            if kind is bool:
-                if text not in ("true", "false", "1", "0"):
-                    raise ValueError(f"IdentifyConfig.{name} must be true or false, got {value!r}")
-                value = text in ("true", "1")
-            else:
-                try:
-                    value = kind(text)
-                except ValueError:
-                    raise ValueError(f"IdentifyConfig.{name} must be a{'n' if kind is int else ''} "
-                                     f"{kind.__name__}, got {value!r}") from None
-        if kind is bool and not isinstance(value, bool) or kind in (int, float) and isinstance(value, bool):
-            raise ValueError(f"IdentifyConfig.{name} must be a {kind.__name__}, got {value!r}")
-        out[name] = kind(value)
-    cfg = IdentifyConfig(**out)
+    ``"300"`` are converted to the field's type by :func:`jaxnav.config.coerce_value`, as for a
+    training config). An unknown field, a value of the wrong kind, a size below 1, an unknown ego
+    or an encoder combination :class:`~jaxnav.nets.Encoder` refuses is a ``ValueError`` naming it."""
+    from jaxnav.config import coerce_value
     from jaxnav.evaluate.policies import POLICIES
-    if cfg.ego_policy not in POLICIES + ("mixed",):
-        raise ValueError(f"IdentifyConfig.ego_policy must be one of {POLICIES + ('mixed',)}, got {cfg.ego_policy!r}")
+
+    hints = typing.get_type_hints(IdentifyConfig)
+    unknown = sorted(set(overrides or {}) - set(hints))
+    if unknown:
+        raise ValueError(f"unknown IdentifyConfig field(s) {unknown}; choose from {sorted(hints)}")
+    cfg = IdentifyConfig(**{k: coerce_value(k, v, hints[k]) for k, v in (overrides or {}).items()})
+    egos = POLICIES + ("mixed",)
+    if cfg.ego_policy not in egos:
+        raise ValueError(f"IdentifyConfig.ego_policy must be one of {egos}, got {cfg.ego_policy!r}")
     nets.Encoder(kind=cfg.encoder, relative_edges=cfg.relative_edges)       # checks kind / combination
     for name in ("hidden", "num_envs", "rollout_len", "iterations", "epochs"):
         if getattr(cfg, name) < 1:

@@ -83,9 +83,10 @@ def test_identify_config_overrides_are_checked():
     cfg = identify_config({"motion_inputs": "true", "relative_edges": "1", "epochs": "8", "lr": "2e-3"})
     assert cfg == dataclasses.replace(IdentifyConfig(), motion_inputs=True, relative_edges=True, epochs=8, lr=2e-3)
     assert identify_config() == IdentifyConfig()
-    for bad, what in (({"epoch": 8}, "unknown IdentifyConfig field 'epoch'"), ({"epochs": "8.5"}, "epochs must be an int"),
-                      ({"motion_inputs": "yes please"}, "motion_inputs must be true or false"),
-                      ({"lr": True}, "lr must be a float"), ({"iterations": 0}, "iterations must be >= 1"),
+    for bad, what in (({"epoch": 8}, r"unknown IdentifyConfig field\(s\) \['epoch'\]"),
+                      ({"epochs": "8.5"}, "'epochs' must be an int"),
+                      ({"motion_inputs": "yes please"}, "'motion_inputs' must be a bool"),
+                      ({"lr": True}, "'lr' must be a number"), ({"iterations": 0}, "iterations must be >= 1"),
                       ({"ego_policy": "yolo"}, "ego_policy must be one of"),
                       ({"encoder": "lstm", "relative_edges": True}, "relative_edges needs kind='st_gat'")):
         with pytest.raises(ValueError, match=what):
