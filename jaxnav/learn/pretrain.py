@@ -18,6 +18,7 @@ from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.learn import targets
 from jaxnav.learn.keys import raw_key
+from jaxnav.learn.variants import make_encoder
 from jaxnav.sim import driver
 from jaxnav.sim import make as make_env
 
@@ -40,10 +41,7 @@ class Pretrainer:
         self.cfg = cfg
         self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
         self.env_params = cfg.env_params().replace(ego=False)
-        self.encoder = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=False,
-                                    slot_layout=(cfg.n_vehicles, cfg.n_pedestrians),
-                                    motion_inputs=cfg.encoder_motion_inputs,
-                                    relative_edges=cfg.encoder_relative_edges)
+        self.encoder = make_encoder(cfg, with_ego=False)
         self.head = nets.TrajectoryHead(horizon=cfg.horizon, hidden=cfg.hidden)
         self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr_aux, eps=1e-5))
         self.iterations_per_chunk = iterations_per_chunk

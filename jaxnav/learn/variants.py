@@ -7,6 +7,7 @@ Which method has which part, and what each part reads, is the table in :mod:`jax
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -27,13 +28,18 @@ class Networks:
     cf_head: nets.TrajectoryHead | None
 
 
+def make_encoder(cfg: TrainConfig, with_ego: bool) -> nets.Encoder:
+    """The graph encoder ``cfg`` asks for (kind, width, extensions; the simulator's fixed slot
+    layout); ``with_ego=False`` is the counterfactual one (the pre-trainer's)."""
+    return nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=with_ego,
+                        slot_layout=(cfg.n_vehicles, cfg.n_pedestrians),
+                        motion_inputs=cfg.encoder_motion_inputs, relative_edges=cfg.encoder_relative_edges)
+
+
 def build_networks(cfg: TrainConfig) -> Networks:
     """The flax modules ``cfg.method`` has (sizes from ``cfg``)."""
     h, spec = cfg.hidden, cfg.method
-    slots = (cfg.n_vehicles, cfg.n_pedestrians)        # the simulator's fixed slot layout
-    encoder = lambda with_ego: nets.Encoder(kind=cfg.encoder, hidden=h, with_ego=with_ego, slot_layout=slots,
-                                            motion_inputs=cfg.encoder_motion_inputs,
-                                            relative_edges=cfg.encoder_relative_edges)
+    encoder = functools.partial(make_encoder, cfg)
     return Networks(
         policy=nets.Policy(hidden=h, arch=cfg.policy_input),
         aux_encoder=encoder(True) if spec.aux_encoder else None,
