@@ -59,6 +59,7 @@ def collect(run_dir, episodes, p_aggressive, seed):
     import jax.numpy as jnp
 
     from jaxnav.evaluate import scenario_keys
+    from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
     from jaxnav.evaluate.api import load
     from jaxnav.learn import rollout as R
     from jaxnav.learn.trainer import Trainer
@@ -105,11 +106,10 @@ def collect(run_dir, episodes, p_aggressive, seed):
                     speeds=veh.v)
 
     def run(ks):
-        state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(ks), env_params)
+        state, ob = driver.reset(env, scenario_reset_keys(ks), env_params)
         carry = jax.vmap(lambda _: R.initial_carry(cfg, nw, env.num_agents))(jnp.arange(ks.shape[0]))
         carry = (carry, carry)
-        decisions = -(-int(env_params.max_steps) // cfg.decision_interval)
-        step_keys = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(ks))(jnp.arange(decisions))
+        step_keys = scenario_step_keys(ks, -(-int(env_params.max_steps) // cfg.decision_interval))
         return driver.drive(env, with_memory, env_params, state, ob, carry, step_keys, record=record,
                             privileged=True, decision_interval=cfg.decision_interval)[1]
 

@@ -61,6 +61,7 @@ def main(argv=None):
 
     import jaxnav
     from jaxnav.evaluate import scenario_keys
+    from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
     from jaxnav.evaluate.policies import make_policy
     from jaxnav.sim import driver
     from jaxnav.sim.layout import lane_arrays
@@ -74,8 +75,8 @@ def main(argv=None):
     b = keys.shape[0]
 
     def run(keys):
-        state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), params)
-        ks = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
+        state, ob = driver.reset(env, scenario_reset_keys(keys), params)
+        ks = scenario_step_keys(keys, steps)
         rec = lambda ob, act, ex, r: (ob.obs[1:1 + n, 6] > 0.5, ob.trait, ob.true_pos[1:1 + n], ob.new_agent[1:1 + n],
                                       r.done)
         _, out = driver.drive(env, policy, params, state, ob, jnp.zeros((b,), jnp.int32), ks, record=rec,

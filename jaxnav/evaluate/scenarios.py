@@ -57,6 +57,17 @@ def scenario_keys(episodes: int, key=None) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(k, i))(jnp.arange(episodes, dtype=jnp.uint32))
 
 
+def scenario_reset_keys(keys: jax.Array) -> jax.Array:
+    """The reset key of each scenario of ``keys`` ``[B, 2]``: ``fold_in(key, 0)`` (``[B, 2]``)."""
+    return jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
+
+
+def scenario_step_keys(keys: jax.Array, steps: int) -> jax.Array:
+    """The keys of steps (or decisions) ``t = 0..steps-1`` of each scenario of ``keys``
+    ``[B, 2]``: ``fold_in(key, t + 1)`` (``[steps, B, 2]``, time-major for ``lax.scan``)."""
+    return jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
+
+
 def with_pedestrians(params, pedestrians: bool | None):
     """``params`` with ``pedestrians`` set (``True`` / ``False``), or unchanged for ``None``."""
     return params if pedestrians is None else params.replace(pedestrians=bool(pedestrians))
@@ -153,10 +164,9 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
     n, a = env.n_vehicles, env.num_agents
     b = keys.shape[0]
     vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
-    state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
+    state, ob = driver.reset(env, scenario_reset_keys(keys), env_params)
     stats0 = jax.vmap(lambda _: init_stats(a, n, horizon))(jnp.arange(b))
-    decisions = -(-max_steps // decision_interval)
-    steps = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(decisions))
+    steps = scenario_step_keys(keys, -(-max_steps // decision_interval))
 
     def fold(stats, t, ob, action, extras, result):
         rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,

@@ -159,6 +159,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     a vehicle has had time to show; not the headline measure). Returns a dict of floats and
     vehicle-step counts (``vehicle_steps*``)."""
     from jaxnav.evaluate.policies import make_policy
+    from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
 
     enc, head = _modules(env, cfg)
     n, a = env.n_vehicles, env.num_agents
@@ -183,8 +184,8 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
 
     def run(keys):
         b = keys.shape[0]
-        state, ob = driver.reset(env, jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys), env_params)
-        ks = jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
+        state, ob = driver.reset(env, scenario_reset_keys(keys), env_params)
+        ks = scenario_step_keys(keys, steps)
         carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32),
                  "age": jnp.zeros((b, n), jnp.int32)}
 
