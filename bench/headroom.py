@@ -133,6 +133,13 @@ def main(argv=None):
             print(f"  of those on the crossing lanes, observed for >= {cfg.seen_s:.0f} s ({seen:.0%}): "
                   f"trait {acc['trait_acc_near_horizontal_seen']:.3f}, "
                   f"intention {acc['intention_acc_near_horizontal_seen']:.3f}", flush=True)
+            if acc["vehicle_steps_near_vertical"]:
+                print("  the stop-sign lane by what its vehicles do: " + ", ".join(
+                    f"{what} {acc['vehicle_steps' + g] / acc['vehicle_steps_near_vertical']:.0%} "
+                    f"(trait {acc['trait_acc' + g]:.3f}, intention {acc['intention_acc' + g]:.3f})"
+                    for g, what in (("_near_vertical_front_standing", "front, standing"),
+                                    ("_near_vertical_queued_standing", "queued, standing"),
+                                    ("_near_vertical_moving", "moving"))), flush=True)
             ceil = {"+".join(c): trait_bayes_ceiling(env_params, c) for c in
                     (("desired_speed",), ("intention",), ("desired_speed", "min_gap", "intention"))}
             res["identifiability"]["trait_bayes_ceiling"] = ceil

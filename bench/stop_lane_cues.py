@@ -33,7 +33,6 @@ import numpy as np  # noqa: E402
 from jaxnav.cli_args import env_field, positive_int  # noqa: E402
 
 NEAR_M = 30.0
-STAND_V = 0.1        # m/s
 BIN_M = 0.25         # m
 
 
@@ -64,6 +63,7 @@ def main(argv=None):
     from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
     from jaxnav.evaluate.policies import make_policy
     from jaxnav.sim import driver
+    from jaxnav.learn.identify import STAND_M
     from jaxnav.sim.layout import lane_arrays
 
     env = jaxnav.make("four_way")
@@ -87,7 +87,7 @@ def main(argv=None):
     first_episode = (np.cumsum(done, 0) - done) == 0                                      # [T, B]
     step_m = np.sqrt(np.square(np.diff(pos, axis=0, prepend=pos[:1])).sum(-1))            # m moved this step
     fresh = new | np.concatenate([np.ones_like(new[:1]), ~present[:-1]], 0)
-    standing = (step_m < STAND_V * 0.1) & ~fresh                                           # 0.1 s steps
+    standing = (step_m < STAND_M) & ~fresh                                                 # 0.1 s steps
     near = np.sqrt(np.square(pos).sum(-1)) < NEAR_M
     lane = present & near & first_episode[..., None] & vertical[None, None, :]
     along = np.abs(pos[..., 1])                               # the lane runs along y toward the centre

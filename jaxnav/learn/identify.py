@@ -47,6 +47,8 @@ class IdentifyConfig:
     motion_inputs: bool = False
     encoder: str = "st_gat"
     relative_edges: bool = False
+    far_weight: float = 1.0
+    lr_schedule: str = "constant"
 
 
 def identify_config(overrides: dict | None = None) -> IdentifyConfig:
@@ -69,7 +71,31 @@ def identify_config(overrides: dict | None = None) -> IdentifyConfig:
     for name in ("hidden", "num_envs", "rollout_len", "iterations", "epochs"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"IdentifyConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"IdentifyConfig.lr_schedule must be one of {LR_SCHEDULES}, got {cfg.lr_schedule!r}")
+    if not 0.0 <= cfg.far_weight <= 1.0:
+        raise ValueError(f"IdentifyConfig.far_weight must be in [0, 1], got {cfg.far_weight}")
     return cfg
+
+
+LR_SCHEDULES = ("constant", "cosine")
+STAND_M = 0.01       # m moved in one 0.1 s step below which a vehicle counts as standing (0.1 m/s)
+
+
+def learning_rate(cfg: IdentifyConfig):
+    """The Adam step size of the run: ``cfg.lr`` throughout (``"constant"``), or cosine-annealed
+    from ``cfg.lr`` to 0 over the run's ``iterations * epochs`` Adam steps (``"cosine"``)."""
+    if cfg.lr_schedule == "cosine":
+        return optax.cosine_decay_schedule(cfg.lr, decay_steps=cfg.iterations * cfg.epochs)
+    return cfg.lr
+
+
+def loss_weights(present, true_pos, cfg: IdentifyConfig) -> jax.Array:
+    """Per vehicle-step weight of the supervised loss, float ``[..., N]``: 1 for present vehicles
+    within ``cfg.near_m`` of the intersection centre (``true_pos`` ``[..., N, 2]``, m), ``cfg.far_weight``
+    for present ones farther out, 0 for absent slots."""
+    near = jnp.sqrt(jnp.sum(jnp.square(true_pos), -1)) < cfg.near_m
+    return jnp.where(present, jnp.where(near, 1.0, cfg.far_weight), 0.0).astype(jnp.float32)
 
 
 def _modules(env, cfg: IdentifyConfig):
@@ -97,7 +123,7 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
 
     enc, head = _modules(env, cfg)
     n, a, b = env.n_vehicles, env.num_agents, cfg.num_envs
-    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(cfg.lr))
+    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate(cfg)))
     policy, privileged = make_policy(cfg.ego_policy, env, env_params)
 
     def init(key):
@@ -113,15 +139,15 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
     def iteration(c, key):
         params, opt, state, ob, carry = c
         k_roll, k_ep = jax.random.split(key)
-        rec = lambda ob, act, ex, r: (ob.obs, ob.new_agent | ob.episode_start, ob.trait, ob.intention)
-        (state, ob, _, _), (o, reset, trait, intention) = driver.drive(
+        rec = lambda ob, act, ex, r: (ob.obs, ob.new_agent | ob.episode_start, ob.trait, ob.intention, ob.true_pos)
+        (state, ob, _, _), (o, reset, trait, intention, pos) = driver.drive(
             env, policy, env_params, state, ob, jnp.zeros((b,), jnp.int32), driver.step_keys(k_roll, cfg.rollout_len, b),
             record=rec, privileged=privileged)
-        present = o[:, :, 1:1 + n, 6] > 0.5
+        weight = loss_weights(o[:, :, 1:1 + n, 6] > 0.5, pos[:, :, 1:1 + n], cfg)
 
         def loss_fn(p):
             _, (tl, il) = _sequence_logits(enc, head, p, carry, o, reset, n)
-            return losses.isi_loss(tl, il, trait, intention, present)
+            return losses.isi_loss(tl, il, trait, intention, weight)
 
         def epoch(c2, _):
             p, s = c2
@@ -156,8 +182,12 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     across) and ``*_near_vertical`` (the opposing stop-sign lane, whose drivers mostly stand at
     their line), and ``*_near_horizontal_seen``: crossing-lane vehicles near the centre that
     have been observed for at least ``cfg.seen_s`` seconds (how much of the gap is the history
-    a vehicle has had time to show; not the headline measure). Returns a dict of floats and
-    vehicle-step counts (``vehicle_steps*``)."""
+    a vehicle has had time to show; not the headline measure). The stop-sign lane splits further
+    as ``bench/stop_lane_cues.py`` does: ``*_near_vertical_front_standing`` (the lane's front
+    vehicle — nearest the centre along the lane — standing: moved under ``STAND_M`` since the
+    previous observation, which is one 0.1 s step), ``*_near_vertical_queued_standing`` (a
+    standing one behind it) and ``*_near_vertical_moving`` (the rest): where on that lane the
+    reader fails. Returns a dict of floats and vehicle-step counts (``vehicle_steps*``)."""
     from jaxnav.evaluate.policies import make_policy
     from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
 
@@ -166,7 +196,8 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
     vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
-    groups = ("", "_near", "_near_horizontal", "_near_vertical", "_near_horizontal_seen")
+    groups = ("", "_near", "_near_horizontal", "_near_vertical", "_near_horizontal_seen",
+              "_near_vertical_front_standing", "_near_vertical_queued_standing", "_near_vertical_moving")
     seen_steps = int(round(cfg.seen_s / DT))
 
     def policy(c, ob, key):
@@ -176,18 +207,26 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
         c_pol, action, _ = ego_policy(c["pol"], ob, key)
         present = ob.obs[1:1 + n, 6] > 0.5
-        near = present & (jnp.sqrt(jnp.sum(jnp.square(ob.true_pos[1:1 + n]), -1)) < cfg.near_m)
+        pos = ob.true_pos[1:1 + n]                                              # [N, 2] m, noise-free
+        near = present & (jnp.sqrt(jnp.sum(jnp.square(pos), -1)) < cfg.near_m)
         seen = near & ~vertical & (age >= seen_steps)
-        masks = dict(zip(groups, (present, near, near & ~vertical, near & vertical, seen)))
+        moved = jnp.sqrt(jnp.sum(jnp.square(pos - c["pos"]), -1))
+        standing = (moved < STAND_M) & c["present"] & ~reset[1:1 + n]
+        along = jnp.abs(pos[:, 1])                           # the stop-sign lane runs along y to the centre
+        front = vertical & present & (along <= jnp.where(present & vertical, along, jnp.inf).min())
+        lane = near & vertical
+        masks = dict(zip(groups, (present, near, near & ~vertical, lane, seen, lane & standing & front,
+                                  lane & standing & ~front, lane & ~standing)))
         ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "masks": masks}
-        return {"enc": c_enc, "pol": c_pol, "age": age}, action, ex
+        return {"enc": c_enc, "pol": c_pol, "age": age, "pos": pos, "present": present}, action, ex
 
     def run(keys):
         b = keys.shape[0]
         state, ob = driver.reset(env, scenario_reset_keys(keys), env_params)
         ks = scenario_step_keys(keys, steps)
         carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32),
-                 "age": jnp.zeros((b, n), jnp.int32)}
+                 "age": jnp.zeros((b, n), jnp.int32), "pos": jnp.zeros((b, n, 2), jnp.float32),
+                 "present": jnp.zeros((b, n), bool)}
 
         def fold(acc, t, ob, action, ex, r):
             alive = acc["alive"]

@@ -68,7 +68,8 @@ def isi_loss(trait_logits, intention_logits, trait, intention, mask):
 
     Args:
       trait_logits, intention_logits: ``[..., N, 2]``. trait, intention: int ``[..., N]``.
-      mask: bool ``[..., N]`` (present vehicles).
+      mask: bool ``[..., N]`` (present vehicles), or float weights ``[..., N]`` (0 for absent
+        ones): the means and accuracies are then weighted.
     Returns:
       (loss = mean CE(trait) + mean CE(intention), info with both accuracies).
     """

@@ -15,7 +15,7 @@ from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi
 # the module's run uses both encoder extensions (the richer path; the paper's encoder differs only
 # in the Encoder's flags, checked by test_modules_follow_the_config and tests/nets)
 TINY = IdentifyConfig(hidden=8, num_envs=4, rollout_len=12, iterations=3, epochs=2, motion_inputs=True,
-                      relative_edges=True)
+                      relative_edges=True, far_weight=0.5, lr_schedule="cosine")
 SMALL = dict(n_vehicles=4, n_pedestrians=2)
 
 
@@ -44,6 +44,13 @@ def test_heldout_counts_split_into_crossing_and_stop_sign_lanes(trained):
         parts = acc[f"{k}_acc_near_horizontal"] * h + acc[f"{k}_acc_near_vertical"] * v
         assert math.isclose(parts, acc[f"{k}_acc_near"] * n, rel_tol=1e-9, abs_tol=1e-9)
         assert all(0.0 <= acc[f"{k}_acc{g}"] <= 1.0 for g in ("", "_near", "_near_horizontal", "_near_vertical"))
+    # the stop-sign lane's front-standing / queued-standing / moving steps partition it
+    parts = ("_near_vertical_front_standing", "_near_vertical_queued_standing", "_near_vertical_moving")
+    assert sum(acc["vehicle_steps" + g] for g in parts) == v
+    assert acc["vehicle_steps_near_vertical_moving"] > 0
+    for k in ("trait", "intention"):
+        weighted = sum(acc[f"{k}_acc{g}"] * acc["vehicle_steps" + g] for g in parts if acc["vehicle_steps" + g])
+        assert math.isclose(weighted, acc[f"{k}_acc_near_vertical"] * v, rel_tol=1e-9, abs_tol=1e-9)
     # 40 steps are less than 5 s: no vehicle has been seen that long; with 1 s, the vehicles of the
     # reset are too young for their first 10 steps, so some but not all crossing-lane steps count
     assert acc["vehicle_steps_near_horizontal_seen"] == 0 and math.isnan(acc["trait_acc_near_horizontal_seen"])
@@ -88,9 +95,27 @@ def test_identify_config_overrides_are_checked():
                       ({"motion_inputs": "yes please"}, "'motion_inputs' must be a bool"),
                       ({"lr": True}, "'lr' must be a number"), ({"iterations": 0}, "iterations must be >= 1"),
                       ({"ego_policy": "yolo"}, "ego_policy must be one of"),
-                      ({"encoder": "lstm", "relative_edges": True}, "relative_edges needs kind='st_gat'")):
+                      ({"encoder": "lstm", "relative_edges": True}, "relative_edges needs kind='st_gat'"),
+                      ({"far_weight": 1.5}, r"far_weight must be in \[0, 1\]"),
+                      ({"lr_schedule": "linear"}, "lr_schedule must be one of")):
         with pytest.raises(ValueError, match=what):
             identify_config(bad)
+
+
+def test_loss_weights_and_learning_rate_by_hand():
+    import jax.numpy as jnp
+
+    from jaxnav.learn.identify import learning_rate, loss_weights
+
+    present = jnp.array([True, True, False, True])
+    pos = jnp.array([[3.0, 4.0], [30.0, 0.1], [0.0, 0.0], [-29.0, 0.0]])       # 5 m, > 30 m, absent, 29 m
+    w = loss_weights(present, pos, dataclasses.replace(TINY, far_weight=0.25))
+    np.testing.assert_allclose(np.asarray(w), [1.0, 0.25, 0.0, 1.0])
+    np.testing.assert_allclose(np.asarray(loss_weights(present, pos, IdentifyConfig())), [1.0, 1.0, 0.0, 1.0])
+    assert learning_rate(IdentifyConfig(lr=3e-3)) == 3e-3
+    sched = learning_rate(IdentifyConfig(lr=2e-3, lr_schedule="cosine", iterations=5, epochs=2))   # 10 Adam steps
+    np.testing.assert_allclose([float(sched(k)) for k in (0, 5, 10)],
+                               [2e-3, 2e-3 * 0.5 * (1 + math.cos(math.pi * 0.5)), 0.0], atol=1e-9)
 
 
 def test_modules_follow_the_config(trained):

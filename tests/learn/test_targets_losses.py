@@ -106,3 +106,8 @@ def test_a2c_and_isi_losses_hand_computed():
     np.testing.assert_allclose(float(loss), expect, rtol=1e-5)
     np.testing.assert_allclose(float(info["trait_acc"]), 0.5)
     np.testing.assert_allclose(float(info["intention_acc"]), 1.0)
+    # float weights: weighted means (the identifiability run's far_weight)
+    loss, info = losses.isi_loss(tl, il, jnp.array([0, 0, 1]), jnp.array([0, 1, 1]), jnp.array([1.0, 0.25, 0.0]))
+    expect = (-np.log(0.8) - 0.25 * np.log(0.3)) / 1.25 + (-np.log(0.9) - 0.25 * np.log(0.6)) / 1.25
+    np.testing.assert_allclose(float(loss), expect, rtol=1e-5)
+    np.testing.assert_allclose(float(info["trait_acc"]), 1.0 / 1.25, rtol=1e-6)
