@@ -22,7 +22,8 @@ field, e.g. ``--env vehicle_spawn_rate=0.4``: the same world for the policies an
 identifiability run), so the headroom of a variant world is one command. ``--identify`` sets
 fields of :class:`jaxnav.learn.identify.IdentifyConfig` (checked): by default the paper's encoder
 at 4.8·10⁵ supervised steps (about 6 min here); the best reading found (docs/evaluation.md) is
-``--identify motion_inputs=true epochs=8 lr=2e-3 iterations=450`` (about 30 min).
+``--identify motion_inputs=true relative_edges=true epochs=8 lr=2e-3 lr_schedule=cosine
+iterations=900`` (about 75 min).
 """
 
 from __future__ import annotations
