@@ -63,7 +63,7 @@ def main(argv=None):
     from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
     from jaxnav.evaluate.policies import make_policy
     from jaxnav.sim import driver
-    from jaxnav.learn.identify import STAND_M
+    from jaxnav.learn.identify import near_centre, standing_and_front
     from jaxnav.sim.layout import lane_arrays
 
     env = jaxnav.make("four_way")
@@ -85,14 +85,11 @@ def main(argv=None):
 
     present, trait, pos, new, done = (np.asarray(x) for x in jax.jit(run)(keys))       # [T, B, N(, 2)]
     first_episode = (np.cumsum(done, 0) - done) == 0                                      # [T, B]
-    step_m = np.sqrt(np.square(np.diff(pos, axis=0, prepend=pos[:1])).sum(-1))            # m moved this step
+    prev_pos = np.concatenate([pos[:1], pos[:-1]], 0)                                     # the previous 0.1 s step
     fresh = new | np.concatenate([np.ones_like(new[:1]), ~present[:-1]], 0)
-    standing = (step_m < STAND_M) & ~fresh                                                 # 0.1 s steps
-    near = np.sqrt(np.square(pos).sum(-1)) < NEAR_M
-    lane = present & near & first_episode[..., None] & vertical[None, None, :]
+    standing, is_first = (np.asarray(x) for x in standing_and_front(pos, prev_pos, present, fresh, vertical))
+    lane = present & np.asarray(near_centre(pos, NEAR_M)) & first_episode[..., None] & vertical[None, None, :]
     along = np.abs(pos[..., 1])                               # the lane runs along y toward the centre
-    ahead = np.where(present & vertical[None, None, :], along, np.inf)
-    is_first = np.isclose(along, ahead.min(-1, keepdims=True)) & vertical[None, None, :]
     groups = (("first, standing", lane & standing & is_first), ("queued, standing", lane & standing & ~is_first),
               ("moving", lane & ~standing))
     total = lane.sum()

@@ -90,11 +90,32 @@ def learning_rate(cfg: IdentifyConfig):
     return cfg.lr
 
 
+def near_centre(true_pos, near_m: float) -> jax.Array:
+    """bool ``[..., N]``: within ``near_m`` (m) of the intersection centre (``true_pos`` ``[..., N, 2]``, m)."""
+    return jnp.sqrt(jnp.sum(jnp.square(true_pos), -1)) < near_m
+
+
+def standing_and_front(pos, prev_pos, present, fresh, vertical):
+    """How the stop-sign lane's vehicles stand, for the split of :func:`heldout_accuracy` and
+    ``bench/stop_lane_cues.py``: (``standing``, ``front``), bool ``[..., N]``.
+
+    ``pos`` / ``prev_pos`` ``[..., N, 2]`` noise-free positions (m) at this and the previous 0.1 s
+    step; ``present`` ``[..., N]``; ``fresh`` ``[..., N]`` slots with no previous position of the
+    same vehicle (a new vehicle, an episode start, absent before); ``vertical`` ``[N]``. Standing:
+    moved under ``STAND_M``, not fresh. Front: the present vertical vehicle nearest the centre along
+    the lane (which runs along y)."""
+    standing = (jnp.sqrt(jnp.sum(jnp.square(pos - prev_pos), -1)) < STAND_M) & ~fresh
+    along = jnp.abs(pos[..., 1])
+    lane = present & vertical
+    front = lane & (along <= jnp.where(lane, along, jnp.inf).min(-1, keepdims=True))
+    return standing, front
+
+
 def loss_weights(present, true_pos, cfg: IdentifyConfig) -> jax.Array:
     """Per vehicle-step weight of the supervised loss, float ``[..., N]``: 1 for present vehicles
     within ``cfg.near_m`` of the intersection centre (``true_pos`` ``[..., N, 2]``, m), ``cfg.far_weight``
     for present ones farther out, 0 for absent slots."""
-    near = jnp.sqrt(jnp.sum(jnp.square(true_pos), -1)) < cfg.near_m
+    near = near_centre(true_pos, cfg.near_m)
     return jnp.where(present, jnp.where(near, 1.0, cfg.far_weight), 0.0).astype(jnp.float32)
 
 
@@ -208,12 +229,9 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         c_pol, action, _ = ego_policy(c["pol"], ob, key)
         present = ob.obs[1:1 + n, 6] > 0.5
         pos = ob.true_pos[1:1 + n]                                              # [N, 2] m, noise-free
-        near = present & (jnp.sqrt(jnp.sum(jnp.square(pos), -1)) < cfg.near_m)
+        near = present & near_centre(pos, cfg.near_m)
         seen = near & ~vertical & (age >= seen_steps)
-        moved = jnp.sqrt(jnp.sum(jnp.square(pos - c["pos"]), -1))
-        standing = (moved < STAND_M) & c["present"] & ~reset[1:1 + n]
-        along = jnp.abs(pos[:, 1])                           # the stop-sign lane runs along y to the centre
-        front = vertical & present & (along <= jnp.where(present & vertical, along, jnp.inf).min())
+        standing, front = standing_and_front(pos, c["pos"], present, reset[1:1 + n] | ~c["present"], vertical)
         lane = near & vertical
         masks = dict(zip(groups, (present, near, near & ~vertical, lane, seen, lane & standing & front,
                                   lane & standing & ~front, lane & ~standing)))
