@@ -23,7 +23,9 @@ identifiability run), so the headroom of a variant world is one command. ``--ide
 fields of :class:`jaxnav.learn.identify.IdentifyConfig` (checked): by default the paper's encoder
 at 4.8·10⁵ supervised steps (about 6 min here); the best reading found (docs/evaluation.md) is
 ``--identify motion_inputs=true relative_edges=true epochs=8 lr=2e-3 lr_schedule=cosine
-iterations=900`` (about 75 min).
+iterations=900`` (about 75 min). The run shows a progress bar; ``--identify-checkpoint DIR``
+writes an atomic checkpoint after every ``--identify-chunk`` iterations (25) and a rerun of the
+same command resumes where it stopped, to the same figures.
 """
 
 from __future__ import annotations
@@ -59,6 +61,11 @@ def main(argv=None):
     ap.add_argument("--identify", nargs="+", default=[], metavar="FIELD=VALUE",
                     help="IdentifyConfig overrides for the identifiability run, e.g. motion_inputs=true "
                          "relative_edges=true epochs=8 lr=2e-3")
+    ap.add_argument("--identify-checkpoint", default=None, metavar="DIR",
+                    help="checkpoint the identifiability run here after every chunk and resume from it "
+                         "(one directory per layout and run: DIR/LAYOUT)")
+    ap.add_argument("--identify-chunk", type=int, default=25, metavar="N",
+                    help="identifiability iterations per compiled call (progress bar, checkpoints); default 25")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ap.add_argument("--env", nargs="+", type=env_field, default=[], metavar="FIELD=VALUE",
                     help="EnvParams overrides on top of each layout's defaults, e.g. vehicle_spawn_rate=0.4")
@@ -80,6 +87,18 @@ def main(argv=None):
     from jaxnav.evaluate import scenario_keys
     from jaxnav.evaluate.policies import evaluate_policy
 
+    if args.identify_chunk < 1:
+        ap.error(f"--identify-chunk must be >= 1, got {args.identify_chunk}")
+    if args.identify_checkpoint is not None and not args.no_identify:
+        from jaxnav.learn.identify import check_checkpoint
+
+        for layout in args.layouts:                       # another run's directory: refused before any work
+            env = jaxnav.make(layout)
+            try:
+                check_checkpoint(env, env.default_params.replace(**overrides), identify_cfg,
+                                 os.path.join(args.identify_checkpoint, layout))
+            except ValueError as e:
+                ap.error(str(e))
     out = {"episodes": args.episodes, "env": overrides, "layouts": {}}
     for layout in args.layouts:
         env = jaxnav.make(layout)
@@ -111,7 +130,9 @@ def main(argv=None):
 
             cfg = identify_cfg
             t0 = time.perf_counter()
-            params, hist = train_isi(env, env_params, cfg)
+            ckpt = None if args.identify_checkpoint is None else os.path.join(args.identify_checkpoint, layout)
+            params, hist = train_isi(env, env_params, cfg, chunk_iterations=args.identify_chunk, checkpoint_dir=ckpt,
+                                     progress=True)
             jax.block_until_ready(params)                 # dispatch is asynchronous
             t_train = time.perf_counter() - t0
             acc = heldout_accuracy(env, env_params, params, scenario_keys(args.episodes), cfg)

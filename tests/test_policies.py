@@ -220,6 +220,19 @@ def test_headroom_bench_runs_a_changed_world(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         bench.main(["--env", "speed=3"])
     assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--identify-chunk", "0"])
+    assert e.value.code == 2
+    # a checkpoint directory of another identifiability run is refused before any policy runs
+    ck = tmp_path / "ck" / "four_way"
+    ck.mkdir(parents=True)
+    (ck / "identify_config.json").write_text(json.dumps({"layout": "t_junction", "env_params": {}, "identify": {}}))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--layouts", "four_way", "--identify-checkpoint", str(tmp_path / "ck")])
+    assert e.value.code == 2
+    err = capsys.readouterr()
+    assert "layout: saved 't_junction', now 'four_way'" in err.err and "always_go" not in err.out
 
 
 def test_trait_cue_diagnostic_runs(capsys):

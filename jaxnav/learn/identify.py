@@ -140,6 +140,8 @@ def _sequence_logits(enc, head, params, carry0, obs, reset, n):
 
 @functools.lru_cache(maxsize=8)
 def _trainer(env, cfg: IdentifyConfig, env_params):
+    """Compiled pieces of the run: ``init(key)`` -> training carry, and ``run(carry, keys)`` ->
+    (carry, history) for ``keys`` ``[K, 2]``, one iteration per key (one compile per K)."""
     from jaxnav.evaluate.policies import make_policy
 
     enc, head = _modules(env, cfg)
@@ -180,19 +182,100 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
         carry, _ = _sequence_logits(enc, head, params, carry, o, reset, n)
         return (params, opt, state, ob, carry), jax.tree.map(lambda x: x[-1], hist)
 
-    def train(key):
-        c = init(key)
-        c, hist = jax.lax.scan(iteration, c, jax.random.split(jax.random.fold_in(key, 1), cfg.iterations))
-        return c[0], hist
-
-    return jax.jit(train)
+    return jax.jit(init), jax.jit(lambda c, keys: jax.lax.scan(iteration, c, keys))
 
 
-def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig()):
+CHECKPOINT_CONFIG = "identify_config.json"
+
+
+def _run_description(env, env_params, cfg: IdentifyConfig) -> dict:
+    """What a checkpoint was trained on (layout, every EnvParams field, every config field), JSON-ready."""
+    world = {f.name: np.asarray(getattr(env_params, f.name)).tolist() for f in dataclasses.fields(env_params)}
+    return {"layout": str(env.layout.name), "env_params": world, "identify": dataclasses.asdict(cfg)}
+
+
+def check_checkpoint(env, env_params, cfg: IdentifyConfig, directory: str) -> None:
+    """Raise ``ValueError`` naming what differs if ``directory`` holds the checkpoints of another
+    identifiability run (layout, world or config) than :func:`train_isi` of these arguments;
+    nothing if it is empty, missing or this run's. Cheap: for checking before other work."""
+    _check_checkpoint_run(directory, _run_description(env, env_params, cfg))
+
+
+def _check_checkpoint_run(directory: str, description: dict) -> None:
+    import json
+    import os
+
+    path = os.path.join(directory, CHECKPOINT_CONFIG)
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        saved = json.load(f)
+    diff = [f"{part}.{k}: saved {saved.get(part, {}).get(k)!r}, now {v!r}"
+            for part in ("env_params", "identify") for k, v in description[part].items()
+            if saved.get(part, {}).get(k) != v]
+    if saved.get("layout") != description["layout"]:
+        diff.insert(0, f"layout: saved {saved.get('layout')!r}, now {description['layout']!r}")
+    if diff:
+        raise ValueError(f"{directory} holds checkpoints of another identifiability run ({'; '.join(diff[:4])}"
+                         f"{f'; +{len(diff) - 4} more' if len(diff) > 4 else ''}); use another directory")
+
+
+def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_iterations: int | None = None,
+              checkpoint_dir: str | None = None, progress: bool = False):
     """Train the ISI network supervised on scripted-ego rollouts. Returns (params, history
-    ``(loss, trait_acc, intention_acc)`` per iteration, each ``[iterations]``)."""
-    fn = _trainer(env, cfg, env_params)
-    return fn(jax.random.PRNGKey(cfg.seed))
+    ``(loss, trait_acc, intention_acc)`` per iteration, each ``[iterations]``).
+
+    ``chunk_iterations``: compiled iterations per call (default: all in one); between chunks the
+    host updates the progress bar (``progress``) and, with ``checkpoint_dir``, writes an atomic
+    checkpoint (:mod:`jaxnav.checkpoint`: the parameters, Adam state, environments, encoder carry
+    and history so far) from which a later call with the same run resumes — the same figures as
+    an uninterrupted run. A directory holding another run's checkpoints (another layout, world or
+    config) is a ``ValueError`` naming the difference, raised before any training."""
+    import json
+    import os
+
+    from jaxnav import checkpoint
+
+    if chunk_iterations is not None and chunk_iterations < 1:
+        raise ValueError(f"chunk_iterations must be >= 1, got {chunk_iterations}")
+    init, run = _trainer(env, cfg, env_params)
+    key = jax.random.PRNGKey(cfg.seed)
+    keys = jax.random.split(jax.random.fold_in(key, 1), cfg.iterations)
+    chunk = cfg.iterations if chunk_iterations is None else min(chunk_iterations, cfg.iterations)
+    c = init(key)
+    hist = tuple(np.zeros(cfg.iterations, np.float32) for _ in range(3))
+    done = 0
+    if checkpoint_dir is not None:
+        description = _run_description(env, env_params, cfg)
+        _check_checkpoint_run(checkpoint_dir, description)
+        if checkpoint.latest_step(checkpoint_dir) is not None:
+            saved = checkpoint.restore(checkpoint_dir, {"carry": c, "history": hist})
+            c, hist = saved["carry"], tuple(saved["history"])
+            done = int(checkpoint.latest_step(checkpoint_dir))
+        else:
+            os.makedirs(checkpoint_dir, exist_ok=True)
+            tmp = os.path.join(checkpoint_dir, CHECKPOINT_CONFIG + ".tmp")
+            with open(tmp, "w") as f:
+                json.dump(description, f, indent=1)
+            os.replace(tmp, os.path.join(checkpoint_dir, CHECKPOINT_CONFIG))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cfg.iterations, initial=done, desc="identify (supervised ISI)", unit="it", dynamic_ncols=True)
+    while done < cfg.iterations:
+        k = min(chunk, cfg.iterations - done)
+        c, h = run(c, keys[done:done + k])
+        hist = tuple(np.concatenate([old[:done], np.asarray(new), old[done + k:]]) for old, new in zip(hist, h))
+        done += k
+        if checkpoint_dir is not None:
+            checkpoint.save(checkpoint_dir, done, {"carry": c, "history": hist})
+        if bar is not None:
+            bar.update(k)
+            bar.set_postfix(trait=f"{float(hist[1][done - 1]):.3f}", intention=f"{float(hist[2][done - 1]):.3f}")
+    if bar is not None:
+        bar.close()
+    return c[0], tuple(jnp.asarray(x) for x in hist)
 
 
 def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = IdentifyConfig(), max_steps=None):

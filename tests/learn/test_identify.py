@@ -64,6 +64,30 @@ def test_heldout_counts_split_into_crossing_and_stop_sign_lanes(trained):
     assert acc_tj["vehicle_steps_near_horizontal"] == acc_tj["vehicle_steps_near"] > 0
 
 
+def test_chunked_checkpointed_run_resumes_to_the_same_figures(trained, tmp_path):
+    from jaxnav import checkpoint
+
+    env, params, hist = trained
+    d = str(tmp_path / "isi")
+    with pytest.raises(ValueError, match="chunk_iterations must be >= 1"):
+        train_isi(env, env.default_params, TINY, chunk_iterations=0, checkpoint_dir=d)
+    # one iteration per compiled call, a checkpoint after each: the run of the module, number for number
+    p1, h1 = train_isi(env, env.default_params, TINY, chunk_iterations=1, checkpoint_dir=d)
+    same = lambda a, b: jax.tree.map(lambda x, y: np.testing.assert_allclose(np.asarray(x), np.asarray(y),
+                                                                             rtol=1e-6, atol=1e-7), a, b)
+    same(p1, params), same(h1, hist)
+    assert checkpoint.all_steps(d) == [2, 3]                         # the two newest are kept
+    # killed after iteration 2: the rerun restores it and trains only the last iteration
+    checkpoint.discard_after(d, 2)
+    p2, h2 = train_isi(env, env.default_params, TINY, chunk_iterations=1, checkpoint_dir=d)
+    same(p2, params), same(h2, hist)
+    # the directory belongs to this run: another config or world is refused before any training
+    with pytest.raises(ValueError, match=r"another identifiability run \(identify.lr: saved 0.001, now 0.002"):
+        train_isi(env, env.default_params, dataclasses.replace(TINY, lr=2e-3), checkpoint_dir=d)
+    with pytest.raises(ValueError, match="env_params.p_aggressive: saved 0.5, now 0.9"):
+        train_isi(env, env.default_params.replace(p_aggressive=0.9), TINY, checkpoint_dir=d)
+
+
 def test_trait_bayes_ceiling_matches_hand_computed_values():
     from jaxnav.learn.identify import trait_bayes_ceiling
 
