@@ -226,7 +226,8 @@ def test_headroom_bench_runs_a_changed_world(tmp_path, capsys):
     # a checkpoint directory of another identifiability run is refused before any policy runs
     ck = tmp_path / "ck" / "four_way"
     ck.mkdir(parents=True)
-    (ck / "identify_config.json").write_text(json.dumps({"layout": "t_junction", "env_params": {}, "identify": {}}))
+    (ck / "identify_config.json").write_text(json.dumps({"layout": "t_junction", "slots": [8, 4], "env_params": {},
+                                                       "identify": {}}))
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
         bench.main(["--layouts", "four_way", "--identify-checkpoint", str(tmp_path / "ck")])

@@ -191,7 +191,8 @@ CHECKPOINT_CONFIG = "identify_config.json"
 def _run_description(env, env_params, cfg: IdentifyConfig) -> dict:
     """What a checkpoint was trained on (layout, every EnvParams field, every config field), JSON-ready."""
     world = {f.name: np.asarray(getattr(env_params, f.name)).tolist() for f in dataclasses.fields(env_params)}
-    return {"layout": str(env.layout.name), "env_params": world, "identify": dataclasses.asdict(cfg)}
+    return {"layout": str(env.layout.name), "slots": [env.n_vehicles, env.n_pedestrians], "env_params": world,
+            "identify": dataclasses.asdict(cfg)}
 
 
 def check_checkpoint(env, env_params, cfg: IdentifyConfig, directory: str) -> None:
@@ -213,8 +214,9 @@ def _check_checkpoint_run(directory: str, description: dict) -> None:
     diff = [f"{part}.{k}: saved {saved.get(part, {}).get(k)!r}, now {v!r}"
             for part in ("env_params", "identify") for k, v in description[part].items()
             if saved.get(part, {}).get(k) != v]
-    if saved.get("layout") != description["layout"]:
-        diff.insert(0, f"layout: saved {saved.get('layout')!r}, now {description['layout']!r}")
+    for k in ("slots", "layout"):
+        if saved.get(k) != description[k]:
+            diff.insert(0, f"{k}: saved {saved.get(k)!r}, now {description[k]!r}")
     if diff:
         raise ValueError(f"{directory} holds checkpoints of another identifiability run ({'; '.join(diff[:4])}"
                          f"{f'; +{len(diff) - 4} more' if len(diff) > 4 else ''}); use another directory")
@@ -238,6 +240,9 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
 
     if chunk_iterations is not None and chunk_iterations < 1:
         raise ValueError(f"chunk_iterations must be >= 1, got {chunk_iterations}")
+    if checkpoint_dir is not None:
+        description = _run_description(env, env_params, cfg)
+        _check_checkpoint_run(checkpoint_dir, description)
     init, run = _trainer(env, cfg, env_params)
     key = jax.random.PRNGKey(cfg.seed)
     keys = jax.random.split(jax.random.fold_in(key, 1), cfg.iterations)
@@ -246,8 +251,6 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
     hist = tuple(np.zeros(cfg.iterations, np.float32) for _ in range(3))
     done = 0
     if checkpoint_dir is not None:
-        description = _run_description(env, env_params, cfg)
-        _check_checkpoint_run(checkpoint_dir, description)
         if checkpoint.latest_step(checkpoint_dir) is not None:
             saved = checkpoint.restore(checkpoint_dir, {"carry": c, "history": hist})
             c, hist = saved["carry"], tuple(saved["history"])

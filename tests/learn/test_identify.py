@@ -86,6 +86,9 @@ def test_chunked_checkpointed_run_resumes_to_the_same_figures(trained, tmp_path)
         train_isi(env, env.default_params, dataclasses.replace(TINY, lr=2e-3), checkpoint_dir=d)
     with pytest.raises(ValueError, match="env_params.p_aggressive: saved 0.5, now 0.9"):
         train_isi(env, env.default_params.replace(p_aggressive=0.9), TINY, checkpoint_dir=d)
+    other = jaxnav.make("four_way", n_vehicles=3, n_pedestrians=2)
+    with pytest.raises(ValueError, match=r"slots: saved \[4, 2\], now \[3, 2\]"):
+        train_isi(other, other.default_params, TINY, checkpoint_dir=d)
 
 
 def test_trait_bayes_ceiling_matches_hand_computed_values():
