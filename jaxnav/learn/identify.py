@@ -10,7 +10,10 @@ conflict point, the intersection centre). ``bench/headroom.py`` reports it.
 
 Training: ``iterations`` x (``rollout_len`` steps of ``num_envs`` environments, then
 ``epochs`` Adam steps of the ISI cross-entropy on whole sequences from the segment's initial
-encoder carry); the carry is carried forward across segments.
+encoder carry); the carry is carried forward across segments. With ``observe_every = k`` the
+encoder sees only every k-th observation (the last step of each k-step window, as the RL
+trainer's encoders see one per decision at ``decision_interval = k``), in training and in the
+held-out measure alike (:func:`encoder_view`).
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ class IdentifyConfig:
     relative_edges: bool = False
     far_weight: float = 1.0
     lr_schedule: str = "constant"
+    observe_every: int = 1
 
 
 def identify_config(overrides: dict | None = None) -> IdentifyConfig:
@@ -68,9 +72,12 @@ def identify_config(overrides: dict | None = None) -> IdentifyConfig:
     if cfg.ego_policy not in egos:
         raise ValueError(f"IdentifyConfig.ego_policy must be one of {egos}, got {cfg.ego_policy!r}")
     nets.Encoder(kind=cfg.encoder, relative_edges=cfg.relative_edges)       # checks kind / combination
-    for name in ("hidden", "num_envs", "rollout_len", "iterations", "epochs"):
+    for name in ("hidden", "num_envs", "rollout_len", "iterations", "epochs", "observe_every"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"IdentifyConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    if cfg.rollout_len % cfg.observe_every:
+        raise ValueError(f"IdentifyConfig.rollout_len ({cfg.rollout_len}) must be a multiple of observe_every "
+                         f"({cfg.observe_every}): the encoder's observations tile each segment")
     if cfg.lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"IdentifyConfig.lr_schedule must be one of {LR_SCHEDULES}, got {cfg.lr_schedule!r}")
     if not 0.0 <= cfg.far_weight <= 1.0:
@@ -109,6 +116,18 @@ def standing_and_front(pos, prev_pos, present, fresh, vertical):
     lane = present & vertical
     front = lane & (along <= jnp.where(lane, along, jnp.inf).min(-1, keepdims=True))
     return standing, front
+
+
+def encoder_view(k: int, obs, reset, *labels):
+    """What an encoder that looks every ``k`` simulator steps sees of a recorded segment (the RL
+    trainer's ``decision_interval``): ``obs`` ``[T, ...]``, ``reset`` bool ``[T, ..., A]`` and any
+    ``labels`` ``[T, ...]`` at the last step of each ``k``-step window (``T`` a multiple of ``k``),
+    the reset of a window set where it was set at any of its steps (a slot that took a new agent
+    while the encoder did not look restarts). Returns ``(obs, reset, *labels)``, each ``[T // k, ...]``."""
+    if k == 1:
+        return (obs, reset, *labels)
+    last = lambda x: x[k - 1::k]
+    return (last(obs), reset.reshape(reset.shape[0] // k, k, *reset.shape[1:]).any(1), *map(last, labels))
 
 
 def loss_weights(present, true_pos, cfg: IdentifyConfig) -> jax.Array:
@@ -159,6 +178,8 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
         carry = jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b))
         return params, tx.init(params), state, ob, carry
 
+    observed = functools.partial(encoder_view, cfg.observe_every)
+
     def iteration(c, key):
         params, opt, state, ob, carry = c
         k_roll, k_ep = jax.random.split(key)
@@ -166,6 +187,7 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
         (state, ob, _, _), (o, reset, trait, intention, pos) = driver.drive(
             env, policy, env_params, state, ob, jnp.zeros((b,), jnp.int32), driver.step_keys(k_roll, cfg.rollout_len, b),
             record=rec, privileged=privileged)
+        o, reset, trait, intention, pos = observed(o, reset, trait, intention, pos)
         weight = loss_weights(o[:, :, 1:1 + n, 6] > 0.5, pos[:, :, 1:1 + n], cfg)
 
         def loss_fn(p):
@@ -211,6 +233,11 @@ def _check_checkpoint_run(directory: str, description: dict) -> None:
         return
     with open(path) as f:
         saved = json.load(f)
+    # an IdentifyConfig field added after the checkpoint was written reads as its default (the
+    # behaviour the run had); any other missing or changed entry is a difference
+    saved.setdefault("identify", {})
+    for k, v in dataclasses.asdict(IdentifyConfig()).items():
+        saved["identify"].setdefault(k, v)
     diff = [f"{part}.{k}: saved {saved.get(part, {}).get(k)!r}, now {v!r}"
             for part in ("env_params", "identify") for k, v in description[part].items()
             if saved.get(part, {}).get(k) != v]
@@ -294,7 +321,9 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     vehicle — nearest the centre along the lane — standing: moved under ``STAND_M`` since the
     previous observation, which is one 0.1 s step), ``*_near_vertical_queued_standing`` (a
     standing one behind it) and ``*_near_vertical_moving`` (the rest): where on that lane the
-    reader fails. Returns a dict of floats and vehicle-step counts (``vehicle_steps*``)."""
+    reader fails. With ``cfg.observe_every = k`` only the steps the encoder looks at (the last of
+    each k-step window from the reset) are read and counted. Returns a dict of floats and
+    vehicle-step counts (``vehicle_steps*``)."""
     from jaxnav.evaluate.policies import make_policy
     from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
 
@@ -307,10 +336,17 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
               "_near_vertical_front_standing", "_near_vertical_queued_standing", "_near_vertical_moving")
     seen_steps = int(round(cfg.seen_s / DT))
 
+    k = cfg.observe_every
+
     def policy(c, ob, key):
         reset = ob.new_agent | ob.episode_start
         age = jnp.where(reset[1:1 + n], 0, c["age"] + 1)                       # steps observed, [N]
-        c_enc, emb = enc.apply({"params": params["encoder"]}, c["enc"], ob.obs, reset)
+        # the encoder reads the last step of each k-step window (as in training), restarting a
+        # slot that took a new agent at any step of the window; only those steps are counted
+        pending = c["pending"] | reset
+        looks = (c["t"] + 1) % k == 0
+        c_new, emb = enc.apply({"params": params["encoder"]}, c["enc"], ob.obs, pending)
+        c_enc = jax.tree.map(lambda x, y: jnp.where(looks, x, y), c_new, c["enc"])
         tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
         c_pol, action, _ = ego_policy(c["pol"], ob, key)
         present = ob.obs[1:1 + n, 6] > 0.5
@@ -321,8 +357,10 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         lane = near & vertical
         masks = dict(zip(groups, (present, near, near & ~vertical, lane, seen, lane & standing & front,
                                   lane & standing & ~front, lane & ~standing)))
+        masks = {g: m & looks for g, m in masks.items()}
         ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "masks": masks}
-        return {"enc": c_enc, "pol": c_pol, "age": age, "pos": pos, "present": present}, action, ex
+        return ({"enc": c_enc, "pol": c_pol, "age": age, "pos": pos, "present": present, "t": c["t"] + 1,
+                 "pending": jnp.where(looks, False, pending)}, action, ex)
 
     def run(keys):
         b = keys.shape[0]
@@ -330,7 +368,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         ks = scenario_step_keys(keys, steps)
         carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32),
                  "age": jnp.zeros((b, n), jnp.int32), "pos": jnp.zeros((b, n, 2), jnp.float32),
-                 "present": jnp.zeros((b, n), bool)}
+                 "present": jnp.zeros((b, n), bool), "t": jnp.zeros((b,), jnp.int32), "pending": jnp.zeros((b, a), bool)}
 
         def fold(acc, t, ob, action, ex, r):
             alive = acc["alive"]

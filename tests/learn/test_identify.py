@@ -91,6 +91,28 @@ def test_chunked_checkpointed_run_resumes_to_the_same_figures(trained, tmp_path)
         train_isi(other, other.default_params, TINY, checkpoint_dir=d)
 
 
+def test_encoder_view_by_hand_and_the_heldout_measure_looks_every_k_steps(trained):
+    import jax.numpy as jnp
+
+    from jaxnav.learn.identify import encoder_view
+
+    obs = jnp.arange(6.0)[:, None]                                   # [T=6, 1]
+    reset = jnp.array([[0, 1], [0, 0], [0, 0], [1, 0], [0, 0], [0, 0]], bool)   # [T, A=2]
+    o, r, lab = encoder_view(3, obs, reset, jnp.arange(6) * 10)
+    np.testing.assert_array_equal(np.asarray(o)[:, 0], [2.0, 5.0])   # the last step of each window
+    np.testing.assert_array_equal(np.asarray(r), [[False, True], [True, False]])   # any reset of the window
+    np.testing.assert_array_equal(np.asarray(lab), [20, 50])
+    assert encoder_view(1, obs, reset)[0] is obs
+    # the held-out measure at k = 2 reads and counts every second step only (20 of 40 here)
+    env, params, _ = trained
+    every = heldout_accuracy(env, env.default_params, params, scenario_keys(6), TINY, max_steps=40)
+    half = heldout_accuracy(env, env.default_params, params, scenario_keys(6), dataclasses.replace(TINY, observe_every=2),
+                            max_steps=40)
+    assert 0.35 < half["vehicle_steps"] / every["vehicle_steps"] < 0.65
+    assert half["vehicle_steps_near"] < every["vehicle_steps_near"]
+    assert all(0.0 <= half[f"{k}_acc"] <= 1.0 for k in ("trait", "intention"))
+
+
 def test_trait_bayes_ceiling_matches_hand_computed_values():
     from jaxnav.learn.identify import trait_bayes_ceiling
 
@@ -124,7 +146,9 @@ def test_identify_config_overrides_are_checked():
                       ({"ego_policy": "yolo"}, "ego_policy must be one of"),
                       ({"encoder": "lstm", "relative_edges": True}, "relative_edges needs kind='st_gat'"),
                       ({"far_weight": 1.5}, r"far_weight must be in \[0, 1\]"),
-                      ({"lr_schedule": "linear"}, "lr_schedule must be one of")):
+                      ({"lr_schedule": "linear"}, "lr_schedule must be one of"),
+                      ({"observe_every": 3}, r"rollout_len \(100\) must be a multiple of observe_every \(3\)"),
+                      ({"observe_every": 0}, "observe_every must be >= 1")):
         with pytest.raises(ValueError, match=what):
             identify_config(bad)
 
