@@ -80,6 +80,12 @@ class TrainConfig:
     pretrain_num_envs: int = 64
     pretrain_rollout_len: int = 64
     pretrain_epochs: int = 2
+    # --- supervised pre-training of the inference network (jaxnav's, off in the paper) ----------
+    isi_pretrain_env_steps: int = 0   # simulator steps of scripted-ego rollouts (0: none)
+    isi_pretrain_num_envs: int = 32
+    isi_pretrain_rollout_len: int = 33  # encoder observations (one per decision) per training sequence
+    isi_pretrain_epochs: int = 8      # Adam steps per rollout segment
+    isi_pretrain_lr: float = 2e-3     # cosine-annealed to 0 over the pre-training
     # --- run ------------------------------------------------------------------------------------
     seed: int = 0
     num_seeds: int = 1
@@ -237,22 +243,30 @@ def _coerce_env(env: dict) -> dict:
 def _check(cfg: TrainConfig) -> None:
     positive = ("total_env_steps", "num_envs", "rollout_len", "update_epochs", "num_minibatches",
                 "hidden", "horizon", "num_seeds", "updates_per_chunk", "pretrain_num_envs", "decision_interval",
-                "pretrain_rollout_len", "pretrain_epochs", "aux_epochs")
+                "pretrain_rollout_len", "pretrain_epochs", "aux_epochs", "isi_pretrain_num_envs",
+                "isi_pretrain_rollout_len", "isi_pretrain_epochs")
     for k in positive:
         if getattr(cfg, k) < 1:
             raise ConfigError(f"config key {k!r} must be >= 1, got {getattr(cfg, k)!r}")
-    for k in ("n_vehicles", "n_pedestrians", "pretrain_env_steps", "eval_episodes"):
+    for k in ("n_vehicles", "n_pedestrians", "pretrain_env_steps", "eval_episodes", "isi_pretrain_env_steps"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
     for k in ("gamma_per_s", "gae_lambda_per_s"):
         if not 0.0 <= getattr(cfg, k) <= 1.0:
             raise ConfigError(f"config key {k!r} must lie in [0, 1], got {getattr(cfg, k)!r}")
-    for k in ("lr_policy", "lr_value", "lr_aux", "clip_eps", "max_grad_norm"):
+    for k in ("lr_policy", "lr_value", "lr_aux", "clip_eps", "max_grad_norm", "isi_pretrain_lr"):
         if getattr(cfg, k) <= 0:
             raise ConfigError(f"config key {k!r} must be > 0, got {getattr(cfg, k)!r}")
     for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
+    if cfg.isi_pretrain_env_steps and not cfg.method.isi_head:
+        raise ConfigError(f"config key 'isi_pretrain_env_steps' pre-trains the inferred-state head; isi "
+                          f"{cfg.isi!r} has none (use isi: a, b, c, d or e)")
+    if cfg.isi_pretrain_env_steps and cfg.isi_pretrain_env_steps < cfg.isi_pretrain_num_envs * cfg.isi_pretrain_rollout_len * cfg.decision_interval:
+        raise ConfigError(f"config key 'isi_pretrain_env_steps' ({cfg.isi_pretrain_env_steps}) is less than one "
+                          f"pre-training iteration (isi_pretrain_num_envs x isi_pretrain_rollout_len x "
+                          f"decision_interval = {cfg.isi_pretrain_num_envs * cfg.isi_pretrain_rollout_len * cfg.decision_interval})")
     if cfg.encoder_relative_edges and cfg.encoder != "st_gat":
         raise ConfigError(f"config key 'encoder_relative_edges' needs encoder 'st_gat', got {cfg.encoder!r}")
     if cfg.num_envs % cfg.num_minibatches:

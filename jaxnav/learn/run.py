@@ -49,7 +49,9 @@ class TrainResult:
 
 
 # keys that do not change what is computed inside a compiled chunk
-_NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1)
+_NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1,
+                     isi_pretrain_env_steps=0, isi_pretrain_num_envs=32, isi_pretrain_rollout_len=33,
+                     isi_pretrain_epochs=8, isi_pretrain_lr=2e-3)
 
 
 def compiled_config(cfg: TrainConfig) -> TrainConfig:
@@ -143,6 +145,52 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
         checkpoint.save(cf_dir, 0, params)
     distribute.barrier("jaxnav_after_pretrain")
     return jax.tree.map(jnp.asarray, params)
+
+
+def isi_pretrain_config(cfg: TrainConfig):
+    """The :class:`jaxnav.learn.identify.IdentifyConfig` of ``cfg``'s supervised pre-training of
+    the inference network: the method's encoder (kind, width, extensions), looking once per
+    decision (``observe_every = decision_interval``), ``isi_pretrain_num_envs`` environments x
+    ``isi_pretrain_rollout_len`` decisions per segment, ``isi_pretrain_epochs`` Adam steps per
+    segment at ``isi_pretrain_lr`` cosine-annealed to 0, for ``isi_pretrain_env_steps`` simulator
+    steps (whole segments, at least one), the mixed scripted ego, the run's seed."""
+    from jaxnav.learn.identify import IdentifyConfig
+
+    k = cfg.decision_interval
+    rollout = cfg.isi_pretrain_rollout_len * k
+    return IdentifyConfig(hidden=cfg.hidden, num_envs=cfg.isi_pretrain_num_envs, rollout_len=rollout,
+                          iterations=max(1, cfg.isi_pretrain_env_steps // (cfg.isi_pretrain_num_envs * rollout)),
+                          epochs=cfg.isi_pretrain_epochs, lr=cfg.isi_pretrain_lr, lr_schedule="cosine",
+                          seed=cfg.seed, motion_inputs=cfg.encoder_motion_inputs, encoder=cfg.encoder,
+                          relative_edges=cfg.encoder_relative_edges, observe_every=k)
+
+
+def _isi_pretrained(cfg: TrainConfig, run_dir: str, quiet: bool):
+    """The run's supervised pre-trained inference network ``{"encoder", "isi"}`` (trained and
+    checkpointed under ``run_dir/isi_pretrain``, or restored from there; resumable)."""
+    from jaxnav.learn.identify import train_isi
+    from jaxnav.sim import make as make_env
+
+    env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
+    ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
+    params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
+                             checkpoint_dir=ckpt, progress=not quiet)
+    if not np.all(np.isfinite(np.asarray(hist[0]))):
+        raise FloatingPointError("the inference network's supervised pre-training produced non-finite losses")
+    return params
+
+
+def _with_isi_pretrained(trainer: Trainer, runner, pretrained: list, seeds: int):
+    """``runner`` (lanes stacked group by group, ``seeds`` per group) with each group's lanes'
+    auxiliary encoder and inference head replaced by its pre-trained ones (Adam's state starts
+    at zero either way, so it is unchanged)."""
+    host = distribute.to_host(runner)
+    aux = dict(host.params["aux"])
+    for part in ("encoder", "isi"):
+        stacked = jax.tree.map(lambda *xs: np.concatenate([np.repeat(np.asarray(x)[None], seeds, 0) for x in xs]),
+                               *[p[part] for p in pretrained])
+        aux[part] = jax.tree.map(lambda old, new: new.astype(np.asarray(old).dtype), aux[part], stacked)
+    return trainer.place_runner(host.replace(params={**host.params, "aux": aux}))
 
 
 def _write_metrics(path: str, rows: list[dict]):
@@ -303,7 +351,8 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     S, G = cfg0.num_seeds, len(cfgs)
     for c in cfgs[1:]:
         if compiled_config(c).replace(env={}) != compiled_config(cfg0).replace(env={}) or c.seed != cfg0.seed \
-                or c.num_seeds != S or c.total_env_steps != cfg0.total_env_steps:
+                or c.num_seeds != S or c.total_env_steps != cfg0.total_env_steps \
+                or any(getattr(c, f) != getattr(cfg0, f) for f in _NOT_COMPILED if f.startswith("isi_pretrain")):
             raise ConfigError(f"the groups of a sweep may differ only in env and name ({c.name} vs {cfg0.name})")
     run_dirs = [os.path.join(c.run_dir, c.name) for c in cfgs]
     ckpt_dirs = [os.path.join(d, "checkpoints") for d in run_dirs]
@@ -344,6 +393,8 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         lane_worlds = _stack([jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], S, 0), w) for w in worlds])
         runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
+    if cfg0.isi_pretrain_env_steps:
+        runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, quiet) for c, d in zip(cfgs, run_dirs)], S)
     metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
     rows: list[list[dict]] = [[] for _ in cfgs]
     done = 0

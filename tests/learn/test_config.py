@@ -62,6 +62,12 @@ def test_env_overrides_are_typed_and_checked():
     (["interactivity=true", "tp=none"], "interactivity"),
     (["lr_policy=0"], "lr_policy"),
     (["interactivity=maybe"], "interactivity"),
+    (["isi=none", "tp=none", "interactivity=false", "isi_pretrain_env_steps=100000"], "isi_pretrain_env_steps"),
+    (["isi=gt", "isi_pretrain_env_steps=100000"], "isi_pretrain_env_steps"),
+    (["isi_pretrain_env_steps=-1"], "isi_pretrain_env_steps"),
+    (["isi_pretrain_env_steps=1000"], r"isi_pretrain_env_steps' \(1000\) is less than one"),
+    (["isi_pretrain_lr=0"], "isi_pretrain_lr"),
+    (["isi_pretrain_rollout_len=0"], "isi_pretrain_rollout_len"),
 ])
 def test_bad_config_names_the_key(over, key):
     with pytest.raises(ConfigError, match=key):
@@ -123,3 +129,15 @@ def test_rollout_shorter_than_the_prediction_horizon_is_a_config_error():
     # without the counterfactual predictor no pre-training runs, so its segment is not checked
     assert load_config(None, ["pretrain_rollout_len=10", "isi=none", "tp=none", "interactivity=false"])
     assert load_config(None, ["rollout_len=11"]).rollout_len == 11
+
+
+def test_isi_pretrain_config_follows_the_run():
+    from jaxnav.learn.run import isi_pretrain_config
+
+    cfg = load_config(overrides=["isi_pretrain_env_steps=600000", "decision_interval=3", "encoder_motion_inputs=true",
+                                 "seed=5"])
+    ic = isi_pretrain_config(cfg)
+    # 32 environments x 33 decisions of 3 steps = 3,168 steps per iteration -> 189 whole iterations
+    assert (ic.num_envs, ic.rollout_len, ic.observe_every, ic.iterations) == (32, 99, 3, 189)
+    assert (ic.epochs, ic.lr, ic.lr_schedule, ic.seed, ic.ego_policy) == (8, 2e-3, "cosine", 5, "mixed")
+    assert (ic.hidden, ic.encoder, ic.motion_inputs, ic.relative_edges) == (64, "st_gat", True, False)

@@ -278,7 +278,11 @@ def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
 
 
 def test_resume_equals_uninterrupted(tmp_path):
-    cfg = tiny(num_seeds=2, total_env_steps=4 * 8 * 6, run_dir=str(tmp_path), name="straight")
+    # with the inference network pre-trained supervised first (2 iterations of 2 x 4 decisions),
+    # which the resumed run restores from its directory instead of training again
+    cfg = tiny(num_seeds=2, total_env_steps=4 * 8 * 6, run_dir=str(tmp_path), name="straight",
+               isi_pretrain_env_steps=2 * 2 * 4, isi_pretrain_num_envs=2, isi_pretrain_rollout_len=4,
+               isi_pretrain_epochs=1)
     straight = jaxnav.train(cfg, quiet=True)
 
     cfg2 = cfg.replace(name="interrupted")
@@ -295,7 +299,7 @@ def test_resume_equals_uninterrupted(tmp_path):
     for r1, r2 in zip(straight.metrics, resumed.metrics):
         assert r1 == r2
     run = tmp_path / "interrupted"
-    for f in ("config.yaml", "metrics.csv", "learning_curve.png", "counterfactual", "checkpoints"):
+    for f in ("config.yaml", "metrics.csv", "learning_curve.png", "counterfactual", "checkpoints", "isi_pretrain"):
         assert (run / f).exists(), f
     # a changed computation cannot silently resume into the same directory
     with pytest.raises(jaxnav.ConfigError, match="hidden"):
@@ -330,3 +334,21 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     assert trained > 1e-4                                   # the run's updates did move the policy
     for g in ("actor", "critic", "aux"):                    # a rate of 0 leaves them (float rounding)
         assert moved(after.params[g], runner_end.params[g]) < 1e-6 * trained, g
+
+
+def test_isi_pretrained_networks_replace_every_lane_of_their_group(cf_params):
+    from jaxnav.learn.run import _with_isi_pretrained
+
+    tr = get_trainer(tiny())
+    runner = tr.init_seeds(jax.random.split(jax.random.PRNGKey(0), 4), cf_params)    # 2 groups x 2 seeds
+    one = jax.tree.map(lambda x: np.asarray(x)[0], runner.params["aux"])
+    groups = [{p: jax.tree.map(lambda x, g=g: x + 1.0 + g, one[p]) for p in ("encoder", "isi")} for g in range(2)]
+    out = _with_isi_pretrained(tr, runner, groups, seeds=2)
+    for lane in range(4):
+        for part in ("encoder", "isi"):
+            got = jax.tree.map(lambda x: np.asarray(x)[lane], out.params["aux"][part])
+            assert _tree_equal(got, groups[lane // 2][part])
+    # the rest of the runner is untouched: the TP head, the policy, Adam's state, the environments
+    assert _tree_equal(out.params["aux"]["tp"], runner.params["aux"]["tp"])
+    assert _tree_equal(out.params["actor"], runner.params["actor"])
+    assert _tree_equal(out.opt_state, runner.opt_state) and _tree_equal(out.env, runner.env)
