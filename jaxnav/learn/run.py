@@ -50,8 +50,8 @@ class TrainResult:
 
 # keys that do not change what is computed inside a compiled chunk
 _NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1,
-                     isi_pretrain_env_steps=0, isi_pretrain_num_envs=32, isi_pretrain_rollout_len=33,
-                     isi_pretrain_epochs=8, isi_pretrain_lr=2e-3)
+                     # the inference network's pre-training runs before the trainer (its own compile)
+                     **{f.name: f.default for f in dataclasses.fields(TrainConfig) if f.name.startswith("isi_pretrain")})
 
 
 def compiled_config(cfg: TrainConfig) -> TrainConfig:

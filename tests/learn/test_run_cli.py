@@ -98,7 +98,7 @@ def test_read_and_write_metrics_round_trip_the_text(tmp_path):
 def test_compiled_config_normalises_only_what_does_not_change_compiled_code():
     base = tiny(**FAST)
     other = base.replace(name="other", run_dir="elsewhere", total_env_steps=10 ** 6, eval_episodes=7, seed=3,
-                         num_seeds=4)
+                         num_seeds=4, isi_pretrain_epochs=3, isi_pretrain_lr=1e-2)
     assert run_mod.compiled_config(base) == run_mod.compiled_config(other)
     assert run_mod.compiled_config(base) != run_mod.compiled_config(base.replace(hidden=16))
     assert run_mod.compiled_config(base) == base.replace(**run_mod._NOT_COMPILED)     # the alias still works
