@@ -23,7 +23,8 @@ identifiability run), so the headroom of a variant world is one command. ``--ide
 fields of :class:`jaxnav.learn.identify.IdentifyConfig` (checked): by default the paper's encoder
 at 4.8·10⁵ supervised steps (about 6 min here); the best reading found (docs/evaluation.md) is
 ``--identify motion_inputs=true relative_edges=true epochs=8 lr=2e-3 lr_schedule=cosine
-iterations=900`` (about 75 min). The run shows a progress bar; ``--identify-checkpoint DIR``
+iterations=1800 observe_every=3 rollout_len=99`` (about 50 min: the encoder looks every 0.3 s,
+as the RL encoders do). The run shows a progress bar; ``--identify-checkpoint DIR``
 writes an atomic checkpoint after every ``--identify-chunk`` iterations (25) and a rerun of the
 same command resumes where it stopped, to the same figures.
 """
