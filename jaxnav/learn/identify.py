@@ -278,10 +278,10 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
     hist = tuple(np.zeros(cfg.iterations, np.float32) for _ in range(3))
     done = 0
     if checkpoint_dir is not None:
-        if checkpoint.latest_step(checkpoint_dir) is not None:
-            saved = checkpoint.restore(checkpoint_dir, {"carry": c, "history": hist})
-            c, hist = saved["carry"], tuple(saved["history"])
-            done = int(checkpoint.latest_step(checkpoint_dir))
+        latest = checkpoint.latest_step(checkpoint_dir)
+        if latest is not None:
+            saved = checkpoint.restore(checkpoint_dir, {"carry": c, "history": hist})    # the newest: latest
+            c, hist, done = saved["carry"], tuple(np.array(x) for x in saved["history"]), int(latest)
         else:
             os.makedirs(checkpoint_dir, exist_ok=True)
             tmp = os.path.join(checkpoint_dir, CHECKPOINT_CONFIG + ".tmp")
@@ -296,7 +296,8 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
     while done < cfg.iterations:
         k = min(chunk, cfg.iterations - done)
         c, h = run(c, keys[done:done + k])
-        hist = tuple(np.concatenate([old[:done], np.asarray(new), old[done + k:]]) for old, new in zip(hist, h))
+        for old, new in zip(hist, h):
+            old[done:done + k] = np.asarray(new)
         done += k
         if checkpoint_dir is not None:
             checkpoint.save(checkpoint_dir, done, {"carry": c, "history": hist})

@@ -165,13 +165,12 @@ def isi_pretrain_config(cfg: TrainConfig):
                           relative_edges=cfg.encoder_relative_edges, observe_every=k)
 
 
-def _isi_pretrained(cfg: TrainConfig, run_dir: str, quiet: bool):
-    """The run's supervised pre-trained inference network ``{"encoder", "isi"}`` (trained and
-    checkpointed under ``run_dir/isi_pretrain``, or restored from there; resumable)."""
+def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
+    """The run's supervised pre-trained inference network ``{"encoder", "isi"}`` in ``env`` (the
+    trainer's; trained and checkpointed under ``run_dir/isi_pretrain``, or restored from there;
+    resumable)."""
     from jaxnav.learn.identify import train_isi
-    from jaxnav.sim import make as make_env
 
-    env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
     ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
     params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
                              checkpoint_dir=ckpt, progress=not quiet)
@@ -394,7 +393,8 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
     if cfg0.isi_pretrain_env_steps:
-        runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, quiet) for c, d in zip(cfgs, run_dirs)], S)
+        runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, trainer.env, quiet) for c, d in zip(cfgs, run_dirs)],
+                                      S)
     metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
     rows: list[list[dict]] = [[] for _ in cfgs]
     done = 0
