@@ -75,6 +75,7 @@ class TrainConfig:
     lr_aux: float = 1e-3              # supervised heads and encoder, paper §VIII-A
     aux_epochs: int = 1               # passes of the supervised update per rollout (separate encoder)
     coupled_aux_weight: float = 0.1   # ISI(e): weight of the supervised losses in the coupled loss
+    tp_loss_weight: float = 1.0       # weight of the TP loss beside the ISI cross-entropy (paper: unstated)
     # --- counterfactual pre-training (w/o ego predictor) ----------------------------------------
     pretrain_env_steps: int = 300_000
     pretrain_num_envs: int = 64
@@ -257,7 +258,7 @@ def _check(cfg: TrainConfig) -> None:
     for k in ("lr_policy", "lr_value", "lr_aux", "clip_eps", "max_grad_norm", "isi_pretrain_lr"):
         if getattr(cfg, k) <= 0:
             raise ConfigError(f"config key {k!r} must be > 0, got {getattr(cfg, k)!r}")
-    for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight"):
+    for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight", "tp_loss_weight"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
     if cfg.isi_pretrain_env_steps and not cfg.method.isi_head:

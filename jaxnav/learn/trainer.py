@@ -267,7 +267,8 @@ class Trainer:
 
     # -- losses --------------------------------------------------------------------------------------
     def _aux_loss(self, out, traj, tgt, tmask):
-        """Supervised losses over a [T, b] batch: ISI cross-entropy + (weighted) TP loss."""
+        """Supervised losses over a [T, b] batch: ISI cross-entropy + ``cfg.tp_loss_weight`` x the
+        (interactivity-weighted) TP loss; ``info`` reports both unweighted."""
         nw = self.networks
         total = jnp.zeros(())
         info = {}
@@ -289,7 +290,7 @@ class Trainer:
             l_tp = nets.trajectory_loss(mu, tgt, mask, weights)
             sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - tgt, 0.0)), -1)
             ade = jnp.sum(jnp.sqrt(sq + 1e-12) * mask) / jnp.maximum(mask.sum(), 1)
-            total = total + l_tp
+            total = total + self.cfg.tp_loss_weight * l_tp
             info.update(tp_loss=l_tp, ade=ade)
         return total, info
 

@@ -68,6 +68,7 @@ def test_env_overrides_are_typed_and_checked():
     (["isi_pretrain_env_steps=1000"], r"isi_pretrain_env_steps' \(1000\) is less than one"),
     (["isi_pretrain_lr=0"], "isi_pretrain_lr"),
     (["isi_pretrain_rollout_len=0"], "isi_pretrain_rollout_len"),
+    (["tp_loss_weight=-0.5"], "tp_loss_weight"),
 ])
 def test_bad_config_names_the_key(over, key):
     with pytest.raises(ConfigError, match=key):

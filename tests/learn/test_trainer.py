@@ -57,6 +57,31 @@ def test_full_method_update_is_finite_and_changes_params(full):
     assert int(new_runner.update) == 1
 
 
+def test_tp_loss_weight_scales_only_the_tp_term(full):
+    """The separate supervised loss is ISI cross-entropy + tp_loss_weight x TP loss, both
+    reported unweighted; the weight is read from the trainer's config."""
+    import dataclasses
+
+    from jaxnav.learn.trainer import Trainer
+
+    cfg, tr, runner, _, _ = full
+
+    @jax.jit
+    def outputs(r):
+        env_out, traj = tr._collect(r, jax.random.PRNGKey(3))
+        traj, _, _, tgt, tmask = tr._targets(r, env_out, traj, jax.random.PRNGKey(4))
+        return tr._aux_sequence(r.params["aux"], r.env["carry"]["aux"], traj), traj, tgt, tmask
+
+    out, traj, tgt, tmask = outputs(runner)
+    quarter = Trainer(dataclasses.replace(cfg, tp_loss_weight=0.25))
+    t1, i1 = tr._aux_loss(out, traj, tgt, tmask)
+    tq, iq = quarter._aux_loss(out, traj, tgt, tmask)
+    for k in ("isi_loss", "tp_loss"):
+        assert float(i1[k]) == float(iq[k]) and float(i1[k]) > 0, k
+    np.testing.assert_allclose(float(t1), float(i1["isi_loss"] + i1["tp_loss"]), rtol=1e-6)
+    np.testing.assert_allclose(float(tq), float(i1["isi_loss"] + 0.25 * i1["tp_loss"]), rtol=1e-6)
+
+
 def test_counterfactual_predictor_stays_frozen_and_initialises_the_tp_head(full, cf_params):
     cfg, tr, runner, new_runner, _ = full
     assert _tree_equal(new_runner.cf_params, cf_params)

@@ -1,0 +1,130 @@
+"""Who trains the shared encoder of the supervised heads: the gradient of the ISI cross-entropy
+against that of the (interactivity-weighted) TP loss, per parameter group, at a trained run's
+parameters on rollouts of its own policy.
+
+    python bench/aux_gradients.py --run runs/default [--step N] [--seed 0] [--envs 64] [tp_loss_weight=W ...]
+
+One warm-up segment fills the intersections with traffic, then on the next segment (the run's
+``num_envs`` x ``rollout_len`` decisions, or ``--envs`` environments) it prints both losses,
+each group's gradient norm under each loss (``encoder`` is shared, ``isi`` / ``tp`` are the
+heads), their ratio and cosine, and the global norm the optimiser clips to ``max_grad_norm``.
+The TP gradient is shown at the run's own ``tp_loss_weight`` (``key=value`` overrides it, to
+see what another weight would do to the same parameters). Separate-encoder methods with both
+heads only (``isi: a`` / ``c`` / ``d`` with ``tp``).
+
+Session 17 (runs/full_isipre, the default full method): the TP gradient on the encoder is 40x
+the ISI gradient and points slightly against it (cosine -0.18) — the encoder learns to predict
+trajectories, and the inference head reads what that leaves (docs/training.md,
+"Who trains the inference encoder").
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import jax
+import jax.numpy as jnp
+
+from jaxnav.checkpoint import CheckpointError
+from jaxnav.config import ConfigError, from_dict
+from jaxnav.learn import losses
+from jaxnav.learn import run as RUN
+from jaxnav.learn.trainer import Trainer
+
+
+def _norm(tree) -> float:
+    return float(jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree))))
+
+
+def _dot(a, b) -> float:
+    return float(sum(jnp.sum(x * y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))))
+
+
+def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: int | None = None) -> dict:
+    """Per aux parameter group: ``{group: (|g_isi|, |g_tp|, cosine)}``, plus ``"losses"``
+    (ISI, TP unweighted) and ``"global"`` (the clipped norm of their sum), for ``params`` (one
+    seed) on a fresh segment after a warm-up segment of the trainer's own rollouts."""
+    cfg = trainer.cfg
+    k_init, k_warm, k_roll, k_last = jax.random.split(key, 4)
+    runner = trainer.init(k_init, cf_params)
+    runner = runner.replace(params=params)
+    env_out, _ = trainer._collect(runner, k_warm)
+    runner = runner.replace(env=env_out)
+    carry0 = runner.env["carry"]
+    env_out, traj = trainer._collect(runner, k_roll)
+    traj, _, _, tgt, tmask = trainer._targets(runner, env_out, traj, k_last)
+    if num_envs is not None:
+        cut = lambda x: x[:, :num_envs]
+        traj, tgt, tmask = jax.tree.map(cut, traj), cut(tgt), cut(tmask)
+        carry0 = jax.tree.map(lambda x: x[:num_envs], carry0)
+
+    def parts(aux_p):
+        out = trainer._aux_sequence(aux_p, carry0["aux"], traj)
+        l_isi, _ = losses.isi_loss(out["trait_logits"], out["intention_logits"], traj.trait, traj.intention,
+                                   traj.vehicle_present)
+        total, info = trainer._aux_loss(out, traj, tgt, tmask)
+        return l_isi, total - l_isi, info["tp_loss"]
+
+    p = params["aux"]
+    l_isi, _, l_tp = jax.jit(parts)(p)
+    g_isi = jax.jit(jax.grad(lambda q: parts(q)[0]))(p)
+    g_tp = jax.jit(jax.grad(lambda q: parts(q)[1]))(p)
+    out = {"losses": (float(l_isi), float(l_tp))}
+    for name in p:
+        na, nb = _norm(g_isi[name]), _norm(g_tp[name])
+        out[name] = (na, nb, _dot(g_isi[name], g_tp[name]) / max(na * nb, 1e-12))
+    out["global"] = _norm(jax.tree.map(jnp.add, g_isi, g_tp))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", required=True, help="a run directory (train.py's runs/NAME)")
+    ap.add_argument("--step", type=int, default=None, help="checkpoint (update count); default the newest")
+    ap.add_argument("--seed", type=int, default=0, help="which seed lane of the run")
+    ap.add_argument("--envs", type=int, default=None, help="environments of the segment measured (default all)")
+    ap.add_argument("--key", type=int, default=7, help="PRNG seed of the measured rollouts")
+    ap.add_argument("overrides", nargs="*", help="key=value: tp_loss_weight only")
+    args = ap.parse_args(argv)
+    over = {}
+    for item in args.overrides:
+        k, sep, v = item.partition("=")
+        if not sep or k != "tp_loss_weight":
+            ap.error(f"only tp_loss_weight=W may be overridden, got {item!r}")
+        over[k] = float(v)
+    try:
+        res = RUN.load_run(args.run, step=args.step)
+    except CheckpointError as e:
+        ap.error(str(e))
+    cfg = res.cfg
+    if not (cfg.method.isi_head and cfg.method.separate_aux_update and cfg.tp != "none"):
+        ap.error(f"{args.run} trains no separate encoder shared by an ISI and a TP head "
+                 f"(isi {cfg.isi!r}, tp {cfg.tp!r})")
+    if not 0 <= args.seed < cfg.num_seeds:
+        ap.error(f"--seed {args.seed}: the run has {cfg.num_seeds} seed lane(s)")
+    if args.envs is not None and not 1 <= args.envs <= cfg.num_envs:
+        ap.error(f"--envs {args.envs}: must lie in 1..{cfg.num_envs}")
+    try:
+        cfg = from_dict({**dataclasses.asdict(cfg), **over}) if over else cfg
+    except ConfigError as e:
+        ap.error(str(e))
+    trainer = Trainer(cfg) if over else RUN.get_trainer(cfg)
+    shares = gradient_shares(trainer, res.seed_params(args.seed), res.cf_params, jax.random.PRNGKey(args.key),
+                             args.envs)
+    l_isi, l_tp = shares.pop("losses")
+    glob = shares.pop("global")
+    print(f"{args.run} (update {res.step}, seed {args.seed}), tp_loss_weight {cfg.tp_loss_weight:g}")
+    print(f"  losses: ISI cross-entropy {l_isi:.4f}, TP {l_tp:.4f} (x{cfg.tp_loss_weight:g} in the sum)")
+    print(f"  {'group':10s} {'|g_isi|':>9s} {'|g_tp|':>9s} {'tp/isi':>8s} {'cosine':>7s}")
+    for name, (na, nb, cos) in shares.items():
+        ratio = f"{nb / na:8.2f}" if na > 0 else "       -"
+        print(f"  {name:10s} {na:9.4f} {nb:9.4f} {ratio} {cos:+7.3f}")
+    print(f"  global norm of the sum {glob:.3f}, clipped to max_grad_norm {cfg.max_grad_norm:g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
