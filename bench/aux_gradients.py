@@ -9,7 +9,8 @@ One warm-up segment fills the intersections with traffic, then on the next segme
 each group's gradient norm under each loss (``encoder`` is shared, ``isi`` / ``tp`` are the
 heads), their ratio and cosine, and the global norm the optimiser clips to ``max_grad_norm``.
 The TP gradient is shown at the run's own ``tp_loss_weight`` (``key=value`` overrides it, to
-see what another weight would do to the same parameters). Separate-encoder methods with both
+see what another weight would do to the same parameters: the loss is linear in the weight, so
+its gradient is the unweighted one times it). Separate-encoder methods with both
 heads only (``isi: a`` / ``c`` / ``d`` with ``tp``).
 
 Session 17 (runs/full_isipre, the default full method): the TP gradient on the encoder is 40x
@@ -31,7 +32,7 @@ from jaxnav.checkpoint import CheckpointError
 from jaxnav.config import ConfigError, from_dict
 from jaxnav.learn import losses
 from jaxnav.learn import run as RUN
-from jaxnav.learn.trainer import Trainer
+from jaxnav.learn.trainer import Trainer  # noqa: F401  (the type of gradient_shares' trainer)
 
 
 def _norm(tree) -> float:
@@ -42,11 +43,13 @@ def _dot(a, b) -> float:
     return float(sum(jnp.sum(x * y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))))
 
 
-def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: int | None = None) -> dict:
-    """Per aux parameter group: ``{group: (|g_isi|, |g_tp|, cosine)}``, plus ``"losses"``
-    (ISI, TP unweighted) and ``"global"`` (the clipped norm of their sum), for ``params`` (one
-    seed) on a fresh segment after a warm-up segment of the trainer's own rollouts."""
-    cfg = trainer.cfg
+def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: int | None = None,
+                    tp_loss_weight: float | None = None) -> dict:
+    """Per aux parameter group: ``{group: (|g_isi|, |g_tp|, cosine)}`` with the TP gradient at
+    ``tp_loss_weight`` (default the trainer's), plus ``"losses"`` (ISI, TP unweighted) and
+    ``"global"`` (the norm of the summed gradient, before clipping), for ``params`` (one seed)
+    on a fresh segment after a warm-up segment of the trainer's own rollouts."""
+    w = trainer.cfg.tp_loss_weight if tp_loss_weight is None else tp_loss_weight
     k_init, k_warm, k_roll, k_last = jax.random.split(key, 4)
     runner = trainer.init(k_init, cf_params)
     runner = runner.replace(params=params)
@@ -64,13 +67,13 @@ def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: in
         out = trainer._aux_sequence(aux_p, carry0["aux"], traj)
         l_isi, _ = losses.isi_loss(out["trait_logits"], out["intention_logits"], traj.trait, traj.intention,
                                    traj.vehicle_present)
-        total, info = trainer._aux_loss(out, traj, tgt, tmask)
-        return l_isi, total - l_isi, info["tp_loss"]
+        _, info = trainer._aux_loss(out, traj, tgt, tmask)
+        return l_isi, info["tp_loss"]
 
     p = params["aux"]
-    l_isi, _, l_tp = jax.jit(parts)(p)
+    l_isi, l_tp = jax.jit(parts)(p)
     g_isi = jax.jit(jax.grad(lambda q: parts(q)[0]))(p)
-    g_tp = jax.jit(jax.grad(lambda q: parts(q)[1]))(p)
+    g_tp = jax.tree.map(lambda g: w * g, jax.jit(jax.grad(lambda q: parts(q)[1]))(p))
     out = {"losses": (float(l_isi), float(l_tp))}
     for name in p:
         na, nb = _norm(g_isi[name]), _norm(g_tp[name])
@@ -107,17 +110,17 @@ def main(argv=None) -> int:
         ap.error(f"--seed {args.seed}: the run has {cfg.num_seeds} seed lane(s)")
     if args.envs is not None and not 1 <= args.envs <= cfg.num_envs:
         ap.error(f"--envs {args.envs}: must lie in 1..{cfg.num_envs}")
+    w = over.get("tp_loss_weight", cfg.tp_loss_weight)
     try:
-        cfg = from_dict({**dataclasses.asdict(cfg), **over}) if over else cfg
+        from_dict({**dataclasses.asdict(cfg), **over})          # the same checks as a config file
     except ConfigError as e:
         ap.error(str(e))
-    trainer = Trainer(cfg) if over else RUN.get_trainer(cfg)
-    shares = gradient_shares(trainer, res.seed_params(args.seed), res.cf_params, jax.random.PRNGKey(args.key),
-                             args.envs)
+    shares = gradient_shares(RUN.get_trainer(cfg), res.seed_params(args.seed), res.cf_params,
+                             jax.random.PRNGKey(args.key), args.envs, tp_loss_weight=w)
     l_isi, l_tp = shares.pop("losses")
     glob = shares.pop("global")
-    print(f"{args.run} (update {res.step}, seed {args.seed}), tp_loss_weight {cfg.tp_loss_weight:g}")
-    print(f"  losses: ISI cross-entropy {l_isi:.4f}, TP {l_tp:.4f} (x{cfg.tp_loss_weight:g} in the sum)")
+    print(f"{args.run} (update {res.step}, seed {args.seed}), tp_loss_weight {w:g}")
+    print(f"  losses: ISI cross-entropy {l_isi:.4f}, TP {l_tp:.4f} (x{w:g} in the sum)")
     print(f"  {'group':10s} {'|g_isi|':>9s} {'|g_tp|':>9s} {'tp/isi':>8s} {'cosine':>7s}")
     for name, (na, nb, cos) in shares.items():
         ratio = f"{nb / na:8.2f}" if na > 0 else "       -"

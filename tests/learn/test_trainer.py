@@ -82,6 +82,32 @@ def test_tp_loss_weight_scales_only_the_tp_term(full):
     np.testing.assert_allclose(float(tq), float(i1["isi_loss"] + 0.25 * i1["tp_loss"]), rtol=1e-6)
 
 
+def test_aux_gradient_bench_splits_the_losses_by_head(full, cf_params):
+    """bench/aux_gradients.py: each head gets the gradient of its own loss only, the shared
+    encoder both; the TP term is shown at the requested weight."""
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "bench", "aux_gradients.py")
+    spec = importlib.util.spec_from_file_location("aux_gradients", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    cfg, tr, runner, _, _ = full
+    shares = bench.gradient_shares(tr, runner.params, cf_params, jax.random.PRNGKey(11), num_envs=2)
+    assert shares["isi"][0] > 0 and shares["isi"][1] == 0.0       # ISI head: its loss only
+    assert shares["tp"][0] == 0.0 and shares["tp"][1] > 0          # TP head: its loss only
+    assert shares["encoder"][0] > 0 and shares["encoder"][1] > 0   # the shared encoder: both
+    assert -1.0 <= shares["encoder"][2] <= 1.0
+    l_isi, l_tp = shares["losses"]
+    assert l_isi > 0 and l_tp > 0
+    # norms and cosine agree with the summed gradient: |g|^2 = |g_isi head|^2 + |g_tp head|^2
+    # + |g_isi enc|^2 + |g_tp enc|^2 + 2 cos |g_isi enc| |g_tp enc|
+    n_isi, n_tp, cos = shares["encoder"]
+    want = shares["isi"][0] ** 2 + shares["tp"][1] ** 2 + n_isi ** 2 + n_tp ** 2 + 2 * cos * n_isi * n_tp
+    assert set(shares) == {"encoder", "isi", "tp", "losses", "global"}
+    np.testing.assert_allclose(shares["global"] ** 2, want, rtol=1e-4)
+
+
 def test_counterfactual_predictor_stays_frozen_and_initialises_the_tp_head(full, cf_params):
     cfg, tr, runner, new_runner, _ = full
     assert _tree_equal(new_runner.cf_params, cf_params)
