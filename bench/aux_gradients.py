@@ -22,14 +22,12 @@ trajectories, and the inference head reads what that leaves (docs/training.md,
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 
 import jax
 import jax.numpy as jnp
 
 from jaxnav.checkpoint import CheckpointError
-from jaxnav.config import ConfigError, from_dict
 from jaxnav.learn import losses
 from jaxnav.learn import run as RUN
 from jaxnav.learn.trainer import Trainer  # noqa: F401  (the type of gradient_shares' trainer)
@@ -97,7 +95,12 @@ def main(argv=None) -> int:
         k, sep, v = item.partition("=")
         if not sep or k != "tp_loss_weight":
             ap.error(f"only tp_loss_weight=W may be overridden, got {item!r}")
-        over[k] = float(v)
+        try:
+            over[k] = float(v)
+        except ValueError:
+            ap.error(f"tp_loss_weight must be a number, got {v!r}")
+        if over[k] < 0:
+            ap.error(f"tp_loss_weight must be >= 0, got {over[k]!r}")
     try:
         res = RUN.load_run(args.run, step=args.step)
     except CheckpointError as e:
@@ -111,10 +114,6 @@ def main(argv=None) -> int:
     if args.envs is not None and not 1 <= args.envs <= cfg.num_envs:
         ap.error(f"--envs {args.envs}: must lie in 1..{cfg.num_envs}")
     w = over.get("tp_loss_weight", cfg.tp_loss_weight)
-    try:
-        from_dict({**dataclasses.asdict(cfg), **over})          # the same checks as a config file
-    except ConfigError as e:
-        ap.error(str(e))
     shares = gradient_shares(RUN.get_trainer(cfg), res.seed_params(args.seed), res.cf_params,
                              jax.random.PRNGKey(args.key), args.envs, tp_loss_weight=w)
     l_isi, l_tp = shares.pop("losses")
