@@ -27,19 +27,11 @@ import sys
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from jaxnav.checkpoint import CheckpointError
-from jaxnav.learn import losses
 from jaxnav.learn import run as RUN
 from jaxnav.learn.trainer import Trainer  # noqa: F401  (the type of gradient_shares' trainer)
-
-
-def _norm(tree) -> float:
-    return float(jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree))))
-
-
-def _dot(a, b) -> float:
-    return float(sum(jnp.sum(x * y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b))))
 
 
 def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: int | None = None,
@@ -63,21 +55,24 @@ def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: in
         carry0 = jax.tree.map(lambda x: x[:num_envs], carry0)
 
     def parts(aux_p):
-        out = trainer._aux_sequence(aux_p, carry0["aux"], traj)
-        l_isi, _ = losses.isi_loss(out["trait_logits"], out["intention_logits"], traj.trait, traj.intention,
-                                   traj.vehicle_present)
-        _, info = trainer._aux_loss(out, traj, tgt, tmask)
-        return l_isi, info["tp_loss"]
+        _, info = trainer._aux_loss(trainer._aux_sequence(aux_p, carry0["aux"], traj), traj, tgt, tmask)
+        return info["isi_loss"], info["tp_loss"]        # both unweighted
+
+    @jax.jit
+    def losses_and_grads(aux_p):
+        # one forward pass, one backward pass per loss
+        (l_isi, l_tp), pullback = jax.vjp(parts, aux_p)
+        one = jnp.ones((), l_isi.dtype)
+        return (l_isi, l_tp), pullback((one, 0.0 * one))[0], pullback((0.0 * one, one))[0]
 
     p = params["aux"]
-    l_isi, l_tp = jax.jit(parts)(p)
-    g_isi = jax.jit(jax.grad(lambda q: parts(q)[0]))(p)
-    g_tp = jax.tree.map(lambda g: w * g, jax.jit(jax.grad(lambda q: parts(q)[1]))(p))
+    (l_isi, l_tp), g_isi, g_tp = losses_and_grads(p)
+    g_tp = jax.tree.map(lambda g: w * g, g_tp)
     out = {"losses": (float(l_isi), float(l_tp))}
     for name in p:
-        na, nb = _norm(g_isi[name]), _norm(g_tp[name])
-        out[name] = (na, nb, _dot(g_isi[name], g_tp[name]) / max(na * nb, 1e-12))
-    out["global"] = _norm(jax.tree.map(jnp.add, g_isi, g_tp))
+        na, nb = float(optax.global_norm(g_isi[name])), float(optax.global_norm(g_tp[name]))
+        out[name] = (na, nb, float(optax.tree_utils.tree_vdot(g_isi[name], g_tp[name])) / max(na * nb, 1e-12))
+    out["global"] = float(optax.global_norm(jax.tree.map(jnp.add, g_isi, g_tp)))
     return out
 
 

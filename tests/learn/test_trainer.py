@@ -84,7 +84,7 @@ def test_tp_loss_weight_scales_only_the_tp_term(full):
 
 def test_aux_gradient_bench_splits_the_losses_by_head(full, cf_params):
     """bench/aux_gradients.py: each head gets the gradient of its own loss only, the shared
-    encoder both; the TP term is shown at the requested weight."""
+    encoder both, and the norms and cosine are consistent with the summed gradient."""
     import importlib.util
     import os
 
