@@ -3,7 +3,7 @@
 
     python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
                    [--layout t_junction] [--pedestrians | --no-pedestrians]
-                   [--manipulate cons2aggr|aggr2cons|hide_intention|hide_trait]
+                   [--manipulate cons2aggr|aggr2cons|hide_intention|hide_trait|true_states]
                    [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
                    [--policy always_go always_wait gap planner_informed planner_blind planner_knows_intention ...]
 
@@ -54,7 +54,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--manipulate", choices=list(MANIPULATIONS), default="none",
                     help="cons2aggr / aggr2cons: flip inferred traits with probability 0.5 (paper §VIII-C); "
                          "hide_intention / hide_trait: redraw that state of what the policy reads from "
-                         "its conditional given the other (ISI(GT) too)")
+                         "its conditional given the other (ISI(GT) too); true_states: a policy that "
+                         "reads inferred states reads the true ones (its driving with a perfect inference)")
     ap.add_argument("--render", type=int, default=0, metavar="K", help="render K scenarios (PNG frames + GIFs)")
     ap.add_argument("--compare", nargs="+", default=None, metavar="RUN", help="runs to compare side by side")
     ap.add_argument("--batch-size", type=positive_int, default=None, metavar="B",

@@ -370,6 +370,8 @@ def test_bad_arguments_are_clear_errors(run, no_compile):
     gt = TrainResult(cfg=base.replace(isi="gt"), params=run.params, cf_params=None, metrics=[], run_dir="")
     with pytest.raises(ValueError, match="inferred"):                   # no trait flips of true states
         E.evaluate(gt, episodes=4, manipulate="aggr2cons")
+    with pytest.raises(ValueError, match="inferred"):                   # ISI(GT) reads the truth already
+        E.evaluate(gt, episodes=4, manipulate="true_states")
 
 
 @pytest.mark.slow

@@ -38,14 +38,15 @@ def check_p(p_aggressive) -> list[float] | None:
 
 def check_manipulation(manipulate: str, spec, who: str = "") -> None:
     """Raise ``ValueError`` unless the method (``spec``) can take ``manipulate``: the trait flips
-    (§VIII-C) act on inferred states, the hidings on any states its policy reads."""
-    from jaxnav.learn.variants import HIDINGS, TRAIT_FLIPS
+    (§VIII-C) and ``true_states`` act on inferred states, the hidings on any states its policy
+    reads."""
+    from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS
 
     source = spec.states("test")
     if manipulate in HIDINGS and source not in ("gt", "inferred"):
         raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads internal states "
                          f"(isi gt or a-e); {who}")
-    if manipulate in TRAIT_FLIPS and source != "inferred":
+    if (manipulate in TRAIT_FLIPS or manipulate == ORACLE) and source != "inferred":
         raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal "
                          f"states (isi a-e); {who}")
 
@@ -130,7 +131,9 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
         flipped vehicle stays flipped (methods with inferred test states); ``"hide_intention"``
         or ``"hide_trait"``: replace that state of the (true or inferred) states the policy
         reads by a draw from its conditional given the other, one draw per slot per scenario
-        (:func:`jaxnav.learn.variants.hide_states`): what the state is worth to the policy.
+        (:func:`jaxnav.learn.variants.hide_states`): what the state is worth to the policy;
+        ``"true_states"``: a policy that reads inferred states reads the true ones instead (its
+        driving with a perfect inference; the inference metrics still score its inference head).
       key: the evaluation key (int seed or PRNG key); default :data:`DEFAULT_EVAL_KEY`.
       batch_size: scenarios per compiled call (default: all); results do not depend on it.
       seeds: which of the run's seeds to evaluate (default: all).

@@ -24,13 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
-from jaxnav.learn.variants import HIDINGS, TRAIT_FLIPS
+from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS
 from jaxnav.sim import driver
 from jaxnav.sim.layout import lane_arrays
 
 DEFAULT_EVAL_KEY = 2024          # jax.random.PRNGKey(2024): the fixed evaluation scenarios
 LAYOUTS = ("four_way", "t_junction")
-MANIPULATIONS = ("none",) + TRAIT_FLIPS + HIDINGS
+MANIPULATIONS = ("none",) + TRAIT_FLIPS + HIDINGS + (ORACLE,)
 
 
 # ================================================================================================

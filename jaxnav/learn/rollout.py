@@ -26,7 +26,7 @@ from flax import struct
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
-from jaxnav.learn.variants import HIDINGS, Networks, hide_states, inferred_states, manipulate_states, one_hot_states
+from jaxnav.learn.variants import HIDINGS, ORACLE, Networks, hide_states, inferred_states, manipulate_states, one_hot_states
 from jaxnav.sim import driver
 from jaxnav.sim.driver import Observation, observe
 
@@ -115,8 +115,9 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     ``manipulate`` (test phase): ``cons2aggr`` / ``aggr2cons`` (§VIII-C) flip inferred traits
     with probability 0.5; ``hide_intention`` / ``hide_trait`` replace that state of the ground
     truth or inferred states the policy reads by a draw from its conditional given the other
-    (:func:`jaxnav.learn.variants.hide_states`; ``prior`` = :func:`state_prior` of the world).
-    Draws come from ``manipulate_key`` (default: this step's key) — pass a key that is constant
+    (:func:`jaxnav.learn.variants.hide_states`; ``prior`` = :func:`state_prior` of the world);
+    ``true_states`` gives a policy that reads inferred states the true ones instead (its driving
+    with a perfect inference; the inference metrics still score the inference head). Draws come from ``manipulate_key`` (default: this step's key) — pass a key that is constant
     over an episode so that each vehicle slot keeps its draw instead of flickering.
     """
     n = cfg.n_vehicles
@@ -139,7 +140,7 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     source = spec.states(phase)
     k_pol, k_man = jax.random.split(key)
     k_man = k_man if manipulate_key is None else manipulate_key
-    if source == "gt":
+    if source == "gt" or (source == "inferred" and manipulate == ORACLE):
         states = one_hot_states(ob.trait, ob.intention)
     elif source == "inferred":
         states = inferred_states(aux["trait_logits"], aux["intention_logits"])

@@ -76,6 +76,9 @@ def manipulate_states(probs, key, mode: str, fraction: float = 0.5):
 
 TRAIT_FLIPS = ("cons2aggr", "aggr2cons")
 HIDINGS = ("hide_intention", "hide_trait")
+ORACLE = "true_states"
+"""Test-time manipulation for a policy that reads inferred states (ISI(a)-(e)): it reads the
+true internal states instead, as ISI(GT) does — its driving with a perfect inference."""
 
 
 def p_aggressive_given_intention(yields, p_aggressive, p_yield_conservative, p_yield_aggressive):

@@ -315,6 +315,26 @@ def test_act_hides_the_true_intention_with_one_draw_per_episode():
               manipulate="hide_intention")
 
 
+def test_act_true_states_gives_an_inferring_policy_the_truth(full, cf_params):
+    """ISI(a) at test with ``true_states``: the policy reads the one-hot true states it read in
+    training, not its inference, while the inference metrics still score the inference head."""
+    cfg, tr, runner, _, _ = full
+    ob = jax.tree.map(lambda x: x[0], runner.env["ob"])
+    carry = jax.tree.map(lambda x: x[0], runner.env["carry"])
+
+    def extras(phase, mode):
+        return jax.jit(lambda: R.act(cfg, tr.networks, runner.params, cf_params, carry, ob, jax.random.PRNGKey(1),
+                                     phase=phase, manipulate=mode)[2])()
+
+    inferred, oracle, train = extras("test", "none"), extras("test", "true_states"), extras("train", "none")
+    truth = np.concatenate([np.eye(2)[np.asarray(ob.trait)], np.eye(2)[np.asarray(ob.intention)]], -1)
+    np.testing.assert_array_equal(np.asarray(oracle["states"]), truth)
+    np.testing.assert_array_equal(np.asarray(oracle["states"]), np.asarray(train["states"]))
+    assert not np.allclose(np.asarray(inferred["states"]), truth)           # the head's probabilities
+    for k in ("trait_correct", "intention_correct", "trait_logits"):
+        np.testing.assert_array_equal(np.asarray(oracle[k]), np.asarray(inferred[k]))
+
+
 def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
     cfg = tiny(total_env_steps=4 * 8 * 2)
     train = make_train(cfg, cf_params)
