@@ -47,6 +47,7 @@ class TrainConfig:
     n_vehicles: int = 8
     n_pedestrians: int = 4
     env: dict = dataclasses.field(default_factory=dict)
+    train_p_aggressive_spread: float = 0.0   # RL envs at p(Aggressive) p .. p + spread, one per slot (jaxnav's; paper: 0)
     # --- networks -------------------------------------------------------------------------------
     hidden: int = 64
     horizon: int = 10                 # T_f, predicted future points, one per decision interval
@@ -261,6 +262,11 @@ def _check(cfg: TrainConfig) -> None:
     for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight", "tp_loss_weight"):
         if getattr(cfg, k) < 0:
             raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
+    p_top = float(cfg.env_params().p_aggressive) + cfg.train_p_aggressive_spread
+    if not 0.0 <= p_top <= 1.0:
+        raise ConfigError(f"config key 'train_p_aggressive_spread' ({cfg.train_p_aggressive_spread}) takes the "
+                          f"training worlds' p(Aggressive) to {p_top:.3g}, outside [0, 1] (the world's "
+                          f"env.p_aggressive plus the spread)")
     if cfg.isi_pretrain_env_steps and not cfg.method.isi_head:
         raise ConfigError(f"config key 'isi_pretrain_env_steps' pre-trains the inferred-state head; isi "
                           f"{cfg.isi!r} has none (use isi: a, b, c, d or e)")

@@ -226,6 +226,22 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     return {"env_state": env_state, "ob": ob, "carry": carry}, traj
 
 
+def training_worlds(cfg, env_params):
+    """The worlds the ``cfg.num_envs`` training environments run in: ``env_params`` itself (one
+    shared world) unless ``cfg.train_p_aggressive_spread`` is set, then every leaf broadcast to
+    ``[num_envs]`` with environment ``i`` at p(Aggressive) ``p + spread · i / (num_envs − 1)``
+    (``p`` the world's; a fixed world per environment slot for the whole run). Works on a shared
+    world and, under ``vmap``, on one lane of a p(Aggressive) sweep."""
+    spread = cfg.train_p_aggressive_spread
+    if not spread:
+        return env_params
+    b = cfg.num_envs
+    batched = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), env_params)
+    frac = jnp.linspace(0.0, 1.0, b) if b > 1 else jnp.zeros((1,))
+    p = jnp.clip(jnp.asarray(env_params.p_aggressive, jnp.float32) + spread * frac, 0.0, 1.0)
+    return batched.replace(p_aggressive=p)
+
+
 def reset_envs(cfg, env, networks, env_params, key, batch):
     """Reset ``batch`` environments (keys ``split(key, batch)``); returns a runner_env dict
     (see :func:`rollout`)."""

@@ -154,7 +154,7 @@ class Trainer:
             opt_state = {"all": self.txs["all"].init(params)}
         else:
             opt_state = {g: self.txs[g].init(params[g]) for g in self.txs}
-        env_params = self.env_params if env_params is None else env_params
+        env_params = R.training_worlds(self.cfg, self.env_params if env_params is None else env_params)
         env = R.reset_envs(self.cfg, self.env, self.networks, env_params, k_env, self.cfg.num_envs)
         if cf_params is None:
             cf_params = {}
@@ -339,7 +339,7 @@ class Trainer:
         """COLLECT TRAJECTORIES: ``cfg.rollout_len`` act+env steps of the ``cfg.num_envs``
         environments through the simulator's driver. Returns (runner env after the segment,
         :class:`~jaxnav.learn.rollout.Transition` ``[T, B]``)."""
-        env_params = self.env_params if env_params is None else env_params
+        env_params = R.training_worlds(self.cfg, self.env_params if env_params is None else env_params)
         return R.rollout(self.cfg, self.env, self.networks, runner.params, runner.cf_params, env_params,
                          runner.env, key)
 

@@ -69,6 +69,8 @@ def test_env_overrides_are_typed_and_checked():
     (["isi_pretrain_lr=0"], "isi_pretrain_lr"),
     (["isi_pretrain_rollout_len=0"], "isi_pretrain_rollout_len"),
     (["tp_loss_weight=-0.5"], "tp_loss_weight"),
+    (["train_p_aggressive_spread=0.6"], "train_p_aggressive_spread"),         # 0.5 + 0.6 > 1
+    (["train_p_aggressive_spread=-0.7"], "train_p_aggressive_spread"),
 ])
 def test_bad_config_names_the_key(over, key):
     with pytest.raises(ConfigError, match=key):

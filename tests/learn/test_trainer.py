@@ -335,6 +335,36 @@ def test_act_true_states_gives_an_inferring_policy_the_truth(full, cf_params):
         np.testing.assert_array_equal(np.asarray(oracle[k]), np.asarray(inferred[k]))
 
 
+def test_train_p_aggressive_spread_gives_each_env_its_world():
+    """``train_p_aggressive_spread``: environment i trains at p + spread * i / (num_envs - 1), in
+    the reset and in the rollouts (p 0 -> 1 over two envs: every driver of env 0 conservative,
+    every one of env 1 aggressive, spawns included); the other world numbers are shared."""
+    # 40 decisions of 1 s: past the 25 s time limit, so env resets and fresh spawns are read too
+    cfg = tiny(**VARIANTS["none"], num_envs=2, num_minibatches=1, train_p_aggressive_spread=1.0,
+               env={"p_aggressive": 0.0}, rollout_len=40, decision_interval=10)
+    worlds = R.training_worlds(cfg, cfg.env_params())
+    np.testing.assert_allclose(np.asarray(worlds.p_aggressive), [0.0, 1.0])
+    base = cfg.env_params()
+    for name in ("p_yield_conservative", "vehicle_spawn_rate", "max_steps"):
+        got = np.asarray(getattr(worlds, name))
+        assert got.shape == (2,), name
+        np.testing.assert_allclose(got, np.float32(getattr(base, name)), err_msg=name)
+    assert R.training_worlds(cfg.replace(train_p_aggressive_spread=0.0), base) is base
+    tr = get_trainer(cfg)
+    runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
+    env_out, traj = jax.jit(tr._collect)(runner, jax.random.PRNGKey(1))
+    assert np.asarray(traj.done).any(axis=0).all()                  # every env started a new episode
+    n = cfg.n_vehicles
+    for ob in (runner.env["ob"], env_out["ob"]):
+        trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
+        assert present[0].any() and present[1].any()
+        assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
+    # one lane of a p(Aggressive) sweep: the spread starts from that lane's p
+    lanes = jax.vmap(lambda p: R.training_worlds(cfg.replace(train_p_aggressive_spread=0.4),
+                                                 base.replace(p_aggressive=p)).p_aggressive)
+    np.testing.assert_allclose(np.asarray(lanes(jnp.asarray([0.1, 0.5]))), [[0.1, 0.5], [0.5, 0.9]], atol=1e-6)
+
+
 def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
     cfg = tiny(total_env_steps=4 * 8 * 2)
     train = make_train(cfg, cf_params)
