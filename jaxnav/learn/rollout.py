@@ -117,8 +117,9 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     truth or inferred states the policy reads by a draw from its conditional given the other
     (:func:`jaxnav.learn.variants.hide_states`; ``prior`` = :func:`state_prior` of the world);
     ``true_states`` gives a policy that reads inferred states the true ones instead (its driving
-    with a perfect inference; the inference metrics still score the inference head). Draws come from ``manipulate_key`` (default: this step's key) — pass a key that is constant
-    over an episode so that each vehicle slot keeps its draw instead of flickering.
+    with a perfect inference; the inference metrics still score the inference head). Draws come
+    from ``manipulate_key`` (default: this step's key) — pass a key that is constant over an
+    episode so that each vehicle slot keeps its draw instead of flickering.
     """
     n = cfg.n_vehicles
     obs = ob.obs
