@@ -70,9 +70,9 @@ def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: in
     g_tp = jax.tree.map(lambda g: w * g, g_tp)
     out = {"losses": (float(l_isi), float(l_tp))}
     for name in p:
-        na, nb = float(optax.global_norm(g_isi[name])), float(optax.global_norm(g_tp[name]))
-        out[name] = (na, nb, float(optax.tree_utils.tree_vdot(g_isi[name], g_tp[name])) / max(na * nb, 1e-12))
-    out["global"] = float(optax.global_norm(jax.tree.map(jnp.add, g_isi, g_tp)))
+        na, nb = float(optax.tree.norm(g_isi[name])), float(optax.tree.norm(g_tp[name]))
+        out[name] = (na, nb, float(optax.tree.vdot(g_isi[name], g_tp[name])) / max(na * nb, 1e-12))
+    out["global"] = float(optax.tree.norm(jax.tree.map(jnp.add, g_isi, g_tp)))
     return out
 
 
