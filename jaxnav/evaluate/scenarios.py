@@ -92,8 +92,10 @@ def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
     return with_pedestrians(base, pedestrians)
 
 
-def batched_params(base, ps: list[float]):
-    """EnvParams with every leaf broadcast to ``[P]`` and ``p_aggressive`` set per row."""
+def batched_params(base, ps):
+    """EnvParams with every leaf broadcast to ``[P]`` and ``p_aggressive`` set per row (``ps``:
+    ``P`` floats or a ``[P]`` array, traced too: the training worlds of
+    :func:`jaxnav.learn.rollout.training_worlds`)."""
     P = len(ps)
     batched = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (P,)), base)
     return batched.replace(p_aggressive=jnp.asarray(ps, jnp.float32))

@@ -233,14 +233,13 @@ def training_worlds(cfg, env_params):
     ``[num_envs]`` with environment ``i`` at p(Aggressive) ``p + spread · i / (num_envs − 1)``
     (``p`` the world's; a fixed world per environment slot for the whole run). Works on a shared
     world and, under ``vmap``, on one lane of a p(Aggressive) sweep."""
+    from jaxnav.evaluate.scenarios import batched_params   # lazy: jaxnav.evaluate imports this module
+
     spread = cfg.train_p_aggressive_spread
     if not spread:
         return env_params
-    b = cfg.num_envs
-    batched = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), env_params)
-    frac = jnp.linspace(0.0, 1.0, b) if b > 1 else jnp.zeros((1,))
-    p = jnp.clip(jnp.asarray(env_params.p_aggressive, jnp.float32) + spread * frac, 0.0, 1.0)
-    return batched.replace(p_aggressive=p)
+    frac = jnp.linspace(0.0, 1.0, cfg.num_envs)              # [0.] for a single environment
+    return batched_params(env_params, jnp.clip(env_params.p_aggressive + spread * frac, 0.0, 1.0))
 
 
 def reset_envs(cfg, env, networks, env_params, key, batch):
