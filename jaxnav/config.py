@@ -88,6 +88,9 @@ class TrainConfig:
     isi_pretrain_rollout_len: int = 33  # encoder observations (one per decision) per training sequence
     isi_pretrain_epochs: int = 8      # Adam steps per rollout segment
     isi_pretrain_lr: float = 2e-3     # cosine-annealed to 0 over the pre-training
+    # or: a finished supervised run's checkpoint directory (bench/headroom.py --identify-checkpoint
+    # DIR writes DIR/<layout>) whose inference network starts the run's ("": none)
+    isi_pretrain_from: str = ""
     # --- run ------------------------------------------------------------------------------------
     seed: int = 0
     num_seeds: int = 1
@@ -270,6 +273,12 @@ def _check(cfg: TrainConfig) -> None:
     if cfg.isi_pretrain_env_steps and not cfg.method.isi_head:
         raise ConfigError(f"config key 'isi_pretrain_env_steps' pre-trains the inferred-state head; isi "
                           f"{cfg.isi!r} has none (use isi: a, b, c, d or e)")
+    if cfg.isi_pretrain_from and not cfg.method.isi_head:
+        raise ConfigError(f"config key 'isi_pretrain_from' initialises the inferred-state head; isi "
+                          f"{cfg.isi!r} has none (use isi: a, b, c, d or e)")
+    if cfg.isi_pretrain_from and cfg.isi_pretrain_env_steps:
+        raise ConfigError("config keys 'isi_pretrain_from' and 'isi_pretrain_env_steps' both set the inference "
+                          "network's start: give one (isi_pretrain_env_steps: 0 to start from the saved run)")
     if cfg.isi_pretrain_env_steps and cfg.isi_pretrain_env_steps < cfg.isi_pretrain_num_envs * cfg.isi_pretrain_rollout_len * cfg.decision_interval:
         raise ConfigError(f"config key 'isi_pretrain_env_steps' ({cfg.isi_pretrain_env_steps}) is less than one "
                           f"pre-training iteration (isi_pretrain_num_envs x isi_pretrain_rollout_len x "

@@ -309,6 +309,41 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
     return c[0], tuple(jnp.asarray(x) for x in hist)
 
 
+def restore_isi(env, env_params, directory: str):
+    """The inference network ``{"encoder": ..., "isi": ...}`` of the *finished* supervised run
+    whose checkpoints are in ``directory`` (:func:`train_isi`'s ``checkpoint_dir``;
+    ``bench/headroom.py --identify-checkpoint DIR`` writes ``DIR/LAYOUT``), and that run's
+    :class:`IdentifyConfig`. ``env_params`` only shapes the restore template (any world of
+    ``env``). A ``ValueError`` names the problem: no run there, another layout or slot count
+    than ``env``'s, or a run that has not finished its iterations."""
+    import json
+    import os
+
+    from jaxnav import checkpoint
+
+    path = os.path.join(directory, CHECKPOINT_CONFIG)
+    if not os.path.exists(path):
+        raise ValueError(f"{directory} holds no supervised identifiability run (no {CHECKPOINT_CONFIG}); "
+                         f"bench/headroom.py --identify-checkpoint DIR writes one to DIR/<layout>")
+    with open(path) as f:
+        saved = json.load(f)
+    known = {f.name for f in dataclasses.fields(IdentifyConfig)}
+    cfg = IdentifyConfig(**{k: v for k, v in saved.get("identify", {}).items() if k in known})
+    slots = [env.n_vehicles, env.n_pedestrians]
+    if saved.get("layout") != str(env.layout.name) or saved.get("slots") != slots:
+        raise ValueError(f"{directory} holds a run on layout {saved.get('layout')!r} with slots {saved.get('slots')} "
+                         f"(vehicles, pedestrians); this environment is {str(env.layout.name)!r} with {slots}")
+    latest = checkpoint.latest_step(directory)
+    if latest is None or latest < cfg.iterations:
+        raise ValueError(f"the supervised run in {directory} has not finished: {latest or 0} of {cfg.iterations} "
+                         f"iterations; run the command that started it again to finish it")
+    init, _ = _trainer(env, cfg, env_params)
+    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), jax.eval_shape(init, jax.random.PRNGKey(0)))
+    hist = tuple(np.zeros(cfg.iterations, np.float32) for _ in range(3))
+    restored = checkpoint.restore(directory, {"carry": template, "history": hist}, step=latest)
+    return jax.tree.map(jnp.asarray, restored["carry"][0]), cfg
+
+
 def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = IdentifyConfig(), max_steps=None):
     """Trait / intention accuracy of ``params`` on scenarios ``keys`` ``[E, 2]`` (reset
     ``fold_in(k, 0)``, step ``t`` ``fold_in(k, t + 1)``, as the evaluation), over the first

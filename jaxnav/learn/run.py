@@ -171,12 +171,35 @@ def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
     resumable)."""
     from jaxnav.learn.identify import train_isi
 
+    if cfg.isi_pretrain_from:
+        return _isi_from(cfg, env)[0]
     ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
     params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
                              checkpoint_dir=ckpt, progress=not quiet)
     if not np.all(np.isfinite(np.asarray(hist[0]))):
         raise FloatingPointError("the inference network's supervised pre-training produced non-finite losses")
     return params
+
+
+def _isi_from(cfg: TrainConfig, env):
+    """The inference network of the finished supervised run ``cfg.isi_pretrain_from`` and its
+    :class:`~jaxnav.learn.identify.IdentifyConfig`; a ``ConfigError`` names what does not fit
+    the run (no finished run there, another layout, encoder, width, extension or view than the
+    method's encoder at one observation per decision)."""
+    from jaxnav.learn.identify import restore_isi
+
+    try:
+        params, icfg = restore_isi(env, cfg.env_params(), cfg.isi_pretrain_from)
+    except ValueError as e:
+        raise ConfigError(f"config key 'isi_pretrain_from': {e}") from None
+    want = dict(hidden=cfg.hidden, encoder=cfg.encoder, motion_inputs=cfg.encoder_motion_inputs,
+                relative_edges=cfg.encoder_relative_edges, observe_every=cfg.decision_interval)
+    diff = [f"{k}: saved {getattr(icfg, k)!r}, the run's {v!r}" for k, v in want.items() if getattr(icfg, k) != v]
+    if diff:
+        raise ConfigError(f"config key 'isi_pretrain_from': the network in {cfg.isi_pretrain_from} does not fit "
+                          f"this run's encoder ({'; '.join(diff)}; the run's: hidden, encoder, "
+                          f"encoder_motion_inputs, encoder_relative_edges, decision_interval)")
+    return params, icfg
 
 
 def _with_isi_pretrained(trainer: Trainer, runner, pretrained: list, seeds: int):
@@ -379,6 +402,8 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             os.makedirs(d, exist_ok=True)
             save_config(c, os.path.join(d, "config.yaml"))
 
+    if cfg0.isi_pretrain_from:
+        _isi_from(cfg0, trainer.env)          # refused here, before the counterfactual pre-training
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):
         k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.seed))
@@ -392,7 +417,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         lane_worlds = _stack([jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], S, 0), w) for w in worlds])
         runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
-    if cfg0.isi_pretrain_env_steps:
+    if cfg0.isi_pretrain_env_steps or cfg0.isi_pretrain_from:
         runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, trainer.env, quiet) for c, d in zip(cfgs, run_dirs)],
                                       S)
     metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]

@@ -68,6 +68,8 @@ def test_env_overrides_are_typed_and_checked():
     (["isi_pretrain_env_steps=1000"], r"isi_pretrain_env_steps' \(1000\) is less than one"),
     (["isi_pretrain_lr=0"], "isi_pretrain_lr"),
     (["isi_pretrain_rollout_len=0"], "isi_pretrain_rollout_len"),
+    (["isi=gt", "isi_pretrain_from=runs/identify/four_way"], "isi_pretrain_from"),
+    (["isi_pretrain_from=runs/identify/four_way", "isi_pretrain_env_steps=100000"], "isi_pretrain_from"),
     (["tp_loss_weight=-0.5"], "tp_loss_weight"),
     (["train_p_aggressive_spread=0.6"], "train_p_aggressive_spread"),         # 0.5 + 0.6 > 1
     (["train_p_aggressive_spread=-0.7"], "train_p_aggressive_spread"),

@@ -1,5 +1,6 @@
 """The training loop: done/reset alignment, variant wiring, frozen counterfactual, resume."""
 
+import os
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -453,3 +454,53 @@ def test_isi_pretrained_networks_replace_every_lane_of_their_group(cf_params):
     assert _tree_equal(out.params["aux"]["tp"], runner.params["aux"]["tp"])
     assert _tree_equal(out.params["actor"], runner.params["actor"])
     assert _tree_equal(out.opt_state, runner.opt_state) and _tree_equal(out.env, runner.env)
+
+
+def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_path):
+    """``isi_pretrain_from``: the run's inference network (every seed lane) starts as the saved
+    supervised run's; a directory that does not fit is refused, naming why, before any
+    pre-training."""
+    import shutil
+
+    from jaxnav.learn.identify import IdentifyConfig, train_isi
+    from jaxnav.learn.run import _isi_from
+
+    cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved", lr_aux=1e-12)
+    env = get_trainer(cfg).env
+    icfg = IdentifyConfig(hidden=cfg.hidden, num_envs=2, rollout_len=6, iterations=2, epochs=1,
+                          observe_every=cfg.decision_interval)
+    d = str(tmp_path / "identify")
+    saved, _ = train_isi(env, env.default_params, icfg, chunk_iterations=1, checkpoint_dir=d)
+    restored, got_cfg = _isi_from(cfg.replace(isi_pretrain_from=d), env)
+    assert got_cfg == icfg and _tree_equal(restored, saved)
+
+    run = jaxnav.train(cfg.replace(isi_pretrain_from=d), quiet=True)
+    fresh = jaxnav.train(cfg.replace(name="fresh"), quiet=True)
+    for lane in range(2):
+        for part in ("encoder", "isi"):
+            got = jax.tree.map(lambda x: np.asarray(x)[lane], run.params["aux"][part])
+            base = jax.tree.map(lambda x: np.asarray(x)[lane], fresh.params["aux"][part])
+            far = max(float(np.abs(a - b).max()) for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(saved[part])))
+            near = max(float(np.abs(a - b).max()) for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(saved[part])))
+            assert near < 1e-3 * far, (lane, part, near, far)     # lr_aux ~ 0: still the saved network
+
+    # what does not fit is a ConfigError naming it
+    with pytest.raises(jaxnav.ConfigError, match="hidden: saved 8, the run's 16"):
+        _isi_from(cfg.replace(isi_pretrain_from=d, hidden=16), env)
+    k = cfg.decision_interval
+    with pytest.raises(jaxnav.ConfigError, match=f"observe_every: saved {k}, the run's {k + 1}"):
+        _isi_from(cfg.replace(isi_pretrain_from=d, decision_interval=k + 1), env)
+    with pytest.raises(jaxnav.ConfigError, match="holds no supervised identifiability run"):
+        _isi_from(cfg.replace(isi_pretrain_from=str(tmp_path / "nowhere")), env)
+    unfinished = str(tmp_path / "unfinished")
+    shutil.copytree(d, unfinished)
+    shutil.rmtree(os.path.join(unfinished, "2"))
+    with pytest.raises(jaxnav.ConfigError, match="has not finished: 1 of 2 iterations"):
+        _isi_from(cfg.replace(isi_pretrain_from=unfinished), env)
+    other = jaxnav.make("t_junction", n_vehicles=4, n_pedestrians=2)
+    with pytest.raises(jaxnav.ConfigError, match="layout"):
+        _isi_from(cfg.replace(isi_pretrain_from=d), other)
+    # refused before the counterfactual pre-training starts
+    with pytest.raises(jaxnav.ConfigError, match="isi_pretrain_from"):
+        jaxnav.train(cfg.replace(name="refused", isi_pretrain_from=unfinished), quiet=True)
+    assert not (tmp_path / "refused" / "counterfactual").exists()
