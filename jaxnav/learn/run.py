@@ -402,8 +402,11 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             os.makedirs(d, exist_ok=True)
             save_config(c, os.path.join(d, "config.yaml"))
 
-    if cfg0.isi_pretrain_from:
-        _isi_from(cfg0, trainer.env)          # refused here, before the counterfactual pre-training
+    # a resumed run restores its inference network with the rest (the source is not read again);
+    # a fresh one is refused here, before the counterfactual pre-training, if the source does not fit
+    from_saved = bool(cfg0.isi_pretrain_from) and not (resume and _start_step(ckpt_dirs, from_step) is not None)
+    if from_saved:
+        _isi_from(cfg0, trainer.env)
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):
         k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.seed))
@@ -417,7 +420,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         lane_worlds = _stack([jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], S, 0), w) for w in worlds])
         runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
-    if cfg0.isi_pretrain_env_steps or cfg0.isi_pretrain_from:
+    if cfg0.isi_pretrain_env_steps or from_saved:
         runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, trainer.env, quiet) for c, d in zip(cfgs, run_dirs)],
                                       S)
     metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]

@@ -504,3 +504,7 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
     with pytest.raises(jaxnav.ConfigError, match="isi_pretrain_from"):
         jaxnav.train(cfg.replace(name="refused", isi_pretrain_from=unfinished), quiet=True)
     assert not (tmp_path / "refused" / "counterfactual").exists()
+    # resuming (here: the finished run) restores it without reading the source again
+    os.rename(d, str(tmp_path / "moved"))
+    again = jaxnav.train(cfg.replace(isi_pretrain_from=d), quiet=True)
+    assert _tree_equal(again.params, run.params)
