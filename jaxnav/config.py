@@ -408,5 +408,14 @@ def _read_yaml(path) -> dict:
 
 
 def save_config(cfg: TrainConfig, path: str) -> None:
-    with open(path, "w") as f:
-        yaml.safe_dump(cfg.to_dict(), f, sort_keys=False)
+    """Write ``cfg`` as YAML to ``path`` atomically (a temporary file, then a rename), so a
+    process reading the run's ``config.yaml`` meanwhile (``eval.py`` beside a resumed run)
+    never sees it half written."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w") as f:
+            yaml.safe_dump(cfg.to_dict(), f, sort_keys=False)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

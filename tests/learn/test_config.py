@@ -146,3 +146,24 @@ def test_isi_pretrain_config_follows_the_run():
     assert (ic.num_envs, ic.rollout_len, ic.observe_every, ic.iterations) == (32, 99, 3, 189)
     assert (ic.epochs, ic.lr, ic.lr_schedule, ic.seed, ic.ego_policy) == (8, 2e-3, "cosine", 5, "mixed")
     assert (ic.hidden, ic.encoder, ic.motion_inputs, ic.relative_edges) == (64, "st_gat", True, False)
+
+
+def test_save_config_is_atomic(tmp_path, monkeypatch):
+    """A write that fails part-way leaves the earlier config.yaml whole (eval.py may be reading it)."""
+    from jaxnav import config as C
+
+    path = str(tmp_path / "config.yaml")
+    first = load_config(overrides=["hidden=16"])
+    C.save_config(first, path)
+    assert load_config(path) == first
+
+    def broken_dump(data, f, **kw):
+        f.write("name: half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(C.yaml, "safe_dump", broken_dump)
+    with pytest.raises(OSError, match="disk full"):
+        C.save_config(first.replace(hidden=32), path)
+    monkeypatch.undo()
+    assert load_config(path) == first
+    assert os.listdir(tmp_path) == ["config.yaml"]          # no temporary file left behind
