@@ -171,8 +171,6 @@ def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
     resumable)."""
     from jaxnav.learn.identify import train_isi
 
-    if cfg.isi_pretrain_from:
-        return _isi_from(cfg, env)[0]
     ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
     params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
                              checkpoint_dir=ckpt, progress=not quiet)
@@ -402,11 +400,11 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             os.makedirs(d, exist_ok=True)
             save_config(c, os.path.join(d, "config.yaml"))
 
+    start = _start_step(ckpt_dirs, from_step) if resume else None
     # a resumed run restores its inference network with the rest (the source is not read again);
-    # a fresh one is refused here, before the counterfactual pre-training, if the source does not fit
-    from_saved = bool(cfg0.isi_pretrain_from) and not (resume and _start_step(ckpt_dirs, from_step) is not None)
-    if from_saved:
-        _isi_from(cfg0, trainer.env)
+    # a fresh one reads it here, refused before the counterfactual pre-training if it does not fit
+    # (the groups of a sweep share isi_pretrain_from, so one restore serves them all)
+    saved_isi = _isi_from(cfg0, trainer.env)[0] if cfg0.isi_pretrain_from and start is None else None
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):
         k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.seed))
@@ -420,14 +418,15 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         lane_worlds = _stack([jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], S, 0), w) for w in worlds])
         runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
-    if cfg0.isi_pretrain_env_steps or from_saved:
+    if saved_isi is not None:
+        runner = _with_isi_pretrained(trainer, runner, [saved_isi] * G, S)
+    elif cfg0.isi_pretrain_env_steps:
         runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, trainer.env, quiet) for c, d in zip(cfgs, run_dirs)],
                                       S)
     metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
     rows: list[list[dict]] = [[] for _ in cfgs]
     done = 0
     distribute.barrier("jaxnav_before_restore")
-    start = _start_step(ckpt_dirs, from_step) if resume else None
     if start is not None:
         template = _zeros_template(lambda r: _lanes(r, 0, S), runner)
         parts = []
