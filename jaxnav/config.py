@@ -15,6 +15,7 @@ from typing import Any, Literal, get_args, get_origin
 
 import yaml
 
+from jaxnav.files import atomic_write
 from jaxnav.methods import ISI_VARIANTS, TP_MODES, MethodSpec, method_spec
 from jaxnav.sim.params import EnvParams, validate_params
 
@@ -408,14 +409,8 @@ def _read_yaml(path) -> dict:
 
 
 def save_config(cfg: TrainConfig, path: str) -> None:
-    """Write ``cfg`` as YAML to ``path`` atomically (a temporary file, then a rename), so a
+    """Write ``cfg`` as YAML to ``path`` atomically (:func:`jaxnav.files.atomic_write`), so a
     process reading the run's ``config.yaml`` meanwhile (``eval.py`` beside a resumed run)
     never sees it half written."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "w") as f:
-            yaml.safe_dump(cfg.to_dict(), f, sort_keys=False)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with atomic_write(path) as f:
+        yaml.safe_dump(cfg.to_dict(), f, sort_keys=False)

@@ -15,6 +15,7 @@ import numpy as np
 from jaxnav import checkpoint
 from jaxnav.evaluate.metrics import HIT_RATES, METRICS
 from jaxnav.evaluate.scenarios import DEFAULT_EVAL_KEY
+from jaxnav.files import atomic_write
 
 _COLUMNS = (  # (header, metric, format)
     ("completion", "completion_rate", "{:.3f}"), ("collision", "collision_rate", "{:.3f}"),
@@ -71,7 +72,8 @@ class EvalTable:
         return json_safe({"seconds": self.seconds, "rows": self.rows})
 
     def to_json(self, path: str) -> str:
-        with open(path, "w") as f:
+        """Write :meth:`to_dict` as JSON to ``path`` (atomically); returns ``path``."""
+        with atomic_write(path) as f:
             json.dump(self.to_dict(), f, indent=2)
         return path
 
@@ -189,10 +191,8 @@ def write_eval_json(table: EvalTable, run_dir: str) -> str:
     for r in table.rows:
         data[setting_key(r)] = json_safe({**r, "seconds": table.seconds})
     path = eval_json_path(run_dir)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
+    with atomic_write(path) as f:
         json.dump(data, f, indent=2, sort_keys=True)
-    os.replace(tmp, path)
     return path
 
 

@@ -264,6 +264,7 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
     import os
 
     from jaxnav import checkpoint
+    from jaxnav.files import atomic_write
 
     if chunk_iterations is not None and chunk_iterations < 1:
         raise ValueError(f"chunk_iterations must be >= 1, got {chunk_iterations}")
@@ -284,10 +285,8 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
             c, hist, done = saved["carry"], tuple(np.array(x) for x in saved["history"]), int(latest)
         else:
             os.makedirs(checkpoint_dir, exist_ok=True)
-            tmp = os.path.join(checkpoint_dir, CHECKPOINT_CONFIG + ".tmp")
-            with open(tmp, "w") as f:
+            with atomic_write(os.path.join(checkpoint_dir, CHECKPOINT_CONFIG)) as f:
                 json.dump(description, f, indent=1)
-            os.replace(tmp, os.path.join(checkpoint_dir, CHECKPOINT_CONFIG))
     bar = None
     if progress:
         from tqdm.auto import tqdm

@@ -23,6 +23,7 @@ import yaml
 
 from jaxnav import checkpoint
 from jaxnav.config import ConfigError, TrainConfig, save_config
+from jaxnav.files import atomic_write
 from jaxnav.learn import distribute
 from jaxnav.learn.pretrain import pretrain_counterfactual
 from jaxnav.learn.trainer import Trainer
@@ -217,13 +218,11 @@ def _write_metrics(path: str, rows: list[dict]):
     if not rows:
         return
     keys = list(rows[0].keys())
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
+    with atomic_write(path, newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         for r in rows:
             w.writerow(r)
-    os.replace(tmp, path)
 
 
 _INT = re.compile(r"[+-]?[0-9]+")
