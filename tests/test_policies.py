@@ -130,17 +130,19 @@ def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder(
     # the ego stopped at its line; an east-lane driver arriving in ~2 s, nothing else
     ego_s = L.EGO_STOP_S - 2.25 - 0.3
     decisions = {}
-    for intention in (0, 1):
-        st = _scene({0: (L.LANE_HALF - 22.0, 8.5, 0, intention, False)}, ego_s=ego_s)
-        ob = driver.PrivilegedObservation(obs=jnp.zeros((ENV.num_agents, 7)), trait=st.vehicles.trait,
-                                          intention=st.vehicles.intention, true_pos=jnp.zeros((ENV.num_agents, 2)),
-                                          new_agent=jnp.zeros(ENV.num_agents, bool), episode_start=jnp.asarray(False),
-                                          state=st)
-        for knows in ("all", "intention"):                   # the intention is what decides here
-            name = {"all": "planner_informed", "intention": "planner_knows_intention"}[knows]
-            planner, privileged = Pol.make_policy(name, ENV, NO_SPAWN, Pol.PolicyOptions(horizon_s=6.0, copies=4))
-            assert privileged
-            _, action, extras = jax.jit(planner)(jnp.int32(0), ob, jax.random.key(0))
+    for knows in ("all", "intention"):                       # the intention is what decides here
+        name = {"all": "planner_informed", "intention": "planner_knows_intention"}[knows]
+        planner, privileged = Pol.make_policy(name, ENV, NO_SPAWN, Pol.PolicyOptions(horizon_s=6.0, copies=4))
+        assert privileged
+        planner = jax.jit(planner)                           # one compile serves both scenes
+        for intention in (0, 1):
+            st = _scene({0: (L.LANE_HALF - 22.0, 8.5, 0, intention, False)}, ego_s=ego_s)
+            ob = driver.PrivilegedObservation(obs=jnp.zeros((ENV.num_agents, 7)), trait=st.vehicles.trait,
+                                              intention=st.vehicles.intention,
+                                              true_pos=jnp.zeros((ENV.num_agents, 2)),
+                                              new_agent=jnp.zeros(ENV.num_agents, bool),
+                                              episode_start=jnp.asarray(False), state=st)
+            _, action, extras = planner(jnp.int32(0), ob, jax.random.key(0))
             decisions[knows, intention] = (int(action), bool(extras["go_ok"]))
     for knows in ("all", "intention"):
         assert decisions[knows, 0] == (Pol.GO, True)          # a yielder: the go plan survives

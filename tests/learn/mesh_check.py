@@ -55,14 +55,17 @@ def check_envs():
 
 
 def check_seeds():
-    """Four seeds, one per device, == the four seeds vmapped on one device."""
-    cfg = tiny(isi="none", tp="none", interactivity=False)
-    tr4, r4, _ = _train(cfg.replace(devices="all"), 4, None)
-    assert tr4.placement(4).mode == "seeds"
-    leaf = jax.tree.leaves(r4.params)[0]
-    assert len(leaf.sharding.device_set) == 4 and not leaf.sharding.is_fully_replicated
-    _, r1, _ = _train(cfg.replace(devices="1"), 4, None)
-    _close(r4.params, r1.params, "params")
+    """Four seeds are placed one per device: the parameters, Adam's state and the
+    environments split over the seed axis. (That the seeds layout trains as one device does
+    is ``check_sweep``'s: its 2 values x 2 seeds are 4 lanes in this layout.)"""
+    cfg = tiny(isi="none", tp="none", interactivity=False, devices="all")
+    tr = Trainer(cfg)
+    assert tr.placement(4).mode == "seeds"
+    runner = tr.init_placed(jax.random.split(jax.random.PRNGKey(0), 4), None)
+    for what in ("params", "opt_state", "env"):
+        for leaf in jax.tree.leaves(getattr(runner, what)):
+            if getattr(leaf, "ndim", 0) and leaf.shape[0] == 4:
+                assert len(leaf.sharding.device_set) == 4 and not leaf.sharding.is_fully_replicated, what
 
 
 def check_indivisible():
