@@ -2,10 +2,11 @@
 
 ``eval.py`` may read a run directory while ``train.py`` resumes it (``config.yaml``,
 ``metrics.csv``), two evaluations may merge rows into one ``eval.json`` (the later write wins
-whole; a read-merge-write is not a lock), and a kill may come mid-write. :func:`atomic_write` writes to a temporary file in the same directory and renames it
-over the target (``os.replace``, atomic on POSIX and Windows within one file system): the
-target is either the old file or the new one, never a part of either; on an error the
-temporary file is removed and the old file is left as it was.
+whole; a read-merge-write is not a lock), and a kill may come mid-write. :func:`atomic_write`
+writes to a temporary file in the same directory and renames it over the target
+(``os.replace``, atomic on POSIX and Windows within one file system): the target is either the
+old file or the new one, never a part of either; on an error the temporary file is removed and
+the old file is left as it was.
 """
 
 from __future__ import annotations
