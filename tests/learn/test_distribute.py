@@ -15,7 +15,8 @@ def test_on_four_simulated_devices():
     environments over 4 devices give one device's parameters (float tolerance); seeds — 4 seeds
     are placed one per device (that this layout trains as one device is the sweep's check);
     indivisible — 6 environments on 4 devices is a clear error before compiling; eval —
-    scenarios over 4 devices give one device's metrics; sweep — a p(Aggressive) sweep over 4 devices (one lane per device) gives one device's parameters."""
+    scenarios over 4 devices give one device's metrics; sweep — a p(Aggressive) sweep over 4
+    devices (one lane per device) gives one device's parameters."""
     checks = ["indivisible", "envs", "seeds", "eval", "sweep"]
     out = run(["tests.learn.mesh_check", *checks], XLA_FLAGS="--xla_force_host_platform_device_count=4")
     assert out.returncode == 0, out.stdout + out.stderr[-3000:]
