@@ -343,6 +343,19 @@ def restore_isi(env, env_params, directory: str):
     return jax.tree.map(jnp.asarray, restored["carry"][0]), cfg
 
 
+def world_differences(directory: str, env_params) -> list[str]:
+    """The :class:`~jaxnav.sim.params.EnvParams` fields on which the world the supervised run
+    in ``directory`` was trained on differs from ``env_params``, as ``"field: saved X, now Y"``
+    (empty for the same world, or for a run written before its world was recorded)."""
+    import json
+    import os
+
+    with open(os.path.join(directory, CHECKPOINT_CONFIG)) as f:
+        saved = json.load(f).get("env_params", {})
+    now = {f.name: np.asarray(getattr(env_params, f.name)).tolist() for f in dataclasses.fields(env_params)}
+    return [f"{k}: saved {saved[k]!r}, now {v!r}" for k, v in now.items() if k in saved and saved[k] != v]
+
+
 def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = IdentifyConfig(), max_steps=None):
     """Trait / intention accuracy of ``params`` on scenarios ``keys`` ``[E, 2]`` (reset
     ``fold_in(k, 0)``, step ``t`` ``fold_in(k, t + 1)``, as the evaluation), over the first

@@ -184,8 +184,13 @@ def _isi_from(cfg: TrainConfig, env):
     """The inference network of the finished supervised run ``cfg.isi_pretrain_from`` and its
     :class:`~jaxnav.learn.identify.IdentifyConfig`; a ``ConfigError`` names what does not fit
     the run (no finished run there, another layout, encoder, width, extension or view than the
-    method's encoder at one observation per decision)."""
-    from jaxnav.learn.identify import restore_isi
+    method's encoder at one observation per decision). A reader trained on another world than
+    the run's (another ``p_aggressive``, yielding probabilities, ...; or any world when the run
+    trains over a range, ``train_p_aggressive_spread`` > 0) is allowed — starting from it is a
+    transfer the user may want — but named in a ``UserWarning``."""
+    import warnings
+
+    from jaxnav.learn.identify import restore_isi, world_differences
 
     try:
         params, icfg = restore_isi(env, cfg.env_params(), cfg.isi_pretrain_from)
@@ -198,6 +203,15 @@ def _isi_from(cfg: TrainConfig, env):
         raise ConfigError(f"config key 'isi_pretrain_from': the network in {cfg.isi_pretrain_from} does not fit "
                           f"this run's encoder ({'; '.join(diff)}; the run's: hidden, encoder, "
                           f"encoder_motion_inputs, encoder_relative_edges, decision_interval)")
+    worlds = world_differences(cfg.isi_pretrain_from, cfg.env_params())
+    if cfg.train_p_aggressive_spread > 0:
+        lo = float(cfg.env_params().p_aggressive)
+        worlds.append(f"the run trains over p_aggressive {lo:g} .. {lo + cfg.train_p_aggressive_spread:g} "
+                      f"(train_p_aggressive_spread), the reader on one world")
+    if worlds:
+        warnings.warn(f"config key 'isi_pretrain_from': the network in {cfg.isi_pretrain_from} was trained on "
+                      f"another world than this run's ({'; '.join(worlds)}); it starts the run all the same",
+                      UserWarning, stacklevel=2)
     return params, icfg
 
 

@@ -1,6 +1,7 @@
 """The training loop: done/reset alignment, variant wiring, frozen counterfactual, resume."""
 
 import os
+import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -470,9 +471,18 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
     icfg = IdentifyConfig(hidden=cfg.hidden, num_envs=2, rollout_len=6, iterations=2, epochs=1,
                           observe_every=cfg.decision_interval)
     d = str(tmp_path / "identify")
-    saved, _ = train_isi(env, env.default_params, icfg, chunk_iterations=1, checkpoint_dir=d)
-    restored, got_cfg = _isi_from(cfg.replace(isi_pretrain_from=d), env)
+    saved, _ = train_isi(env, cfg.env_params(), icfg, chunk_iterations=1, checkpoint_dir=d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                  # the run's own world: no warning
+        restored, got_cfg = _isi_from(cfg.replace(isi_pretrain_from=d), env)
     assert got_cfg == icfg and _tree_equal(restored, saved)
+    # another world, or a range of worlds, is allowed but named
+    p = float(cfg.env_params().p_aggressive)
+    with pytest.warns(UserWarning, match=rf"another world.*p_aggressive: saved {p!r}, now 0\.25\b"):
+        other_world, _ = _isi_from(cfg.replace(isi_pretrain_from=d, env={**cfg.env, "p_aggressive": 0.25}), env)
+    assert _tree_equal(other_world, saved)
+    with pytest.warns(UserWarning, match=r"trains over p_aggressive .*train_p_aggressive_spread"):
+        _isi_from(cfg.replace(isi_pretrain_from=d, train_p_aggressive_spread=0.2), env)
 
     run = jaxnav.train(cfg.replace(isi_pretrain_from=d), quiet=True)
     fresh = jaxnav.train(cfg.replace(name="fresh"), quiet=True)
