@@ -18,6 +18,7 @@ from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.learn import targets
 from jaxnav.learn.keys import raw_key
+from jaxnav.learn.rollout import training_worlds
 from jaxnav.learn.variants import make_encoder
 from jaxnav.sim import driver
 from jaxnav.sim import make as make_env
@@ -40,7 +41,8 @@ class Pretrainer:
     def __init__(self, cfg: TrainConfig, iterations_per_chunk: int = 5):
         self.cfg = cfg
         self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
-        self.env_params = cfg.env_params().replace(ego=False)
+        # the run's training worlds without the ego (one world, or its p(Aggressive) range)
+        self.env_params = training_worlds(cfg, cfg.env_params().replace(ego=False), cfg.pretrain_num_envs)
         self.encoder = make_encoder(cfg, with_ego=False)
         self.head = nets.TrajectoryHead(horizon=cfg.horizon, hidden=cfg.hidden)
         self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr_aux, eps=1e-5))

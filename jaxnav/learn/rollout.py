@@ -227,18 +227,20 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     return {"env_state": env_state, "ob": ob, "carry": carry}, traj
 
 
-def training_worlds(cfg, env_params):
-    """The worlds the ``cfg.num_envs`` training environments run in: ``env_params`` itself (one
-    shared world) unless ``cfg.train_p_aggressive_spread`` is set, then every leaf broadcast to
-    ``[num_envs]`` with environment ``i`` at p(Aggressive) ``p + spread · i / (num_envs − 1)``
-    (``p`` the world's; a fixed world per environment slot for the whole run). Works on a shared
-    world and, under ``vmap``, on one lane of a p(Aggressive) sweep."""
+def training_worlds(cfg, env_params, num_envs: int | None = None):
+    """The worlds the ``num_envs`` (default ``cfg.num_envs``) training environments run in:
+    ``env_params`` itself (one shared world) unless ``cfg.train_p_aggressive_spread`` is set,
+    then every leaf broadcast to ``[num_envs]`` with environment ``i`` at p(Aggressive)
+    ``p + spread · i / (num_envs − 1)`` (``p`` the world's; a fixed world per environment slot
+    for the whole run). Works on a shared world and, under ``vmap``, on one lane of a
+    p(Aggressive) sweep. The counterfactual pre-training draws its ``pretrain_num_envs``
+    environments from the same range."""
     from jaxnav.evaluate.scenarios import batched_params   # lazy: jaxnav.evaluate imports this module
 
     spread = cfg.train_p_aggressive_spread
     if not spread:
         return env_params
-    frac = jnp.linspace(0.0, 1.0, cfg.num_envs)              # [0.] for a single environment
+    frac = jnp.linspace(0.0, 1.0, cfg.num_envs if num_envs is None else num_envs)   # [0.] for one
     return batched_params(env_params, jnp.clip(env_params.p_aggressive + spread * frac, 0.0, 1.0))
 
 

@@ -340,7 +340,8 @@ def test_act_true_states_gives_an_inferring_policy_the_truth(full, cf_params):
 def test_train_p_aggressive_spread_gives_each_env_its_world():
     """``train_p_aggressive_spread``: environment i trains at p + spread * i / (num_envs - 1), in
     the reset and in the rollouts (p 0 -> 1 over two envs: every driver of env 0 conservative,
-    every one of env 1 aggressive, spawns included); the other world numbers are shared."""
+    every one of env 1 aggressive, spawns included), and in the counterfactual pre-training's
+    environments; the other world numbers are shared."""
     # 40 decisions of 1 s: past the 25 s time limit, so env resets and fresh spawns are read too
     cfg = tiny(**VARIANTS["none"], num_envs=2, num_minibatches=1, train_p_aggressive_spread=1.0,
                env={"p_aggressive": 0.0}, rollout_len=40, decision_interval=10)
@@ -361,6 +362,15 @@ def test_train_p_aggressive_spread_gives_each_env_its_world():
         trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
         assert present[0].any() and present[1].any()
         assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
+    # the counterfactual pre-training (no ego) draws its environments from the same range
+    pt = Pretrainer(cfg.replace(pretrain_num_envs=2))
+    np.testing.assert_allclose(np.asarray(pt.env_params.p_aggressive), [0.0, 1.0])
+    assert not np.asarray(pt.env_params.ego).any()
+    ob = jax.jit(pt.init)(jax.random.PRNGKey(2)).ob
+    trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
+    assert present[0].any() and present[1].any()
+    assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
+    assert float(Pretrainer(cfg.replace(train_p_aggressive_spread=0.0)).env_params.p_aggressive) == 0.0
     # one lane of a p(Aggressive) sweep: the spread starts from that lane's p
     lanes = jax.vmap(lambda p: R.training_worlds(cfg.replace(train_p_aggressive_spread=0.4),
                                                  base.replace(p_aggressive=p)).p_aggressive)
