@@ -17,3 +17,30 @@ TEST_OPT_LEVEL = f"{OPT_FLAG}=0"
 # before any test initialises a JAX backend (XLA reads the flags then, not at import)
 if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()
+
+# Longest files first. xdist's `--dist loadfile` hands each worker whole files from a queue in
+# collection order (`--no-loadscope-reorder`, pyproject.toml; its default orders files by their
+# number of tests), so starting the long ones first keeps both workers busy to the end (longest
+# processing time first) instead of leaving one idle while the other runs a long file it took
+# late. Seconds on one worker, session 24 (`docs/performance.md#tests`); a file not named here
+# keeps its place after these, and a stale figure costs only balance, never a result.
+FILE_SECONDS = {
+    "tests/learn/test_trainer.py": 514, "tests/learn/test_distribute.py": 155, "tests/test_policies.py": 128,
+    "tests/test_evaluate.py": 102, "tests/learn/test_multihost.py": 90, "tests/test_golden.py": 69,
+    "tests/test_notebook.py": 66, "tests/learn/test_identify.py": 65, "tests/test_belief.py": 43,
+    "tests/learn/test_run_cli.py": 41, "tests/learn/test_sweep.py": 35, "tests/sim/test_driver.py": 35,
+    "tests/nets/test_graph.py": 24, "tests/nets/test_encoder.py": 20, "tests/sim/test_env.py": 19,
+    "tests/nets/test_policy.py": 16, "tests/sim/test_interactions.py": 14,
+}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Order the collected tests file by file, longest files (``FILE_SECONDS``) first; a stable
+    sort, so every file's tests keep their order (and their module-scoped fixtures)."""
+    root = str(config.rootpath)
+
+    def seconds(item):
+        path = os.path.relpath(str(item.path), root).replace(os.sep, "/")
+        return -FILE_SECONDS.get(path, 0)
+
+    items.sort(key=seconds)
