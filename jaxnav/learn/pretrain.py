@@ -9,6 +9,8 @@ the with-ego head. Same compiled-chunk structure as the trainer.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -78,20 +80,31 @@ class Pretrainer:
 
         return jax.lax.scan(body, carry0, (obs, reset))      # (final carry, mu [T, b, A, T_f, 2])
 
-    def _iteration(self, s: PretrainState, _):
+    def _collect(self, env_params, env_state, ob, key):
+        """One segment of ``pretrain_rollout_len`` observations (at the decision interval) of the
+        batch in ``env_params`` without the ego: (env_state, ob, obs ``[T, B, A, 7]``, reset
+        ``[T, B, A]``, targets ``[T, B, A, horizon, 2]`` m, target mask ``[T, B, A, horizon]``;
+        the ego's slot masked out)."""
         cfg = self.cfg
-        key, k_roll, k_mb = jax.random.split(s.key, 3)
         b = cfg.pretrain_num_envs
-
-        # COLLECT TRAJECTORIES (no ego: the action is ignored; each step key goes to the simulator)
-        keys = driver.step_keys(k_roll, cfg.pretrain_rollout_len, b)
+        # no ego: the action is ignored; each step key goes to the simulator
+        keys = driver.step_keys(key, cfg.pretrain_rollout_len, b)
         (st, ob, _, _), (o, tp, na, es, dn) = driver.drive(
-            self.env, _no_action, self.env_params, s.env_state, s.ob, jnp.zeros((b,)), (keys, keys),
+            self.env, _no_action, env_params, env_state, ob, jnp.zeros((b,)), (keys, keys),
             record=lambda ob, a, ex, r: (ob.obs, ob.true_pos, ob.new_agent, ob.episode_start, r.done),
             decision_interval=cfg.decision_interval)
         reset = na | es[..., None]
         tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.horizon)
         tmask = tmask & (jnp.arange(o.shape[2]) > 0)[:, None]
+        return st, ob, o, reset, tgt, tmask
+
+    def _iteration(self, s: PretrainState, _):
+        cfg = self.cfg
+        key, k_roll, k_mb = jax.random.split(s.key, 3)
+        b = cfg.pretrain_num_envs
+
+        # COLLECT TRAJECTORIES
+        st, ob, o, reset, tgt, tmask = self._collect(self.env_params, s.env_state, s.ob, k_roll)
 
         # UPDATE NETWORK (epochs x minibatches over environments, whole sequences)
         n_mb = max(1, min(4, b))
@@ -118,14 +131,45 @@ class Pretrainer:
                                                  jax.random.split(k_mb, cfg.pretrain_epochs))
         # carry the encoder memory forward to the next rollout (and measure the fit on the way)
         carry, mu = self._predict_sequence(params, s.carry, o, reset)
-        sq = jnp.sum(jnp.square(jnp.where(tmask[..., None], mu - tgt, 0.0)), -1)
-        ade = jnp.sum(jnp.sqrt(sq + 1e-12) * tmask) / jnp.maximum(tmask.sum(), 1)
+        ade = displacement_error(mu, tgt, tmask)
         s = PretrainState(params=params, opt_state=opt_state, env_state=st, ob=ob, carry=carry, key=key,
                           iteration=s.iteration + 1)
         return s, {"cf_tp_loss": loss.mean(), "cf_ade": ade}
 
     def _chunk(self, s: PretrainState):
         return jax.lax.scan(self._iteration, s, None, length=self.iterations_per_chunk)
+
+    @functools.partial(jax.jit, static_argnums=(0, 4))
+    def heldout_ade(self, params, env_params, key, segments: int):
+        """How well the predictor ``params`` (``{"encoder", "head"}``) fits worlds it did not
+        train on: ADE (m) over ``segments`` consecutive segments of ``pretrain_num_envs`` fresh
+        environments of ``env_params`` (the ego removed; shared or batched ``[B]``), the
+        encoder's memory carried from segment to segment as in training, no update. Returns
+        (ADE over every masked future point of every segment, float; per-segment ADEs
+        ``[segments]``)."""
+        b, a = self.cfg.pretrain_num_envs, self.env.num_agents
+        k_env, key = jax.random.split(raw_key(key))
+        env_params = env_params.replace(ego=jnp.zeros_like(jnp.asarray(env_params.ego)))     # no ego, as in training
+        st, ob = driver.reset(self.env, jax.random.split(k_env, b), env_params)
+        carry = jax.vmap(lambda _: self.encoder.initial_carry(a))(jnp.arange(b))
+
+        def segment(c, k):
+            st, ob, carry = c
+            st, ob, o, reset, tgt, tmask = self._collect(env_params, st, ob, k)
+            carry, mu = self._predict_sequence(params, carry, o, reset)
+            sq = jnp.sum(jnp.square(jnp.where(tmask[..., None], mu - tgt, 0.0)), -1)
+            return (st, ob, carry), (jnp.sum(jnp.sqrt(sq + 1e-12) * tmask), tmask.sum(),
+                                     displacement_error(mu, tgt, tmask))
+
+        _, (total, count, per_segment) = jax.lax.scan(segment, (st, ob, carry), jax.random.split(key, segments))
+        return total.sum() / jnp.maximum(count.sum(), 1), per_segment
+
+
+def displacement_error(mu, target, mask):
+    """Average displacement error (m): the mean Euclidean distance between predicted ``mu`` and
+    ``target`` positions ``[..., 2]`` over the points where ``mask`` ``[...]`` is set (0 if none)."""
+    sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - target, 0.0)), -1)
+    return jnp.sum(jnp.sqrt(sq + 1e-12) * mask) / jnp.maximum(mask.sum(), 1)
 
 
 def _no_action(carry, ob, key):
