@@ -29,8 +29,8 @@ FILE_SECONDS = {
     "tests/test_evaluate.py": 102, "tests/learn/test_multihost.py": 90, "tests/test_golden.py": 69,
     "tests/test_notebook.py": 66, "tests/learn/test_identify.py": 65, "tests/test_belief.py": 43,
     "tests/learn/test_run_cli.py": 41, "tests/learn/test_sweep.py": 35, "tests/sim/test_driver.py": 35,
-    "tests/learn/test_pretrain.py": 25, "tests/nets/test_graph.py": 24, "tests/nets/test_encoder.py": 20, "tests/sim/test_env.py": 19,
-    "tests/nets/test_policy.py": 16, "tests/sim/test_interactions.py": 14,
+    "tests/learn/test_pretrain.py": 25, "tests/nets/test_graph.py": 24, "tests/nets/test_encoder.py": 20,
+    "tests/sim/test_env.py": 19, "tests/nets/test_policy.py": 16, "tests/sim/test_interactions.py": 14,
 }
 
 

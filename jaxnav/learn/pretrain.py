@@ -157,19 +157,24 @@ class Pretrainer:
             st, ob, carry = c
             st, ob, o, reset, tgt, tmask = self._collect(env_params, st, ob, k)
             carry, mu = self._predict_sequence(params, carry, o, reset)
-            sq = jnp.sum(jnp.square(jnp.where(tmask[..., None], mu - tgt, 0.0)), -1)
-            return (st, ob, carry), (jnp.sum(jnp.sqrt(sq + 1e-12) * tmask), tmask.sum(),
-                                     displacement_error(mu, tgt, tmask))
+            return (st, ob, carry), _distance_sum(mu, tgt, tmask)
 
-        _, (total, count, per_segment) = jax.lax.scan(segment, (st, ob, carry), jax.random.split(key, segments))
-        return total.sum() / jnp.maximum(count.sum(), 1), per_segment
+        _, (total, count) = jax.lax.scan(segment, (st, ob, carry), jax.random.split(key, segments))
+        return total.sum() / jnp.maximum(count.sum(), 1), total / jnp.maximum(count, 1)
+
+
+def _distance_sum(mu, target, mask):
+    """(sum of the Euclidean distances (m) between ``mu`` and ``target`` ``[..., 2]`` where
+    ``mask`` ``[...]`` is set, number of such points)."""
+    sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - target, 0.0)), -1)
+    return jnp.sum(jnp.sqrt(sq + 1e-12) * mask), mask.sum()
 
 
 def displacement_error(mu, target, mask):
     """Average displacement error (m): the mean Euclidean distance between predicted ``mu`` and
     ``target`` positions ``[..., 2]`` over the points where ``mask`` ``[...]`` is set (0 if none)."""
-    sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - target, 0.0)), -1)
-    return jnp.sum(jnp.sqrt(sq + 1e-12) * mask) / jnp.maximum(mask.sum(), 1)
+    total, count = _distance_sum(mu, target, mask)
+    return total / jnp.maximum(count, 1)
 
 
 def _no_action(carry, ob, key):
