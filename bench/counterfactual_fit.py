@@ -79,14 +79,14 @@ def main(argv=None) -> int:
         print(f"  {args.run:34s} {'(saved)':>13s} {'-':>9s} " + " ".join(f"{a:8.3f}" for a in row))
         return 0
     try:
-        base = load_config(args.config, overrides=list(args.overrides))
         cfgs = [load_config(args.config, overrides=list(args.overrides) + [f"train_p_aggressive_spread={s}"])
                 for s in args.spread]
     except (ConfigError, FileNotFoundError) as e:
         ap.error(str(e))
-    p0 = float(base.env_params().p_aggressive)
+    sizes = cfgs[0]                                   # the spread changes neither p nor the sizes
+    p0 = float(sizes.env_params().p_aggressive)
     print(f"held-out ADE (m) of the counterfactual predictor ({args.config}, pre-trained at p {p0:g} + spread; "
-          f"{base.pretrain_env_steps:,} steps, {base.pretrain_num_envs} envs), {args.segments} segments per p")
+          f"{sizes.pretrain_env_steps:,} steps, {sizes.pretrain_num_envs} envs), {args.segments} segments per p")
     print(header)
     for s, cfg in zip(args.spread, cfgs):
         pt = RUN.get_pretrainer(cfg)

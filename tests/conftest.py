@@ -34,13 +34,12 @@ FILE_SECONDS = {
 }
 
 
+def file_key(item) -> str:
+    """``item``'s file relative to the repository root, with ``/`` (a ``FILE_SECONDS`` key)."""
+    return os.path.relpath(str(item.path), str(item.config.rootpath)).replace(os.sep, "/")
+
+
 def pytest_collection_modifyitems(session, config, items):
     """Order the collected tests file by file, longest files (``FILE_SECONDS``) first; a stable
     sort, so every file's tests keep their order (and their module-scoped fixtures)."""
-    root = str(config.rootpath)
-
-    def seconds(item):
-        path = os.path.relpath(str(item.path), root).replace(os.sep, "/")
-        return -FILE_SECONDS.get(path, 0)
-
-    items.sort(key=seconds)
+    items.sort(key=lambda item: -FILE_SECONDS.get(file_key(item), 0))

@@ -2,7 +2,7 @@
 
 import os
 
-from tests.conftest import FILE_SECONDS
+from tests.conftest import FILE_SECONDS, file_key
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -13,7 +13,7 @@ def test_every_timed_file_exists_and_the_longest_come_first(request):
     # the collection this session made: the named files in descending time, then the rest
     order = []
     for item in request.session.items:
-        path = os.path.relpath(str(item.path), ROOT).replace(os.sep, "/")
+        path = file_key(item)
         if not order or order[-1] != path:
             order.append(path)
     assert len(order) == len(set(order)), "a file's tests were split up by the reordering"

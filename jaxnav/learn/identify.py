@@ -210,11 +210,15 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
 CHECKPOINT_CONFIG = "identify_config.json"
 
 
+def _world_description(env_params) -> dict:
+    """Every :class:`~jaxnav.sim.params.EnvParams` field of ``env_params``, JSON-ready."""
+    return {f.name: np.asarray(getattr(env_params, f.name)).tolist() for f in dataclasses.fields(env_params)}
+
+
 def _run_description(env, env_params, cfg: IdentifyConfig) -> dict:
     """What a checkpoint was trained on (layout, every EnvParams field, every config field), JSON-ready."""
-    world = {f.name: np.asarray(getattr(env_params, f.name)).tolist() for f in dataclasses.fields(env_params)}
-    return {"layout": str(env.layout.name), "slots": [env.n_vehicles, env.n_pedestrians], "env_params": world,
-            "identify": dataclasses.asdict(cfg)}
+    return {"layout": str(env.layout.name), "slots": [env.n_vehicles, env.n_pedestrians],
+            "env_params": _world_description(env_params), "identify": dataclasses.asdict(cfg)}
 
 
 def check_checkpoint(env, env_params, cfg: IdentifyConfig, directory: str) -> None:
@@ -352,8 +356,8 @@ def world_differences(directory: str, env_params) -> list[str]:
 
     with open(os.path.join(directory, CHECKPOINT_CONFIG)) as f:
         saved = json.load(f).get("env_params", {})
-    now = {f.name: np.asarray(getattr(env_params, f.name)).tolist() for f in dataclasses.fields(env_params)}
-    return [f"{k}: saved {saved[k]!r}, now {v!r}" for k, v in now.items() if k in saved and saved[k] != v]
+    return [f"{k}: saved {saved[k]!r}, now {v!r}" for k, v in _world_description(env_params).items()
+            if k in saved and saved[k] != v]
 
 
 def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = IdentifyConfig(), max_steps=None):

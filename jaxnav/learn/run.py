@@ -192,8 +192,9 @@ def _isi_from(cfg: TrainConfig, env):
 
     from jaxnav.learn.identify import restore_isi, world_differences
 
+    world = cfg.env_params()
     try:
-        params, icfg = restore_isi(env, cfg.env_params(), cfg.isi_pretrain_from)
+        params, icfg = restore_isi(env, world, cfg.isi_pretrain_from)
     except ValueError as e:
         raise ConfigError(f"config key 'isi_pretrain_from': {e}") from None
     want = dict(hidden=cfg.hidden, encoder=cfg.encoder, motion_inputs=cfg.encoder_motion_inputs,
@@ -203,9 +204,9 @@ def _isi_from(cfg: TrainConfig, env):
         raise ConfigError(f"config key 'isi_pretrain_from': the network in {cfg.isi_pretrain_from} does not fit "
                           f"this run's encoder ({'; '.join(diff)}; the run's: hidden, encoder, "
                           f"encoder_motion_inputs, encoder_relative_edges, decision_interval)")
-    worlds = world_differences(cfg.isi_pretrain_from, cfg.env_params())
+    worlds = world_differences(cfg.isi_pretrain_from, world)
     if cfg.train_p_aggressive_spread > 0:
-        lo = float(cfg.env_params().p_aggressive)
+        lo = float(world.p_aggressive)
         worlds.append(f"the run trains over p_aggressive {lo:g} .. {lo + cfg.train_p_aggressive_spread:g} "
                       f"(train_p_aggressive_spread), the reader on one world")
     if worlds:

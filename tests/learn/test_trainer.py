@@ -357,19 +357,15 @@ def test_train_p_aggressive_spread_gives_each_env_its_world():
     runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
     env_out, traj = jax.jit(tr._collect)(runner, jax.random.PRNGKey(1))
     assert np.asarray(traj.done).any(axis=0).all()                  # every env started a new episode
-    n = cfg.n_vehicles
-    for ob in (runner.env["ob"], env_out["ob"]):
-        trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
-        assert present[0].any() and present[1].any()
-        assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
     # the counterfactual pre-training (no ego) draws its environments from the same range
     pt = Pretrainer(cfg.replace(pretrain_num_envs=2))
     np.testing.assert_allclose(np.asarray(pt.env_params.p_aggressive), [0.0, 1.0])
     assert not np.asarray(pt.env_params.ego).any()
-    ob = jax.jit(pt.init)(jax.random.PRNGKey(2)).ob
-    trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
-    assert present[0].any() and present[1].any()
-    assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
+    n = cfg.n_vehicles
+    for ob in (runner.env["ob"], env_out["ob"], jax.jit(pt.init)(jax.random.PRNGKey(2)).ob):
+        trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
+        assert present[0].any() and present[1].any()
+        assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
     assert float(Pretrainer(cfg.replace(train_p_aggressive_spread=0.0)).env_params.p_aggressive) == 0.0
     # one lane of a p(Aggressive) sweep: the spread starts from that lane's p
     lanes = jax.vmap(lambda p: R.training_worlds(cfg.replace(train_p_aggressive_spread=0.4),
