@@ -17,7 +17,7 @@ p values) into ``--out`` (default: ``comparison/`` next to the first run). ``--f
 evaluates checkpoint ``N`` of ``--run`` instead of the newest (e.g. the older one an error names
 when the newest is damaged); its ``eval.json`` rows record ``checkpoint_step`` ``N``.
 ``--policy NAME ...`` adds scripted policies and privileged planners
-(:mod:`jaxnav.evaluate.policies`) as rows on the same scenarios, in the world of the first run
+(:mod:`jaxnav.policies`) as rows on the same scenarios, in the world of the first run
 (or the layout's defaults without one); ``--horizon``, ``--copies``, ``--quorum`` and ``--critical-gap`` set
 their parameters.
 
@@ -65,7 +65,7 @@ def parser() -> argparse.ArgumentParser:
                     help="split the scenarios over N devices (or all); the metrics are one device's")
     ap.add_argument("--from-step", type=checkpoint_step, default=None, metavar="N",
                     help="evaluate checkpoint N of --run instead of the newest (e.g. when the newest is damaged)")
-    from jaxnav.evaluate.policies import POLICIES, PolicyOptions
+    from jaxnav.policies import POLICIES, PolicyOptions
 
     defaults = PolicyOptions()
     ap.add_argument("--policy", nargs="+", choices=POLICIES, default=None, metavar="NAME",
@@ -152,7 +152,8 @@ def _policies(run_dir, args):
     """Tables of the scripted policies of ``args.policy`` on the same scenarios, in the world of
     ``run_dir`` (its evaluation world and slot counts) or the layout's defaults."""
     from jaxnav.evaluate import eval_env_params
-    from jaxnav.evaluate.policies import PolicyOptions, evaluate_policy
+    from jaxnav.evaluate.baselines import evaluate_policy
+    from jaxnav.policies import PolicyOptions
     from jaxnav.learn.run import load_run_config
     from jaxnav.sim import make
 

@@ -8,7 +8,7 @@ value of internal states, and how identifiable those states are.
 For each layout and p(Aggressive), on the fixed evaluation scenarios
 (:func:`jaxnav.evaluate.scenario_keys`): completion / collision / timeout of ``always_go``,
 ``always_wait``, ``gap``, ``planner_blind`` and ``planner_informed``
-(:mod:`jaxnav.evaluate.policies`), and the *value of internal states* = informed − blind
+(:mod:`jaxnav.policies`), and the *value of internal states* = informed − blind
 completion; with ``--policies ... planner_knows_intention planner_knows_trait`` also the value of
 each state alone (knowing it − blind). Then *identifiability* (:mod:`jaxnav.learn.identify`): the
 ISI network trained purely supervised on rollouts of a scripted ego (``mixed``: per episode
@@ -86,7 +86,7 @@ def main(argv=None):
 
     import jaxnav
     from jaxnav.evaluate import scenario_keys
-    from jaxnav.evaluate.policies import evaluate_policy
+    from jaxnav.evaluate.baselines import evaluate_policy
 
     if args.identify_chunk < 1:
         ap.error(f"--identify-chunk must be >= 1, got {args.identify_chunk}")

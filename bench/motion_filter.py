@@ -5,7 +5,7 @@
 
 Drives ``planner_motion`` (or, with ``--ego``, a scripted ego the filter only watches: ``mixed``
 is the identifiability run's) on the fixed evaluation scenarios and prints the filter's trait and
-intention accuracy (the posterior's most likely state, :mod:`jaxnav.evaluate.belief`) within
+intention accuracy (the posterior's most likely state, :mod:`jaxnav.policies.belief`) within
 30 m of the centre, split into the crossing (horizontal) lanes and the stop-sign (vertical)
 lane, beside the share of vehicle-steps each holds. The split is read through the evaluation's
 own counters: one run scores ``correct & lane`` and ``lane`` in the two accuracy slots, so
@@ -25,8 +25,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxnav.evaluate import belief  # noqa: E402
-from jaxnav.evaluate import policies as Pol  # noqa: E402
+from jaxnav.policies import belief  # noqa: E402
+from jaxnav import policies as Pol  # noqa: E402
 from jaxnav.evaluate.metrics import reduce_metrics  # noqa: E402
 from jaxnav.evaluate.scenarios import batched_params, run_scenarios, scenario_keys  # noqa: E402
 from jaxnav.sim import layout as L  # noqa: E402

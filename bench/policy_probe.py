@@ -59,7 +59,7 @@ def collect(run_dir, episodes, p_aggressive, seed):
     import jax.numpy as jnp
 
     from jaxnav.evaluate import scenario_keys
-    from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
+    from jaxnav.sim.scenarios import scenario_reset_keys, scenario_step_keys
     from jaxnav.evaluate.api import load
     from jaxnav.learn import rollout as R
     from jaxnav.learn.trainer import Trainer

@@ -51,7 +51,7 @@ def best_bin_rule(position, label, width=BIN_M):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=positive_int, default=512)
-    ap.add_argument("--ego", default="mixed", help="scripted ego policy (jaxnav.evaluate.policies), or mixed")
+    ap.add_argument("--ego", default="mixed", help="scripted ego policy (jaxnav.policies), or mixed")
     ap.add_argument("--env", nargs="+", type=env_field, default=[], metavar="FIELD=VALUE", help="EnvParams overrides")
     args = ap.parse_args(argv)
 
@@ -60,8 +60,8 @@ def main(argv=None):
 
     import jaxnav
     from jaxnav.evaluate import scenario_keys
-    from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
-    from jaxnav.evaluate.policies import make_policy
+    from jaxnav.sim.scenarios import scenario_reset_keys, scenario_step_keys
+    from jaxnav.policies import make_policy
     from jaxnav.sim import driver
     from jaxnav.learn.identify import near_centre, standing_and_front
     from jaxnav.sim.layout import lane_arrays

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from jaxnav.config import ConfigError, env_overrides
+
 
 def _int_at_least(text, low: int, what: str) -> int:
     """``int(text)`` if it is an integer ``>= low``, else an ``ArgumentTypeError`` naming ``what``."""
@@ -39,7 +41,6 @@ def env_field(text):
     """``"vehicle_spawn_rate=0.4"`` -> ``("vehicle_spawn_rate", 0.4)``, one checked
     :class:`jaxnav.EnvParams` field (:func:`jaxnav.config.env_overrides`); ``dict()`` of a list of
     them is ready for ``params.replace(**...)``."""
-    from jaxnav.config import ConfigError, env_overrides
 
     try:
         ((name, value),) = env_overrides([text]).items()

@@ -1,12 +1,12 @@
-"""The Bayes filter over the drivers' internal states (jaxnav.evaluate.belief)."""
+"""The Bayes filter over the drivers' internal states (jaxnav.policies.belief)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnav.evaluate import belief as B
-from jaxnav.evaluate import policies as Pol
+from jaxnav.policies import belief as B
+from jaxnav import policies as Pol
 from jaxnav.sim import layout as L
 from jaxnav.sim import params as SP
 from tests.sim.test_interactions import ENV, N, NO_SPAWN, _scene

@@ -1,4 +1,4 @@
-"""Scripted policies and privileged planners on the fixed scenarios (jaxnav.evaluate.policies)."""
+"""Scripted policies and privileged planners on the fixed scenarios (jaxnav.policies)."""
 
 import importlib.util
 import os
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import jaxnav
-from jaxnav.evaluate import policies as Pol
+from jaxnav import policies as Pol
+from jaxnav.evaluate.baselines import evaluate_policy
 from jaxnav.evaluate.scenarios import scenario_keys
 from jaxnav.sim import driver
 from jaxnav.sim import layout as L
@@ -25,7 +26,7 @@ def tables():
     # the planner_knows_* run blind's program with other redraws (tested below, unit by unit):
     # leaving them out saves two compiles
     names = [n for n in Pol.POLICIES if not n.startswith("planner_knows_")]
-    return {name: Pol.evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
+    return {name: evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
             for name in names}
 
 
@@ -58,8 +59,8 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
 
 def test_same_scenarios_as_the_driver_loop_and_batch_independent():
     opts = Pol.PolicyOptions()
-    a = Pol.evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
-    b = Pol.evaluate_policy("always_go", episodes=12, batch_size=5, **SMALL, options=opts)
+    a = evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
+    b = evaluate_policy("always_go", episodes=12, batch_size=5, **SMALL, options=opts)
     for k in ("goal", "collision", "timeout", "steps"):
         np.testing.assert_array_equal(a.episode_stats[k], b.episode_stats[k])
     # by hand: reset fold_in(key_i, 0), step t with fold_in(key_i, t + 1), always action 2
@@ -152,9 +153,9 @@ def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder(
 def test_pedestrians_follow_the_given_world_unless_overridden():
     opts = Pol.PolicyOptions()
     world = jaxnav.make("four_way", **SMALL).default_params.replace(pedestrians=False)
-    kept = Pol.evaluate_policy("always_go", episodes=12, env_params=world, **SMALL, options=opts)
-    forced = Pol.evaluate_policy("always_go", episodes=12, env_params=world, pedestrians=True, **SMALL, options=opts)
-    default = Pol.evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
+    kept = evaluate_policy("always_go", episodes=12, env_params=world, **SMALL, options=opts)
+    forced = evaluate_policy("always_go", episodes=12, env_params=world, pedestrians=True, **SMALL, options=opts)
+    default = evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
     assert [r["pedestrians"] for r in (kept.rows[0], forced.rows[0], default.rows[0])] == [False, True, True]
     for k in ("goal", "collision", "timeout", "steps"):               # the layout's default world has them
         np.testing.assert_array_equal(forced.episode_stats[k], default.episode_stats[k])
@@ -180,9 +181,9 @@ def test_plan_choice_counts_the_quorum_of_copies():
 
 def test_bad_input_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown policy"):
-        Pol.evaluate_policy("teleport", episodes=2)
+        evaluate_policy("teleport", episodes=2)
     with pytest.raises(ValueError, match="p_aggressive"):
-        Pol.evaluate_policy("always_go", episodes=2, p_aggressive=[1.5])
+        evaluate_policy("always_go", episodes=2, p_aggressive=[1.5])
     with pytest.raises(ValueError, match="copies"):
         Pol.PolicyOptions(copies=0)
     for q in (0.0, 1.5):

@@ -13,12 +13,19 @@ One module per concern:
 * :mod:`~jaxnav.evaluate.table` — :class:`EvalTable` and the run directory's ``eval.json`` cache;
 * :mod:`~jaxnav.evaluate.render` — frames, GIFs and the four-panel figure.
 
-``jaxnav.evaluate`` (the package attribute) is the :func:`evaluate` function; import names from
-here with ``from jaxnav.evaluate import EvalTable, reduce_metrics, ...`` (``import
-jaxnav.evaluate as E`` binds the function, as Python resolves the attribute first).
+* :mod:`~jaxnav.evaluate.baselines` — scripted policies and planners on the same scenarios;
+* :mod:`~jaxnav.evaluate.identifiability` — held-out accuracy of a supervised reader, the Bayes
+  ceiling of a driver's own motion.
+
+The package is callable: ``jaxnav.evaluate(result, ...)`` is :func:`evaluate`, and
+``jaxnav.evaluate.EvalTable`` etc. are its names.
 """
 
-from jaxnav.evaluate.api import check_args, check_p, checkpoint_step, evaluate, load, method_name
+import sys
+import types
+
+from jaxnav.evaluate.api import checkpoint_step, evaluate, load, method_name
+from jaxnav.evaluate.checks import check_args, check_p
 from jaxnav.evaluate.metrics import METRICS, episode_stats, init_stats, reduce_metrics, update_stats
 from jaxnav.evaluate.render import render
 from jaxnav.evaluate.scenarios import (DEFAULT_EVAL_KEY, LAYOUTS, MANIPULATIONS, eval_env_params, run_scenarios,
@@ -31,3 +38,13 @@ __all__ = [
     "read_eval_json", "reduce_metrics", "render", "run_scenarios", "scenario_keys", "setting_key",
     "update_stats", "write_eval_json",
 ]
+
+
+class _CallableModule(types.ModuleType):
+    """``jaxnav.evaluate(result, ...)`` calls :func:`evaluate`."""
+
+    def __call__(self, *args, **kwargs):
+        return evaluate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

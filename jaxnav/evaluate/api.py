@@ -18,58 +18,18 @@ import numpy as np
 
 from jaxnav import checkpoint
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
-from jaxnav.evaluate.scenarios import (LAYOUTS, MANIPULATIONS, batched_params, compiled_method, eval_env_params,
+from jaxnav.evaluate.scenarios import (batched_params, compiled_method, eval_env_params,
                                        eval_key, in_chunks, scenario_keys)
+from jaxnav.evaluate.checks import check_args, check_manipulation, check_p  # noqa: F401 (re-exported)
 from jaxnav.evaluate.table import EvalTable
-
-
-def check_p(p_aggressive) -> list[float] | None:
-    if p_aggressive is None:
-        return None
-    values = np.atleast_1d(np.asarray(p_aggressive, dtype=np.float64)).ravel() \
-        if not isinstance(p_aggressive, (list, tuple)) else np.asarray([float(v) for v in p_aggressive])
-    if values.size == 0:
-        raise ValueError("p_aggressive must hold at least one probability")
-    bad = [float(v) for v in values if not (np.isfinite(v) and 0.0 <= v <= 1.0)]
-    if bad:
-        raise ValueError(f"p_aggressive values must be probabilities in [0, 1], got {bad}")
-    return [float(v) for v in values]
-
-
-def check_manipulation(manipulate: str, spec, who: str = "") -> None:
-    """Raise ``ValueError`` unless the method (``spec``) can take ``manipulate``: the trait flips
-    (§VIII-C) and ``true_states`` act on inferred states, the hidings on any states its policy
-    reads."""
-    from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS
-
-    source = spec.states("test")
-    if manipulate in HIDINGS and source not in ("gt", "inferred"):
-        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads internal states "
-                         f"(isi gt or a-e); {who}")
-    if (manipulate in TRAIT_FLIPS or manipulate == ORACLE) and source != "inferred":
-        raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads inferred internal "
-                         f"states (isi a-e); {who}")
-
-
-def check_args(episodes, layout, manipulate, batch_size, action_override):
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    if layout is not None and layout not in LAYOUTS:
-        raise ValueError(f"unknown layout {layout!r}; choose one of {list(LAYOUTS)}")
-    if manipulate not in MANIPULATIONS:
-        raise ValueError(f"unknown manipulate {manipulate!r}; choose one of {list(MANIPULATIONS)}")
-    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
-                                   or batch_size < 1):
-        raise ValueError(f"batch_size must be a positive integer or None, got {batch_size!r}")
-    if action_override is not None and action_override not in (0, 1, 2):
-        raise ValueError(f"action_override must be None or an action index 0, 1, 2; got {action_override!r}")
+from jaxnav.learn.rundir import TrainResult, compiled_config, load_run
+from jaxnav.learn.variants import TRAIT_FLIPS
 
 
 def load(result_or_run_dir):
     """A :class:`~jaxnav.learn.run.TrainResult` as is, or the run in a directory. Anything wrong
     with a directory (missing, no config, no or corrupt checkpoint) is a
     :class:`jaxnav.checkpoint.CheckpointError` naming the path."""
-    from jaxnav.learn.run import TrainResult, load_run
 
     if isinstance(result_or_run_dir, TrainResult):
         return result_or_run_dir
@@ -151,8 +111,6 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
         manipulation, a manipulation for a method whose policy does not read inferred states.
       jaxnav.checkpoint.CheckpointError: a missing or damaged run directory (naming the path).
     """
-    from jaxnav.learn.run import compiled_config
-    from jaxnav.learn.variants import TRAIT_FLIPS
 
     t0 = time.perf_counter()
     check_args(episodes, layout, manipulate, batch_size, action_override)

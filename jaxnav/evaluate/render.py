@@ -11,7 +11,9 @@ import numpy as np
 
 from jaxnav.evaluate.api import check_args, check_manipulation, check_p, load, method_name
 from jaxnav.evaluate.scenarios import compiled_method_trace, eval_env_params, scenario_keys
+from jaxnav.learn.rundir import compiled_config
 from jaxnav.sim import layout as L
+from jaxnav.sim import render as rnd
 
 def slot_labels(p_cons, w, present, has_isi, has_is):
     out = []
@@ -47,8 +49,6 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
     """
     from PIL import Image
 
-    from jaxnav.learn.run import compiled_config
-    from jaxnav.sim import render as rnd
 
     check_args(1, layout, manipulate, None, None)
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
@@ -115,7 +115,6 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
 
 
 def _four_panel(result, trace, first, layout, has_isi, has_is, path):
-    from jaxnav.sim import render as rnd
 
     plt, _ = rnd.pyplot()
     t_end, i, outcome = first

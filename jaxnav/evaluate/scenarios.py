@@ -10,7 +10,7 @@ then ``max_steps`` (250) act + env steps through the simulator's driver
 :func:`~jaxnav.evaluate.metrics.update_stats` and everything after it is masked out.
 
 :func:`run_scenarios` runs *any* driver policy (a learned method's, or a scripted one from
-:mod:`jaxnav.evaluate.policies`) on a batch of scenarios; :func:`compiled_method` /
+:mod:`jaxnav.policies`) on a batch of scenarios; :func:`compiled_method` /
 :func:`compiled_method_trace` wrap it for a trained method, cached per computation.
 """
 
@@ -24,11 +24,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
-from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS
-from jaxnav.sim import driver
+from jaxnav.learn import distribute
+from jaxnav.learn import rollout as R
+from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS, build_networks, inferred_states
+from jaxnav.sim import driver, make
+from jaxnav.sim.params import validate_params
+from jaxnav.sim.scenarios import (DEFAULT_EVAL_KEY, batched_params, eval_key, scenario_keys,  # noqa: F401 (re-exported)
+                                  scenario_reset_keys, scenario_step_keys, with_pedestrians)
 from jaxnav.sim.layout import lane_arrays
 
-DEFAULT_EVAL_KEY = 2024          # jax.random.PRNGKey(2024): the fixed evaluation scenarios
 LAYOUTS = ("four_way", "t_junction")
 MANIPULATIONS = ("none",) + TRAIT_FLIPS + HIDINGS + (ORACLE,)
 
@@ -37,51 +41,12 @@ MANIPULATIONS = ("none",) + TRAIT_FLIPS + HIDINGS + (ORACLE,)
 # KEYS AND WORLDS
 # ================================================================================================
 
-def eval_key(key=None):
-    """``(raw key uint32[2], JSON-able description)`` of an evaluation key: ``None`` (the default
-    :data:`DEFAULT_EVAL_KEY`), an int seed, or a PRNG key."""
-    if key is None:
-        key = DEFAULT_EVAL_KEY
-    if isinstance(key, (int, np.integer)):
-        return jax.random.PRNGKey(int(key)), int(key)
-    k = jnp.asarray(key)
-    if jnp.issubdtype(k.dtype, jax.dtypes.prng_key):
-        k = jax.random.key_data(k)
-    k = jnp.asarray(k, jnp.uint32)
-    return k, [int(x) for x in np.asarray(k).ravel()]
-
-
-def scenario_keys(episodes: int, key=None) -> jax.Array:
-    """Keys of scenarios ``0..episodes-1``: ``fold_in(eval_key, i)`` (raw uint32 ``[E, 2]``)."""
-    k, _ = eval_key(key)
-    return jax.vmap(lambda i: jax.random.fold_in(k, i))(jnp.arange(episodes, dtype=jnp.uint32))
-
-
-def scenario_reset_keys(keys: jax.Array) -> jax.Array:
-    """The reset key of each scenario of ``keys`` ``[B, 2]``: ``fold_in(key, 0)`` (``[B, 2]``)."""
-    return jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
-
-
-def scenario_step_keys(keys: jax.Array, steps: int) -> jax.Array:
-    """The keys of steps (or decisions) ``t = 0..steps-1`` of each scenario of ``keys``
-    ``[B, 2]``: ``fold_in(key, t + 1)`` (``[steps, B, 2]``, time-major for ``lax.scan``)."""
-    return jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
-
-
-def with_pedestrians(params, pedestrians: bool | None):
-    """``params`` with ``pedestrians`` set (``True`` / ``False``), or unchanged for ``None``."""
-    return params if pedestrians is None else params.replace(pedestrians=bool(pedestrians))
-
-
 def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
     """The evaluation world of a training config: the training world's EnvParams for the
     training layout, else the target layout's defaults (T-junction: conservative always yield,
     aggressive never, no pedestrians) with the training noise/timing overrides.
     ``pedestrians`` (``True`` / ``False``) overrides that world's ``pedestrians``; ``None``
     keeps it."""
-    from jaxnav.sim import make
-    from jaxnav.sim.params import validate_params
-
     if layout == cfg.layout:
         base = cfg.env_params()
     else:
@@ -90,15 +55,6 @@ def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
                 if k not in ("p_aggressive", "p_yield_conservative", "p_yield_aggressive", "pedestrians")}
         base = validate_params(base.replace(**keep))
     return with_pedestrians(base, pedestrians)
-
-
-def batched_params(base, ps):
-    """EnvParams with every leaf broadcast to ``[P]`` and ``p_aggressive`` set per row (``ps``:
-    ``P`` floats or a ``[P]`` array, traced too: the training worlds of
-    :func:`jaxnav.learn.rollout.training_worlds`)."""
-    P = len(ps)
-    batched = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (P,)), base)
-    return batched.replace(p_aggressive=jnp.asarray(ps, jnp.float32))
 
 
 def in_chunks(fn, keys, batch_size: int | None, devices: str | int = 1):
@@ -111,8 +67,6 @@ def in_chunks(fn, keys, batch_size: int | None, devices: str | int = 1):
     the device count, the extra scenarios padded and dropped the same way) is split over a
     device mesh along the scenario axis; every scenario's episode is computed as on one
     device."""
-    from jaxnav.learn import distribute
-
     episodes = keys.shape[0]
     n = distribute.device_count(str(devices))
     bs = episodes if batch_size is None else min(int(batch_size), episodes)
@@ -202,8 +156,6 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
     """``run(params, cf_params, env_params, keys [B, 2], override) -> (stats [B], trace | None)``
     for one seed's params of a trained method; ``override >= 0`` replaces the policy's action
     (the networks still run, so the inference metrics stay meaningful)."""
-    from jaxnav.learn import rollout as R
-    from jaxnav.learn.variants import inferred_states
 
     has_tp = networks.tp_head is not None
     horizon = cfg.horizon if has_tp else 1
@@ -239,8 +191,6 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
 
 
 def _env_and_networks(cfg, layout):
-    from jaxnav.learn.variants import build_networks
-    from jaxnav.sim import make
 
     return make(layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians), build_networks(cfg)
 

@@ -2,7 +2,7 @@
 
 The paper's ISI network (graph encoder + :class:`~jaxnav.nets.InternalStateHead`) is trained
 purely supervised on labelled rollouts in which a *scripted* ego drives (a policy of
-:mod:`jaxnav.evaluate.policies`; ``mixed`` by default: per episode always-go or the gap rule,
+:mod:`jaxnav.policies`; ``mixed`` by default: per episode always-go or the gap rule,
 so the drivers meet both an ego that commits at once and one that approaches, waits and probes). Its trait and intention
 accuracy on the held-out fixed evaluation scenarios says whether the world shows its internal
 states at all, overall and for the vehicles that matter (within ``near_m`` of the ego's
@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
+import os
 import typing
 
 import jax
@@ -27,10 +29,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxnav import nets
+from jaxnav import checkpoint, nets
+from jaxnav.config import coerce_value
+from jaxnav.files import atomic_write
 from jaxnav.learn import losses
+from jaxnav.policies import POLICIES, make_policy
 from jaxnav.sim import driver
-from jaxnav.sim.layout import DT, lane_arrays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,9 +64,6 @@ def identify_config(overrides: dict | None = None) -> IdentifyConfig:
     ``"300"`` are converted to the field's type by :func:`jaxnav.config.coerce_value`, as for a
     training config). An unknown field, a value of the wrong kind, a size below 1, an unknown ego
     or an encoder combination :class:`~jaxnav.nets.Encoder` refuses is a ``ValueError`` naming it."""
-    from jaxnav.config import coerce_value
-    from jaxnav.evaluate.policies import POLICIES
-
     hints = typing.get_type_hints(IdentifyConfig)
     unknown = sorted(set(overrides or {}) - set(hints))
     if unknown:
@@ -86,7 +87,6 @@ def identify_config(overrides: dict | None = None) -> IdentifyConfig:
 
 
 LR_SCHEDULES = ("constant", "cosine")
-STAND_M = 0.01       # m moved in one 0.1 s step below which a vehicle counts as standing (0.1 m/s)
 
 
 def learning_rate(cfg: IdentifyConfig):
@@ -100,22 +100,6 @@ def learning_rate(cfg: IdentifyConfig):
 def near_centre(true_pos, near_m: float) -> jax.Array:
     """bool ``[..., N]``: within ``near_m`` (m) of the intersection centre (``true_pos`` ``[..., N, 2]``, m)."""
     return jnp.sqrt(jnp.sum(jnp.square(true_pos), -1)) < near_m
-
-
-def standing_and_front(pos, prev_pos, present, fresh, vertical):
-    """How the stop-sign lane's vehicles stand, for the split of :func:`heldout_accuracy` and
-    ``bench/stop_lane_cues.py``: (``standing``, ``front``), bool ``[..., N]``.
-
-    ``pos`` / ``prev_pos`` ``[..., N, 2]`` noise-free positions (m) at this and the previous 0.1 s
-    step; ``present`` ``[..., N]``; ``fresh`` ``[..., N]`` slots with no previous position of the
-    same vehicle (a new vehicle, an episode start, absent before); ``vertical`` ``[N]``. Standing:
-    moved under ``STAND_M``, not fresh. Front: the present vertical vehicle nearest the centre along
-    the lane (which runs along y)."""
-    standing = (jnp.sqrt(jnp.sum(jnp.square(pos - prev_pos), -1)) < STAND_M) & ~fresh
-    along = jnp.abs(pos[..., 1])
-    lane = present & vertical
-    front = lane & (along <= jnp.where(lane, along, jnp.inf).min(-1, keepdims=True))
-    return standing, front
 
 
 def encoder_view(k: int, obs, reset, *labels):
@@ -161,7 +145,6 @@ def _sequence_logits(enc, head, params, carry0, obs, reset, n):
 def _trainer(env, cfg: IdentifyConfig, env_params):
     """Compiled pieces of the run: ``init(key)`` -> training carry, and ``run(carry, keys)`` ->
     (carry, history) for ``keys`` ``[K, 2]``, one iteration per key (one compile per K)."""
-    from jaxnav.evaluate.policies import make_policy
 
     enc, head = _modules(env, cfg)
     n, a, b = env.n_vehicles, env.num_agents, cfg.num_envs
@@ -229,9 +212,6 @@ def check_checkpoint(env, env_params, cfg: IdentifyConfig, directory: str) -> No
 
 
 def _check_checkpoint_run(directory: str, description: dict) -> None:
-    import json
-    import os
-
     path = os.path.join(directory, CHECKPOINT_CONFIG)
     if not os.path.exists(path):
         return
@@ -264,11 +244,6 @@ def train_isi(env, env_params, cfg: IdentifyConfig = IdentifyConfig(), *, chunk_
     and history so far) from which a later call with the same run resumes — the same figures as
     an uninterrupted run. A directory holding another run's checkpoints (another layout, world or
     config) is a ``ValueError`` naming the difference, raised before any training."""
-    import json
-    import os
-
-    from jaxnav import checkpoint
-    from jaxnav.files import atomic_write
 
     if chunk_iterations is not None and chunk_iterations < 1:
         raise ValueError(f"chunk_iterations must be >= 1, got {chunk_iterations}")
@@ -319,10 +294,6 @@ def restore_isi(env, env_params, directory: str):
     :class:`IdentifyConfig`. ``env_params`` only shapes the restore template (any world of
     ``env``). A ``ValueError`` names the problem: no run there, another layout or slot count
     than ``env``'s, or a run that has not finished its iterations."""
-    import json
-    import os
-
-    from jaxnav import checkpoint
 
     path = os.path.join(directory, CHECKPOINT_CONFIG)
     if not os.path.exists(path):
@@ -351,147 +322,7 @@ def world_differences(directory: str, env_params) -> list[str]:
     """The :class:`~jaxnav.sim.params.EnvParams` fields on which the world the supervised run
     in ``directory`` was trained on differs from ``env_params``, as ``"field: saved X, now Y"``
     (empty for the same world, or for a run written before its world was recorded)."""
-    import json
-    import os
-
     with open(os.path.join(directory, CHECKPOINT_CONFIG)) as f:
         saved = json.load(f).get("env_params", {})
     return [f"{k}: saved {saved[k]!r}, now {v!r}" for k, v in _world_description(env_params).items()
             if k in saved and saved[k] != v]
-
-
-def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = IdentifyConfig(), max_steps=None):
-    """Trait / intention accuracy of ``params`` on scenarios ``keys`` ``[E, 2]`` (reset
-    ``fold_in(k, 0)``, step ``t`` ``fold_in(k, t + 1)``, as the evaluation), over the first
-    episode's present vehicle-steps; ``*_near`` for vehicles within ``cfg.near_m`` of the
-    intersection centre, split into ``*_near_horizontal`` (the crossing lanes the ego turns
-    across) and ``*_near_vertical`` (the opposing stop-sign lane, whose drivers mostly stand at
-    their line), and ``*_near_horizontal_seen``: crossing-lane vehicles near the centre that
-    have been observed for at least ``cfg.seen_s`` seconds (how much of the gap is the history
-    a vehicle has had time to show; not the headline measure). The stop-sign lane splits further
-    as ``bench/stop_lane_cues.py`` does: ``*_near_vertical_front_standing`` (the lane's front
-    vehicle — nearest the centre along the lane — standing: moved under ``STAND_M`` since the
-    previous observation, which is one 0.1 s step), ``*_near_vertical_queued_standing`` (a
-    standing one behind it) and ``*_near_vertical_moving`` (the rest): where on that lane the
-    reader fails. With ``cfg.observe_every = k`` only the steps the encoder looks at (the last of
-    each k-step window from the reset) are read and counted. Returns a dict of floats and
-    vehicle-step counts (``vehicle_steps*``)."""
-    from jaxnav.evaluate.policies import make_policy
-    from jaxnav.evaluate.scenarios import scenario_reset_keys, scenario_step_keys
-
-    enc, head = _modules(env, cfg)
-    n, a = env.n_vehicles, env.num_agents
-    steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
-    ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
-    vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
-    groups = ("", "_near", "_near_horizontal", "_near_vertical", "_near_horizontal_seen",
-              "_near_vertical_front_standing", "_near_vertical_queued_standing", "_near_vertical_moving")
-    seen_steps = int(round(cfg.seen_s / DT))
-
-    k = cfg.observe_every
-
-    def policy(c, ob, key):
-        reset = ob.new_agent | ob.episode_start
-        age = jnp.where(reset[1:1 + n], 0, c["age"] + 1)                       # steps observed, [N]
-        # the encoder reads the last step of each k-step window (as in training), restarting a
-        # slot that took a new agent at any step of the window; only those steps are counted
-        pending = c["pending"] | reset
-        looks = (c["t"] + 1) % k == 0
-        c_new, emb = enc.apply({"params": params["encoder"]}, c["enc"], ob.obs, pending)
-        c_enc = jax.tree.map(lambda x, y: jnp.where(looks, x, y), c_new, c["enc"])
-        tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
-        c_pol, action, _ = ego_policy(c["pol"], ob, key)
-        present = ob.obs[1:1 + n, 6] > 0.5
-        pos = ob.true_pos[1:1 + n]                                              # [N, 2] m, noise-free
-        near = present & near_centre(pos, cfg.near_m)
-        seen = near & ~vertical & (age >= seen_steps)
-        standing, front = standing_and_front(pos, c["pos"], present, reset[1:1 + n] | ~c["present"], vertical)
-        lane = near & vertical
-        masks = dict(zip(groups, (present, near, near & ~vertical, lane, seen, lane & standing & front,
-                                  lane & standing & ~front, lane & ~standing)))
-        masks = {g: m & looks for g, m in masks.items()}
-        ex = {"t": (tl.argmax(-1) == ob.trait), "i": (il.argmax(-1) == ob.intention), "masks": masks}
-        return ({"enc": c_enc, "pol": c_pol, "age": age, "pos": pos, "present": present, "t": c["t"] + 1,
-                 "pending": jnp.where(looks, False, pending)}, action, ex)
-
-    def run(keys):
-        b = keys.shape[0]
-        state, ob = driver.reset(env, scenario_reset_keys(keys), env_params)
-        ks = scenario_step_keys(keys, steps)
-        carry = {"enc": jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b)), "pol": jnp.zeros((b,), jnp.int32),
-                 "age": jnp.zeros((b, n), jnp.int32), "pos": jnp.zeros((b, n, 2), jnp.float32),
-                 "present": jnp.zeros((b, n), bool), "t": jnp.zeros((b,), jnp.int32), "pending": jnp.zeros((b, a), bool)}
-
-        def fold(acc, t, ob, action, ex, r):
-            alive = acc["alive"]
-            out = {"alive": alive & ~r.done}
-            for g in groups:
-                w = ex["masks"][g] & alive                                   # [N], one environment
-                out["n" + g] = acc["n" + g] + w.sum()
-                out["t" + g] = acc["t" + g] + (ex["t"] & w).sum()
-                out["i" + g] = acc["i" + g] + (ex["i"] & w).sum()
-            return out
-
-        z = jnp.zeros((b,), jnp.int32)
-        acc0 = {"alive": jnp.ones((b,), bool), **{k + g: z for g in groups for k in "nti"}}
-        (_, _, _, acc), _ = driver.drive(env, policy, env_params, state, ob, carry, ks, fold=fold, acc=acc0,
-                                         privileged=privileged)
-        return {k: v.sum() for k, v in acc.items() if k != "alive"}
-
-    tot = jax.tree.map(int, jax.jit(run)(keys))
-    ratio = lambda x, d: x / d if d else float("nan")
-    out = {}
-    for g in groups:
-        out["trait_acc" + g] = ratio(tot["t" + g], tot["n" + g])
-        out["intention_acc" + g] = ratio(tot["i" + g], tot["n" + g])
-        out["vehicle_steps" + g] = tot["n" + g]
-    return out
-
-
-CUES = ("desired_speed", "min_gap", "intention")
-
-
-def trait_bayes_ceiling(env_params, cues=CUES, samples: int = 1_000_000, seed: int = 0) -> float:
-    """The best trait accuracy a reader of a driver's own motion can reach: its class parameters.
-
-    Draws ``samples`` drivers from the simulator's class model (trait ~ Bernoulli(p_aggressive),
-    intention | trait from ``p_yield_*``, desired speed ~ N(``DESIRED_SPEED_MEAN[t, i]``,
-    ``DESIRED_SPEED_STD``), minimum gap ~ U(``MIN_GAP_LOW[t, i]``, + ``MIN_GAP_WIDTH``); the
-    constants of :mod:`jaxnav.sim.params`) and classifies each by the Bayes rule on the ``cues``
-    it is given *exactly* — any of ``"desired_speed"``, ``"min_gap"``, ``"intention"`` (an
-    unobserved intention is marginalised). A driver's own motion shows these only partly (a
-    cruising speed, a gap kept in a queue, a slow-down for the ego), so a reader of it gets the
-    trait right at most this often. (Other agents can add a cue: an aggressive vertical driver
-    starts only when the first coming vehicle of each horizontal lane is conservative.)
-    Host-side numpy (an analysis, not compiled code); deterministic for a given ``seed``.
-    Returns the accuracy (float in [0.5, 1]).
-    """
-    from jaxnav.sim import params as P
-
-    unknown = set(cues) - set(CUES)
-    if unknown:
-        raise ValueError(f"unknown cue(s) {sorted(unknown)}; choose from {CUES}")
-    p_aggr = float(np.asarray(env_params.p_aggressive))
-    p_yield = np.array([float(np.asarray(env_params.p_yield_conservative)),
-                        float(np.asarray(env_params.p_yield_aggressive))])           # [trait]
-    rng = np.random.default_rng(seed)
-    trait = (rng.random(samples) < p_aggr).astype(int)
-    intention = (rng.random(samples) >= p_yield[trait]).astype(int)                  # 1 = not yield
-    mean, low = np.asarray(P.DESIRED_SPEED_MEAN, np.float64), np.asarray(P.MIN_GAP_LOW, np.float64)
-    v_des = rng.normal(mean[trait, intention], P.DESIRED_SPEED_STD)
-    gap = low[trait, intention] + P.MIN_GAP_WIDTH * rng.random(samples)
-
-    def joint(t, i):                                  # p(trait=t, intention=i, observed cues)
-        p = (p_aggr if t else 1.0 - p_aggr) * (1.0 - p_yield[t] if i else p_yield[t])
-        like = np.full(samples, p)
-        if "desired_speed" in cues:
-            like = like * np.exp(-0.5 * np.square((v_des - mean[t, i]) / P.DESIRED_SPEED_STD))
-        if "min_gap" in cues:
-            like = like * ((gap >= low[t, i]) & (gap <= low[t, i] + P.MIN_GAP_WIDTH))
-        return like
-
-    if "intention" in cues:
-        score = [np.where(intention == 1, joint(t, 1), joint(t, 0)) for t in (0, 1)]
-    else:
-        score = [joint(t, 0) + joint(t, 1) for t in (0, 1)]
-    return float(np.mean((score[1] > score[0]) == (trait == 1)))

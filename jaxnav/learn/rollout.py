@@ -28,6 +28,7 @@ from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.learn.variants import HIDINGS, ORACLE, Networks, hide_states, inferred_states, manipulate_states, one_hot_states
 from jaxnav.sim import driver
+from jaxnav.sim.scenarios import batched_params
 from jaxnav.sim.driver import Observation, observe
 
 __all__ = ["Observation", "Transition", "act", "aux_forward", "cf_forward", "initial_carry", "make_policy",
@@ -235,7 +236,6 @@ def training_worlds(cfg, env_params, num_envs: int | None = None):
     for the whole run). Works on a shared world and, under ``vmap``, on one lane of a
     p(Aggressive) sweep. The counterfactual pre-training draws its ``pretrain_num_envs``
     environments from the same range."""
-    from jaxnav.evaluate.scenarios import batched_params   # lazy: jaxnav.evaluate imports this module
 
     spread = cfg.train_p_aggressive_spread
     if not spread:

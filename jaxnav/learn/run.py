@@ -8,83 +8,25 @@ from an older one: ``train(cfg, from_step=N)``).
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import functools
 import os
-import re
 import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import yaml
 
 from jaxnav import checkpoint
-from jaxnav.config import ConfigError, TrainConfig, save_config
-from jaxnav.files import atomic_write
+from jaxnav.config import ConfigError, TrainConfig, from_dict, save_config
 from jaxnav.learn import distribute
+from jaxnav.learn.identify import IdentifyConfig, restore_isi, train_isi, world_differences
 from jaxnav.learn.pretrain import pretrain_counterfactual
+from jaxnav.learn.rundir import (_NOT_COMPILED, RESUMABLE_CHANGES, TrainResult, check_resume, check_step,  # noqa: F401 (re-exported)
+                                 compiled_config, get_pretrainer, get_trainer, load_run, load_run_config,
+                                 read_metrics, restore_counterfactual, use_older_hint, write_metrics,
+                                 zeros_template)
 from jaxnav.learn.trainer import Trainer
-
-# config keys that may change between a run and its resumption
-# (run_dir: a run directory moved elsewhere resumes where it now is)
-RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk", "devices", "run_dir"}
-
-
-@dataclasses.dataclass
-class TrainResult:
-    """What :func:`train` returns. ``params`` are stacked over seeds (leading axis ``num_seeds``)."""
-
-    cfg: TrainConfig
-    params: dict
-    cf_params: dict
-    metrics: list[dict]
-    run_dir: str
-    #: the checkpoint (update count) ``params`` come from
-    step: int | None = None
-
-    def seed_params(self, seed: int = 0) -> dict:
-        return jax.tree.map(lambda x: x[seed], self.params)
-
-
-# keys that do not change what is computed inside a compiled chunk
-_NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1,
-                     # the inference network's pre-training runs before the trainer (its own compile)
-                     **{f.name: f.default for f in dataclasses.fields(TrainConfig) if f.name.startswith("isi_pretrain")})
-
-
-def compiled_config(cfg: TrainConfig) -> TrainConfig:
-    """``cfg`` with the keys that do not change compiled code normalised, so configs that
-    compute the same share one :class:`Trainer` / compiled evaluation."""
-    keep = {}
-    if cfg.lr_schedule == "linear" or cfg.ent_schedule == "linear":
-        keep["total_env_steps"] = cfg.total_env_steps        # the schedules' length is compiled in
-    return cfg.replace(**{**_NOT_COMPILED, **keep})
-
-
-def get_trainer(cfg: TrainConfig) -> Trainer:
-    """One :class:`Trainer` per computation per process, so repeated runs (other names, run
-    directories, lengths or seeds) reuse the compiled chunks."""
-    return _trainer(compiled_config(cfg))
-
-
-def get_pretrainer(cfg: TrainConfig):
-    return _pretrainer(compiled_config(cfg))
-
-
-@functools.lru_cache(maxsize=16)
-def _trainer(cfg: TrainConfig) -> Trainer:
-    return Trainer(cfg)
-
-
-@functools.lru_cache(maxsize=16)
-def _pretrainer(cfg: TrainConfig):
-    from jaxnav.learn.pretrain import Pretrainer
-
-    return Pretrainer(cfg)
-
+from jaxnav.plots import learning_curve
 
 def _progress(total, desc, disable):
     from tqdm.auto import tqdm
@@ -93,38 +35,12 @@ def _progress(total, desc, disable):
                 file=sys.stderr)
 
 
-def _check_resume(cfg: TrainConfig, run_dir: str):
-    path = os.path.join(run_dir, "config.yaml")
-    if not os.path.exists(path):
-        return
-    from jaxnav.config import upgrade_legacy
-
-    with open(path) as f:
-        old = upgrade_legacy(yaml.safe_load(f) or {})
-    new = cfg.to_dict()
-    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
-    if diff:
-        raise ConfigError(f"{run_dir} holds a run with a different config (keys {diff}); pick another "
-                          f"'name' or delete the directory to start over")
-
-
-def _zeros_template(fn, *args):
-    """Zero arrays shaped like ``fn(*args)``'s outputs, without running it (restore templates)."""
-    return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), jax.eval_shape(fn, *args))
-
-
-def _restore_counterfactual(cfg: TrainConfig, run_dir: str, key):
-    """The run's saved counterfactual params (raises ``CheckpointError`` if there are none)."""
-    template = _zeros_template(lambda k: get_pretrainer(cfg).init(k).params, key)
-    return jax.tree.map(jnp.asarray, checkpoint.restore(os.path.join(run_dir, "counterfactual"), template))
-
-
 def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
     """Load the run's pre-trained counterfactual predictor, or pre-train and save it."""
     cf_dir = os.path.join(run_dir, "counterfactual")
     pt = get_pretrainer(cfg)
     if checkpoint.latest_step(cf_dir) is not None:
-        return _restore_counterfactual(cfg, run_dir, key)
+        return restore_counterfactual(cfg, run_dir, key)
     distribute.barrier("jaxnav_before_pretrain")      # nobody reads a half-written one
     steps_per_it = cfg.pretrain_num_envs * cfg.pretrain_rollout_len * cfg.decision_interval
     bar = _progress(pt.num_iterations * steps_per_it, "pretrain w/o-ego predictor", quiet)
@@ -155,8 +71,6 @@ def isi_pretrain_config(cfg: TrainConfig):
     ``isi_pretrain_rollout_len`` decisions per segment, ``isi_pretrain_epochs`` Adam steps per
     segment at ``isi_pretrain_lr`` cosine-annealed to 0, for ``isi_pretrain_env_steps`` simulator
     steps (whole segments, at least one), the mixed scripted ego, the run's seed."""
-    from jaxnav.learn.identify import IdentifyConfig
-
     k = cfg.decision_interval
     rollout = cfg.isi_pretrain_rollout_len * k
     return IdentifyConfig(hidden=cfg.hidden, num_envs=cfg.isi_pretrain_num_envs, rollout_len=rollout,
@@ -170,8 +84,6 @@ def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
     """The run's supervised pre-trained inference network ``{"encoder", "isi"}`` in ``env`` (the
     trainer's; trained and checkpointed under ``run_dir/isi_pretrain``, or restored from there;
     resumable)."""
-    from jaxnav.learn.identify import train_isi
-
     ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
     params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
                              checkpoint_dir=ckpt, progress=not quiet)
@@ -189,8 +101,6 @@ def _isi_from(cfg: TrainConfig, env):
     trains over a range, ``train_p_aggressive_spread`` > 0) is allowed — starting from it is a
     transfer the user may want — but named in a ``UserWarning``."""
     import warnings
-
-    from jaxnav.learn.identify import restore_isi, world_differences
 
     world = cfg.env_params()
     try:
@@ -229,35 +139,6 @@ def _with_isi_pretrained(trainer: Trainer, runner, pretrained: list, seeds: int)
     return trainer.place_runner(host.replace(params={**host.params, "aux": aux}))
 
 
-def _write_metrics(path: str, rows: list[dict]):
-    if not rows:
-        return
-    keys = list(rows[0].keys())
-    with atomic_write(path, newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
-
-
-_INT = re.compile(r"[+-]?[0-9]+")
-
-
-def _number(text: str) -> int | float:
-    # ints were written by str(int) (update, env_steps); floats by repr(float), which always has
-    # a '.', an exponent, 'nan' or 'inf': both read back to values that write the same text
-    return int(text) if _INT.fullmatch(text) else float(text)
-
-
-def read_metrics(path: str) -> list[dict]:
-    """Rows of a run's ``metrics.csv`` as dicts of numbers: ints for the integer columns
-    (``update``, ``env_steps``), floats for the rest, so rewriting them gives the same text."""
-    if not os.path.exists(path):
-        return []
-    with open(path, newline="") as f:
-        return [{k: _number(v) for k, v in r.items()} for r in csv.DictReader(f)]
-
-
 def _rows(cfg: TrainConfig, metrics, first_update: int) -> list[dict]:
     """Per-update CSV rows from chunk metrics ``{name: [S, K]}``: seed means and per-seed rates."""
     m = {k: np.asarray(v) for k, v in metrics.items()}
@@ -277,23 +158,6 @@ def _rows(cfg: TrainConfig, metrics, first_update: int) -> list[dict]:
             row[k] = float(v[:, j].mean())
         rows.append(row)
     return rows
-
-
-def _use_older_hint(e: checkpoint.CheckpointError, run_dir: str) -> checkpoint.CheckpointError:
-    """``e`` (the newest checkpoint is damaged) with how to use the older intact ones."""
-    if not e.intact_steps:
-        return e
-    n = e.intact_steps[0]
-    return checkpoint.CheckpointError(
-        f"{e}. To resume training from checkpoint {n}: train.py with the same config and --from-step {n} "
-        f"(jaxnav.train(cfg, from_step={n})); the later checkpoints and their metrics rows are discarded. "
-        f"To evaluate it: eval.py --run {run_dir} --from-step {n} (jaxnav.learn.run.load_run(run_dir, step={n})).",
-        step=e.step, intact_steps=e.intact_steps)
-
-
-def _check_step(name: str, step) -> None:
-    if step is not None and (isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0):
-        raise ValueError(f"{name} must be a checkpoint step (an update count >= 0) or None, got {step!r}")
 
 
 def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=None,
@@ -323,8 +187,6 @@ def sweep_configs(cfg: TrainConfig, p_aggressive) -> list[TrainConfig]:
     """One config per p(Aggressive) of a sweep: ``cfg`` with ``env.p_aggressive = p`` and the
     name ``<name>_p<p>`` (e.g. ``default_p0.7``), each exactly what ``train.py`` would run
     alone. A ``ConfigError`` for an empty or repeated list or a value outside [0, 1]."""
-    from jaxnav.config import from_dict
-
     values = [float(p) for p in p_aggressive]
     if not values:
         raise ConfigError("a p(Aggressive) sweep needs at least one value")
@@ -395,7 +257,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     main = distribute.is_main()
     quiet = quiet or not main
     if from_step is not None:
-        _check_step("from_step", from_step)
+        check_step("from_step", from_step)
         if not resume:
             raise ValueError("from_step resumes from a checkpoint; it cannot be combined with resume=False")
         for d in ckpt_dirs:
@@ -403,7 +265,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                 raise checkpoint.CheckpointError(f"from_step={from_step}: there are no checkpoints in {d}")
     for c, d in zip(cfgs, run_dirs):
         if resume:
-            _check_resume(c, d)
+            check_resume(c, d)
         elif os.path.exists(d) and main:
             import shutil
 
@@ -442,13 +304,13 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     done = 0
     distribute.barrier("jaxnav_before_restore")
     if start is not None:
-        template = _zeros_template(lambda r: _lanes(r, 0, S), runner)
+        template = zeros_template(lambda r: _lanes(r, 0, S), runner)
         parts = []
         for g, (d, rd) in enumerate(zip(ckpt_dirs, run_dirs)):
             try:
                 parts.append(checkpoint.restore(d, template, step=start if (from_step is not None or G > 1) else None))
             except checkpoint.CheckpointError as e:
-                raise _use_older_hint(e, rd) from e.__cause__
+                raise use_older_hint(e, rd) from e.__cause__
         restored = parts[0] if G == 1 else _stack(parts)
         runner = trainer.place_runner(restored)
         done = int(np.asarray(restored.update).reshape(-1)[0])
@@ -460,7 +322,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                 # saved (a checkpoint step cannot be overwritten); each later step is removed
                 # atomically and the metrics file replaced atomically
                 if checkpoint.discard_after(d, done) or from_step is not None:
-                    _write_metrics(p, r)
+                    write_metrics(p, r)
     elif resume and main:
         # some groups of a sweep had checkpoints, others none: all start afresh
         for d in ckpt_dirs:
@@ -492,7 +354,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             if main:
                 for g, (d, p) in enumerate(zip(ckpt_dirs, metrics_paths)):
                     checkpoint.save(d, done, host_runner if G == 1 else _lanes(host_runner, g, S))
-                    _write_metrics(p, rows[g])
+                    write_metrics(p, rows[g])
             distribute.barrier("jaxnav_chunk")
             steps = k * cfg0.steps_per_update * lanes
             last = {key: float(np.mean([nr[-1][key] for nr in new_rows])) for key in new_rows[0][-1]}
@@ -514,8 +376,6 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     bar.close()
     if main:
         try:
-            from jaxnav.plots import learning_curve
-
             for c, d, r in zip(cfgs, run_dirs, rows):
                 learning_curve(r, os.path.join(d, "learning_curve.png"), title=c.name)
         except Exception as e:  # plotting must never lose a finished run
@@ -525,45 +385,4 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                         metrics=rows[g], run_dir=d, step=done)
             for g, (c, d) in enumerate(zip(cfgs, run_dirs))]
 
-
-def load_run_config(run_dir: str) -> TrainConfig:
-    """The config of the run in ``run_dir``; a ``CheckpointError`` naming the path if there is
-    no such run directory or its ``config.yaml`` is missing or invalid."""
-    from jaxnav.config import from_dict, upgrade_legacy
-
-    cfg_path = os.path.join(run_dir, "config.yaml")
-    if not os.path.isdir(run_dir):
-        raise checkpoint.CheckpointError(f"no run directory at {run_dir}")
-    if not os.path.exists(cfg_path):
-        raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
-    try:
-        with open(cfg_path) as f:
-            return from_dict(upgrade_legacy(yaml.safe_load(f) or {}))
-    except (ConfigError, yaml.YAMLError) as e:
-        raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
-
-
-def load_run(run_dir: str, step: int | None = None) -> TrainResult:
-    """Load a trained run: config, checkpoint ``step`` (default: the newest), counterfactual
-    params and the metrics rows up to that checkpoint.
-
-    Raises :class:`jaxnav.checkpoint.CheckpointError` naming the path when the directory, its
-    config or the checkpoint is missing or damaged; for a damaged newest checkpoint the message
-    names the older intact ones (load one with ``step=N``)."""
-    _check_step("step", step)
-    cfg = load_run_config(run_dir)
-    trainer = get_trainer(cfg)
-    key = jax.random.PRNGKey(cfg.seed)
-    k_cf, k_train = jax.random.split(key)
-    cf_params = _restore_counterfactual(cfg, run_dir, k_cf) if cfg.method.counterfactual else None
-    seed_keys = jax.random.split(k_train, cfg.num_seeds)
-    template = _zeros_template(trainer.init_seeds, seed_keys, cf_params)
-    try:
-        restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template, step=step)
-    except checkpoint.CheckpointError as e:
-        raise _use_older_hint(e, run_dir) from e.__cause__
-    done = int(np.asarray(restored.update).reshape(-1)[0])
-    metrics = [r for r in read_metrics(os.path.join(run_dir, "metrics.csv")) if r["update"] <= done]
-    return TrainResult(cfg=cfg, params=restored.params, cf_params=cf_params, metrics=metrics, run_dir=run_dir,
-                       step=done)
 

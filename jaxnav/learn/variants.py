@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
+from jaxnav.policies.belief import p_aggressive_given_intention
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,18 +82,10 @@ ORACLE = "true_states"
 true internal states instead, as ISI(GT) does — its driving with a perfect inference."""
 
 
-def p_aggressive_given_intention(yields, p_aggressive, p_yield_conservative, p_yield_aggressive):
-    """Bayes: P(aggressive | the driver yields (``yields`` True) or not), prior ``p_aggressive``."""
-    like_aggr = jnp.where(yields, p_yield_aggressive, 1.0 - p_yield_aggressive)
-    like_cons = jnp.where(yields, p_yield_conservative, 1.0 - p_yield_conservative)
-    num = p_aggressive * like_aggr
-    return num / jnp.maximum(num + (1.0 - p_aggressive) * like_cons, 1e-12)
-
-
 def hide_states(states, key, mode: str, p_aggressive, p_yield_conservative, p_yield_aggressive):
     """What one internal state is worth to a policy: the state ``mode`` names replaced by a draw
     from its conditional given the other, as the policy reads that other (the planners'
-    :func:`jaxnav.evaluate.policies.redraw_internal_states` in the policy's input).
+    :func:`jaxnav.policies.planners.redraw_internal_states` in the policy's input).
 
     ``states`` ``[N, 4]`` (P(cons.), P(aggr.), P(yield), P(not yield): one-hot for ground truth,
     probabilities for inferred states). ``hide_intention``: the intention one-hot, yield drawn

@@ -1,9 +1,31 @@
-"""The IIDM intersection simulator (paper §IV-V), pure JAX."""
+"""The IIDM intersection simulator (paper §IV-V), pure JAX: ``import jaxnav.sim`` needs jax and
+numpy only (no flax, no optax, no gymnax)."""
 
 from jaxnav.sim.drivers import idm_acceleration
-from jaxnav.sim.env import NUM_ACTIONS, OBS_FEATURES, IntersectionEnv, make
+from typing import Any
+
+from jaxnav.sim.env import NUM_ACTIONS, OBS_FEATURES, IntersectionEnv
 from jaxnav.sim.params import EnvParams, validate_params
 from jaxnav.sim.state import EgoState, EnvState, PedestrianState, VehicleState
+
+
+def make(name: str = "four_way", gymnax: bool = False, **kwargs: Any) -> IntersectionEnv:
+    """Build an environment: ``jaxnav.make("four_way")`` or ``jaxnav.make("t_junction")``.
+
+    Keyword overrides are static: ``n_vehicles=`` and ``n_pedestrians=``. ``gymnax=True``
+    returns the same environment as a subclass of gymnax's ``Environment`` with gymnax's spaces
+    (:mod:`jaxnav.sim.gymnax_env`; imports gymnax), for gymnax's wrappers and its gymnasium
+    bridge; both kinds compare equal and share compiled functions.
+    """
+    unknown = set(kwargs) - {"n_vehicles", "n_pedestrians"}
+    if unknown:
+        raise TypeError(f"unknown make() option(s) {sorted(unknown)}; allowed: n_vehicles, n_pedestrians, gymnax")
+    if gymnax:
+        from jaxnav.sim.gymnax_env import GymnaxIntersectionEnv  # optional dependency: gymnax (and flax)
+
+        return GymnaxIntersectionEnv(layout=name, **kwargs)
+    return IntersectionEnv(layout=name, **kwargs)
+
 
 __all__ = [
     "EnvParams", "EnvState", "EgoState", "IntersectionEnv", "NUM_ACTIONS", "OBS_FEATURES",

@@ -2,7 +2,7 @@
 
 Training collection (:mod:`jaxnav.learn.rollout`), evaluation (:mod:`jaxnav.evaluate.scenarios`),
 counterfactual pre-training (:mod:`jaxnav.learn.pretrain`) and the scripted policies and
-planners (:mod:`jaxnav.evaluate.policies`) all go through these three functions:
+planners (:mod:`jaxnav.policies`) all go through these three functions:
 
 * :func:`reset` — fresh episodes and their first :class:`Observation` (observation + labels);
 * :func:`observe` — the :class:`Observation` of ``env.step``'s outputs;
@@ -25,9 +25,9 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from jaxnav.sim.state import EnvState
+from jaxnav.sim import struct
 
 
 @struct.dataclass

@@ -32,10 +32,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
-from gymnax.environments import environment, spaces
 
-from jaxnav.sim import drivers, pedestrians, rng
+from jaxnav.sim import drivers, pedestrians, rng, spaces, struct
 from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
 from jaxnav.sim.params import EnvParams, validate_params
@@ -99,7 +97,7 @@ class Geometry:
         return (self.x[sl], self.y[sl]), (self.hx[sl], self.hy[sl]), self.present[sl]
 
 
-class IntersectionEnv(environment.Environment):
+class IntersectionEnv:
     """Ego left turn at a two-way-stop four-way intersection (or a T-junction).
 
     Args:
@@ -109,7 +107,6 @@ class IntersectionEnv(environment.Environment):
     """
 
     def __init__(self, layout: str = "four_way", n_vehicles: int = 8, n_pedestrians: int = 4):
-        super().__init__()
         if layout not in L.LAYOUTS:
             raise ValueError(f"unknown layout {layout!r}; choose one of {sorted(L.LAYOUTS)}")
         if int(n_vehicles) < 0 or int(n_pedestrians) < 0:
@@ -157,14 +154,15 @@ class IntersectionEnv(environment.Environment):
     def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
         return spaces.Box(-100.0, 100.0, (self.num_agents, len(OBS_FEATURES)), jnp.float32)
 
-    def state_space(self, params: EnvParams | None = None) -> spaces.Dict:
-        return spaces.Dict({"time": spaces.Discrete(L.MAX_STEPS * 100)})
-
     # -- validated public entry points --------------------------------------------------------
     def reset(self, key: jax.Array, params: EnvParams | None = None):
         """``obs, state = env.reset(key, params)``; concrete params are range-checked first."""
         params = self.default_params if params is None else validate_params(params)
-        return super().reset(key, params)
+        return self._jit_reset(key, params)
+
+    @partial(jax.jit, static_argnames=("self",))
+    def _jit_reset(self, key, params):
+        return self.reset_env(key, params)
 
     def reset_with_labels(self, key: jax.Array, params: EnvParams | None = None):
         """``obs, state, labels``: a fresh episode with the labels of its first observation.
@@ -325,7 +323,7 @@ class IntersectionEnv(environment.Environment):
         """One transition of the true state, without observation or auto-reset: ``(state,
         reward, terminated, info)`` with ``info``'s ``collision``, ``goal``, ``timeout``,
         ``contact`` and labels. For lookahead planners that roll copies of the world forward
-        (:mod:`jaxnav.evaluate.policies`); the observation noise is not redrawn."""
+        (:mod:`jaxnav.policies`); the observation noise is not redrawn."""
         s = rng.seed(key)
         state, _, reward, terminated, info = self._transition(rng.derive(s, Stream.TRANSITION), state, action, params)
         return state, reward, terminated, info
@@ -453,14 +451,3 @@ def _materialize(tree):
         f = f / (f * 0.0 + 1.0)
         return f > 0.5 if x.dtype == jnp.bool_ else f.astype(x.dtype)
     return jax.tree.map(barrier, tree)
-
-
-def make(name: str = "four_way", **kwargs: Any) -> IntersectionEnv:
-    """Build an environment: ``jaxnav.make("four_way")`` or ``jaxnav.make("t_junction")``.
-
-    Keyword overrides are static: ``n_vehicles=`` and ``n_pedestrians=``.
-    """
-    unknown = set(kwargs) - {"n_vehicles", "n_pedestrians"}
-    if unknown:
-        raise TypeError(f"unknown make() option(s) {sorted(unknown)}; allowed: n_vehicles, n_pedestrians")
-    return IntersectionEnv(layout=name, **kwargs)

@@ -11,9 +11,9 @@ import dataclasses
 
 import jax
 import numpy as np
-from flax import struct
 
 from jaxnav.sim import layout as L
+from jaxnav.sim import struct
 
 # --- IDM constants shared by every driver (paper Table I) ----------------------------------------
 IDM_DELTA = 4.0          # free-drive exponent

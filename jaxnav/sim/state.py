@@ -7,8 +7,8 @@ as long as the agent lives; ``active`` is False for an empty slot.
 from __future__ import annotations
 
 import jax
-from flax import struct
-from gymnax.environments import environment
+
+from jaxnav.sim import struct
 
 
 @struct.dataclass
@@ -62,8 +62,8 @@ class EgoState:
 
 
 @struct.dataclass
-class EnvState(environment.EnvState):
-    """Full simulator state. ``time`` (int32 steps since reset) comes from gymnax's ``EnvState``.
+class EnvState:
+    """Full simulator state. ``time``: int32 steps since the episode's reset (gymnax's field).
 
     ``new_agent`` ``[A]`` marks slots that took a new agent on the step that produced this state.
     ``obs_noise`` ``[A * 4]``: standard normals for the noise of the *next* observation, drawn one
@@ -72,6 +72,7 @@ class EnvState(environment.EnvState):
     of inside the observation's assembly; the noise stays independent of the state it perturbs.
     """
 
+    time: jax.Array
     ego: EgoState
     vehicles: VehicleState
     pedestrians: PedestrianState

@@ -89,7 +89,7 @@ def check_indivisible():
 
 def check_eval():
     """Scenarios split over 4 devices give one device's metrics (an odd count: padded)."""
-    from jaxnav.evaluate.policies import evaluate_policy
+    from jaxnav.evaluate.baselines import evaluate_policy
 
     for name in ("always_go", "gap"):
         one = evaluate_policy(name, episodes=10, p_aggressive=[0.5, 0.9], n_vehicles=4, n_pedestrians=2)

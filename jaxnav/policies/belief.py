@@ -2,7 +2,7 @@
 
 What could a reader who knows the simulator's driver model *exactly* infer about each driver's
 trait and intention from the motion it has seen? This module answers it with a particle filter
-per vehicle slot, for the privileged ``planner_motion`` (:mod:`jaxnav.evaluate.policies`) and
+per vehicle slot, for the privileged ``planner_motion`` (:mod:`jaxnav.policies`) and
 as the identifiability a learned inference network could at best approach.
 
 **Particles.** Per slot, the same ``P = 4 x K`` fixed hypotheses (:func:`particles`): for each
@@ -177,3 +177,11 @@ def observe(env, params, parts: dict, carry: dict, ob, key):
 def next_carry(ob, action, log_w) -> dict:
     """The carry :func:`observe` takes at the next step."""
     return {"prev": ob.state, "action": action, "log_w": log_w}
+
+
+def p_aggressive_given_intention(yields, p_aggressive, p_yield_conservative, p_yield_aggressive):
+    """Bayes: P(aggressive | the driver yields (``yields`` True) or not), prior ``p_aggressive``."""
+    like_aggr = jnp.where(yields, p_yield_aggressive, 1.0 - p_yield_aggressive)
+    like_cons = jnp.where(yields, p_yield_conservative, 1.0 - p_yield_conservative)
+    num = p_aggressive * like_aggr
+    return num / jnp.maximum(num + (1.0 - p_aggressive) * like_cons, 1e-12)

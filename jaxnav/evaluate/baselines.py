@@ -1,0 +1,93 @@
+"""Scripted policies and planners (:mod:`jaxnav.policies`) on the fixed evaluation scenarios, as
+rows of the same :class:`~jaxnav.evaluate.table.EvalTable` as a trained method's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxnav.evaluate.metrics import METRICS, reduce_metrics
+from jaxnav.evaluate.scenarios import in_chunks, run_scenarios
+from jaxnav.evaluate.table import EvalTable
+from jaxnav.policies import INFERS, POLICIES, PolicyOptions, _no_extras, belief, make_policy
+from jaxnav.sim import make
+from jaxnav.sim.scenarios import batched_params, eval_key, scenario_keys, with_pedestrians
+
+
+@functools.lru_cache(maxsize=32)
+def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int, options: PolicyOptions,
+                    max_steps: int):
+    """jit(vmap_p(run)): (env_params [P], keys [B]) -> per-episode stats [P, B]."""
+    env = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians)
+
+    def step_record(ob, action, extras, result):
+        if name in INFERS:
+            return {k: extras[k] for k in ("trait_correct", "intention_correct")}
+        return _no_extras(n_vehicles)
+
+    def run(env_params, keys):
+        policy, privileged = make_policy(name, env, env_params, options)
+        b = keys.shape[0]
+        carry0 = belief.initial_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
+        stats, _ = run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1,
+                                 step_record=step_record, privileged=privileged)
+        return stats
+
+    return jax.jit(jax.vmap(run, in_axes=(0, None)))
+
+
+def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: str = "four_way",
+                    pedestrians: bool | None = None, env_params=None, key=None, batch_size: int | None = None,
+                    n_vehicles: int = 8, n_pedestrians: int = 4, options: PolicyOptions = PolicyOptions(),
+                    devices: str | int = 1) -> EvalTable:
+    """Evaluate scripted policy ``name`` on the fixed scenarios (the same keys as
+    :func:`jaxnav.evaluate`), one row per ``p_aggressive`` value.
+
+    ``env_params`` defaults to the layout's defaults; ``pedestrians`` (``True`` / ``False``)
+    overrides its ``pedestrians``, ``None`` keeps it; ``p_aggressive`` (one value or a list)
+    overrides its ``p_aggressive``. Prediction metrics are ``None`` (a scripted
+    policy has no heads), and so are the inference metrics except for ``planner_motion``'s
+    filter. ``devices`` splits the scenarios over a device
+    mesh as for :func:`jaxnav.evaluate`. Raises ``ValueError`` for an unknown policy or
+    layout, a probability outside [0, 1] or a bad episode count.
+    """
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")
+    check_args(episodes, layout, "none", batch_size, None)
+    ps = check_p(p_aggressive)
+    t0 = time.perf_counter()
+    if env_params is None:
+        env_params = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians).default_params
+    base = with_pedestrians(env_params, pedestrians)
+    if ps is None:
+        ps = [float(np.asarray(base.p_aggressive))]
+    batched = batched_params(base, ps)
+    fn = compiled_policy(name, layout, int(n_vehicles), int(n_pedestrians), options, int(np.asarray(base.max_steps)))
+    _, key_repr = eval_key(key)
+    keys = scenario_keys(episodes, key)
+    stats = jax.tree.map(lambda x: x[:, None], in_chunks(lambda k: fn(batched, k), keys, batch_size, devices))   # [P, 1, E]
+    metrics = reduce_metrics(stats)
+    seconds = time.perf_counter() - t0
+    rows = []
+    for i, p in enumerate(ps):
+        row = dict(method=name, p_aggressive=p, layout=layout, pedestrians=bool(base.pedestrians), manipulate="none",
+                   episodes=int(episodes), seeds=1, greedy=True, eval_key=key_repr, checkpoint_step=None,
+                   policy_options=dataclasses.asdict(options))
+        per_seed = {}
+        for m in METRICS:
+            if m in ("ade", "fde", "flip_frac") or (name not in INFERS and m in (
+                    "trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near")):
+                row[f"{m}_mean"] = row[f"{m}_std"] = None
+                continue
+            v = float(np.asarray(metrics[m][i]).reshape(-1)[0])
+            row[f"{m}_mean"], row[f"{m}_std"] = v, 0.0
+            per_seed[m] = [v]
+        row["per_seed"] = per_seed
+        rows.append(row)
+    return EvalTable(rows=rows, seconds=seconds, episode_stats=stats)
