@@ -93,7 +93,7 @@ def _settings(run_dir, args):
     from jaxnav.learn.run import load_run_config
 
     cfg = load_run_config(run_dir)
-    layout = args.layout or cfg.layout
+    layout = args.layout or cfg.world.layout
     world = eval_env_params(cfg, layout, args.pedestrians)
     ps = args.p_aggressive or [float(world.p_aggressive)]
     return [dict(layout=layout, p_aggressive=float(p), pedestrians=bool(world.pedestrians),
@@ -161,8 +161,8 @@ def _policies(run_dir, args):
                             quorum=args.quorum)
     if run_dir is not None:
         cfg = load_run_config(run_dir)
-        layout = args.layout or cfg.layout
-        env_params, n, m = eval_env_params(cfg, layout, args.pedestrians), cfg.n_vehicles, cfg.n_pedestrians
+        layout = args.layout or cfg.world.layout
+        env_params, n, m = eval_env_params(cfg, layout, args.pedestrians), cfg.world.n_vehicles, cfg.world.n_pedestrians
     else:
         layout = args.layout or "four_way"
         n, m = 8, 4

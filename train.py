@@ -38,7 +38,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--sweep-p-aggressive", type=probability, nargs="+", default=None, metavar="P",
                     help="train the seeds at each of these p(Aggressive) side by side; one run directory "
                          "per value, runs/<name>_p<P>/")
-    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. lr_policy=3e-4 env.p_aggressive=0.7")
+    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. ppo.lr_policy=3e-4 world.env.p_aggressive=0.7")
     return ap
 
 
@@ -79,14 +79,14 @@ def main(argv=None):
         return 130
     for result in results:
         last = result.metrics[-1]
-        print(f"finished {result.cfg.name}: {int(last['env_steps']):,} env steps x {cfg.num_seeds} seed(s); "
+        print(f"finished {result.cfg.run.name}: {int(last['env_steps']):,} env steps x {cfg.run.num_seeds} seed(s); "
               f"training completion rate {last['completion_rate']:.3f}, collision {last['collision_rate']:.3f} "
               f"-> {result.run_dir}")
-    if cfg.eval_episodes and not args.no_eval:
+    if cfg.run.eval_episodes and not args.no_eval:
         from jaxnav.evaluate import write_eval_json
 
         for result in results:
-            table = jaxnav.evaluate(result, episodes=cfg.eval_episodes)
+            table = jaxnav.evaluate(result, episodes=cfg.run.eval_episodes)
             print(table)
             print(f"-> {write_eval_json(table, result.run_dir)}")
     return 0

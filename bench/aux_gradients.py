@@ -40,7 +40,7 @@ def gradient_shares(trainer: Trainer, params: dict, cf_params, key, num_envs: in
     ``tp_loss_weight`` (default the trainer's), plus ``"losses"`` (ISI, TP unweighted) and
     ``"global"`` (the norm of the summed gradient, before clipping), for ``params`` (one seed)
     on a fresh segment after a warm-up segment of the trainer's own rollouts."""
-    w = trainer.cfg.tp_loss_weight if tp_loss_weight is None else tp_loss_weight
+    w = trainer.cfg.auxiliary.tp_loss_weight if tp_loss_weight is None else tp_loss_weight
     k_init, k_warm, k_roll, k_last = jax.random.split(key, 4)
     runner = trainer.init(k_init, cf_params)
     runner = runner.replace(params=params)
@@ -102,14 +102,14 @@ def main(argv=None) -> int:
     except CheckpointError as e:
         ap.error(str(e))
     cfg = res.cfg
-    if not (cfg.method.isi_head and cfg.method.separate_aux_update and cfg.tp != "none"):
+    if not (cfg.spec.isi_head and cfg.spec.separate_aux_update and cfg.method.tp != "none"):
         ap.error(f"{args.run} trains no separate encoder shared by an ISI and a TP head "
-                 f"(isi {cfg.isi!r}, tp {cfg.tp!r})")
-    if not 0 <= args.seed < cfg.num_seeds:
-        ap.error(f"--seed {args.seed}: the run has {cfg.num_seeds} seed lane(s)")
-    if args.envs is not None and not 1 <= args.envs <= cfg.num_envs:
-        ap.error(f"--envs {args.envs}: must lie in 1..{cfg.num_envs}")
-    w = over.get("tp_loss_weight", cfg.tp_loss_weight)
+                 f"(isi {cfg.method.isi!r}, tp {cfg.method.tp!r})")
+    if not 0 <= args.seed < cfg.run.num_seeds:
+        ap.error(f"--seed {args.seed}: the run has {cfg.run.num_seeds} seed lane(s)")
+    if args.envs is not None and not 1 <= args.envs <= cfg.ppo.num_envs:
+        ap.error(f"--envs {args.envs}: must lie in 1..{cfg.ppo.num_envs}")
+    w = over.get("tp_loss_weight", cfg.auxiliary.tp_loss_weight)
     shares = gradient_shares(RUN.get_trainer(cfg), res.seed_params(args.seed), res.cf_params,
                              jax.random.PRNGKey(args.key), args.envs, tp_loss_weight=w)
     l_isi, l_tp = shares.pop("losses")
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     for name, (na, nb, cos) in shares.items():
         ratio = f"{nb / na:8.2f}" if na > 0 else "       -"
         print(f"  {name:10s} {na:9.4f} {nb:9.4f} {ratio} {cos:+7.3f}")
-    print(f"  global norm of the sum {glob:.3f}, clipped to max_grad_norm {cfg.max_grad_norm:g}")
+    print(f"  global norm of the sum {glob:.3f}, clipped to max_grad_norm {cfg.ppo.max_grad_norm:g}")
     return 0
 
 

@@ -71,7 +71,7 @@ def main(argv=None) -> int:
         except CheckpointError as e:
             ap.error(str(e))
         if res.cf_params is None:
-            ap.error(f"{args.run} has no counterfactual predictor (method {res.cfg.isi!r} / interactivity off)")
+            ap.error(f"{args.run} has no counterfactual predictor (method {res.cfg.method.isi!r} / interactivity off)")
         pt = RUN.get_pretrainer(res.cfg)
         row = heldout_row(pt, res.cf_params, res.cfg, ps, key, args.segments)
         print(f"held-out ADE (m) of the counterfactual predictor, {args.segments} segments per p")

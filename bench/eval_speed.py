@@ -29,7 +29,7 @@ from jaxnav.learn.trainer import Trainer  # noqa: E402
 
 def untrained_result(cfg, num_seeds: int = 1) -> TrainResult:
     cf = None
-    if cfg.method.counterfactual:
+    if cfg.spec.counterfactual:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
     tr = Trainer(cfg)
     runner = tr.init_seeds(jax.random.split(jax.random.PRNGKey(0), num_seeds), cf)
@@ -46,8 +46,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
     result = untrained_result(cfg)
-    print(f"{cfg.name}: isi={cfg.isi} encoder={cfg.encoder} tp={cfg.tp} interactivity={cfg.interactivity} "
-          f"hidden={cfg.hidden} N={cfg.n_vehicles} M={cfg.n_pedestrians}; devices {jax.devices()}")
+    print(f"{cfg.run.name}: isi={cfg.method.isi} encoder={cfg.encoder.kind} tp={cfg.method.tp} interactivity={cfg.method.interactivity} "
+          f"hidden={cfg.encoder.hidden} N={cfg.world.n_vehicles} M={cfg.world.n_pedestrians}; devices {jax.devices()}")
     kw = dict(episodes=args.episodes, p_aggressive=args.p_aggressive, batch_size=args.batch_size)
     t0 = time.perf_counter()
     evaluate(result, **kw)

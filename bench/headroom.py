@@ -138,7 +138,7 @@ def main(argv=None):
             t_train = time.perf_counter() - t0
             acc = heldout_accuracy(env, env_params, params, scenario_keys(args.episodes), cfg)
             res["identifiability"] = {**acc, "train_seconds": t_train,
-                                      "train_env_steps": cfg.iterations * cfg.num_envs * cfg.rollout_len,
+                                      "train_env_steps": cfg.iterations * cfg.ppo.num_envs * cfg.ppo.rollout_len,
                                       "final_train_trait_acc": float(np.asarray(hist[1])[-1]),
                                       "final_train_intention_acc": float(np.asarray(hist[2])[-1])}
             print(f"identifiability (ISI trained supervised on {cfg.ego_policy}-ego rollouts, "

@@ -36,7 +36,7 @@ def _child(args):
     cfg = load_config(args.config, overrides=args.overrides).replace(**METHODS[name], devices=str(d),
                                                                      updates_per_chunk=1)
     tr = Trainer(cfg)
-    cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params if cfg.method.counterfactual else None
+    cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params if cfg.spec.counterfactual else None
     keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
     runner = tr.init_placed(keys, cf)
     t0 = time.perf_counter()

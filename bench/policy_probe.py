@@ -109,9 +109,9 @@ def collect(run_dir, episodes, p_aggressive, seed):
         state, ob = driver.reset(env, scenario_reset_keys(ks), env_params)
         carry = jax.vmap(lambda _: R.initial_carry(cfg, nw, env.num_agents))(jnp.arange(ks.shape[0]))
         carry = (carry, carry)
-        step_keys = scenario_step_keys(ks, -(-int(env_params.max_steps) // cfg.decision_interval))
+        step_keys = scenario_step_keys(ks, -(-int(env_params.max_steps) // cfg.policy.decision_interval))
         return driver.drive(env, with_memory, env_params, state, ob, carry, step_keys, record=record,
-                            privileged=True, decision_interval=cfg.decision_interval)[1]
+                            privileged=True, decision_interval=cfg.policy.decision_interval)[1]
 
     out = jax.jit(run)(keys)
     return jax.tree.map(lambda x: np.swapaxes(np.asarray(x), 0, 1), out)          # [B, T, ...]

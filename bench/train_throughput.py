@@ -40,9 +40,9 @@ METHODS = {
 
 
 def encoder_flops(cfg, with_ego=True):
-    enc = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=with_ego,
-                       slot_layout=(cfg.n_vehicles, cfg.n_pedestrians))     # as in training
-    a = 1 + cfg.n_vehicles + cfg.n_pedestrians
+    enc = nets.Encoder(kind=cfg.encoder.kind, hidden=cfg.encoder.hidden, with_ego=with_ego,
+                       slot_layout=(cfg.world.n_vehicles, cfg.world.n_pedestrians))     # as in training
+    a = 1 + cfg.world.n_vehicles + cfg.world.n_pedestrians
     obs = jnp.zeros((a, 7)).at[:, 6].set(1.0).at[:, 4].set(1.0)
     carry = enc.initial_carry(a)
     v = enc.init(jax.random.PRNGKey(0), carry, obs, jnp.zeros(a, bool))
@@ -57,7 +57,7 @@ def _trainer_and_runner(cfg):
     method has them)."""
     tr = Trainer(cfg)
     cf = None
-    if cfg.method.counterfactual:
+    if cfg.spec.counterfactual:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params
     return tr, jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
 
@@ -121,11 +121,11 @@ def _child(args):
     sps, tc = bench(cfg, args.updates)
     fl = encoder_flops(cfg)
     # encoder passes per decision: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
-    n_fwd = (1 if cfg.method.aux_encoder else 0) + (1 if cfg.method.counterfactual else 0)
-    n_fwd += 3 * cfg.aux_epochs * (1 if cfg.method.aux_encoder else 0)
-    gflops = sps / cfg.decision_interval * n_fwd * fl / 1e9
+    n_fwd = (1 if cfg.spec.aux_encoder else 0) + (1 if cfg.spec.counterfactual else 0)
+    n_fwd += 3 * cfg.auxiliary.epochs * (1 if cfg.spec.aux_encoder else 0)
+    gflops = sps / cfg.policy.decision_interval * n_fwd * fl / 1e9
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 / 1024
-    print(f"RESULT {sps} {sps / cfg.decision_interval} {tc} {peak} {gflops}", flush=True)
+    print(f"RESULT {sps} {sps / cfg.policy.decision_interval} {tc} {peak} {gflops}", flush=True)
 
 
 def main():
@@ -146,13 +146,13 @@ def main():
     if args.child:
         return _child(args)
     base_cfg = load_config(args.config, overrides=args.overrides)
-    print(f"config {args.config}: num_envs={base_cfg.num_envs} rollout_len={base_cfg.rollout_len} "
-          f"epochs={base_cfg.update_epochs}x{base_cfg.num_minibatches} hidden={base_cfg.hidden} devices={jax.devices()}")
+    print(f"config {args.config}: num_envs={base_cfg.ppo.num_envs} rollout_len={base_cfg.ppo.rollout_len} "
+          f"epochs={base_cfg.ppo.update_epochs}x{base_cfg.ppo.num_minibatches} hidden={base_cfg.encoder.hidden} devices={jax.devices()}")
     fl = encoder_flops(base_cfg)
-    print(f"encoder ({base_cfg.encoder}, A={1 + base_cfg.n_vehicles + base_cfg.n_pedestrians}): "
+    print(f"encoder ({base_cfg.encoder.kind}, A={1 + base_cfg.world.n_vehicles + base_cfg.world.n_pedestrians}): "
           f"{fl / 1e6:.2f} MFLOP per graph-step forward (XLA cost analysis)")
-    intervals = args.intervals or [base_cfg.decision_interval]
-    inputs = args.inputs or [base_cfg.policy_input]
+    intervals = args.intervals or [base_cfg.policy.decision_interval]
+    inputs = args.inputs or [base_cfg.policy.input]
     print(f"{'method':6s} {'k':>2s} {'policy input':>13s} {'sim steps/s':>12s} {'decisions/s':>12s} {'compile s':>10s} "
           f"{'peak RSS GB':>12s} {'encoder GFLOP/s':>16s}")
     for name in args.methods:

@@ -1,9 +1,29 @@
-"""Typed training configuration, loaded from YAML with ``key=value`` overrides.
+"""Typed training configuration in sections, loaded from YAML with ``key=value`` overrides.
 
-Every key is checked against the schema before anything is compiled: an unknown key, a value of
-the wrong type or out of range, or an inconsistent combination is a ``ConfigError`` naming the
-key. ``TrainConfig`` is frozen and hashable, so it can be a static argument of compiled code;
-the numbers that a sweep may vary per environment live in :class:`jaxnav.EnvParams` instead.
+A config is nine sections, each a frozen dataclass that checks its own keys; the
+:class:`TrainConfig` that holds them checks the combinations. Every key is checked before
+anything is compiled: an unknown key, a value of the wrong type or out of range, or an
+inconsistent combination is a ``ConfigError`` naming the key (``ppo.lr_policy``).
+
+=====================  ==========================================================================
+section                what it sets
+=====================  ==========================================================================
+``run``                name, seeds, devices, chunking, run directory, closing evaluation
+``method``             the compared method: ``algo``, ``isi``, ``tp``, ``interactivity``
+``world``              layout, slot counts, ``env`` (:class:`~jaxnav.EnvParams` overrides)
+``encoder``            the graph encoder (also the supervised inference pre-trainer's)
+``policy``             the policy's input and how often it decides
+``ppo``                the RL optimiser: budget, batch, discounting, clipping, rates, entropy
+``auxiliary``          the supervised heads (ISI, TP) and their optimiser
+``counterfactual``     pre-training of the frozen w/o-ego predictor
+``inference_pretrain`` optional supervised pre-training of the inference network
+=====================  ==========================================================================
+
+Keys marked *research* (field metadata ``research=True``, listed by :func:`research_keys`) are
+jaxnav's extensions beyond the paper, off by default. ``TrainConfig`` is frozen and hashable,
+so it can be a static argument of compiled code; the numbers that a sweep may vary per
+environment live in :class:`jaxnav.EnvParams` instead. Old flat configs and run directories
+load through :mod:`jaxnav.config_compat`.
 """
 
 from __future__ import annotations
@@ -15,8 +35,11 @@ from typing import Any, Literal, get_args, get_origin
 
 import yaml
 
+from jaxnav import config_compat as compat
 from jaxnav.files import atomic_write
 from jaxnav.methods import ISI_VARIANTS, TP_MODES, MethodSpec, method_spec
+from jaxnav.sim import make
+from jaxnav.sim.layout import DT
 from jaxnav.sim.params import EnvParams, validate_params
 
 # the method choices come from the methods table (one row per ISI variant)
@@ -28,36 +51,122 @@ class ConfigError(ValueError):
     """A configuration key is unknown, mistyped, out of range, or inconsistent with another."""
 
 
+def research(default, doc: str = ""):
+    """A field that is a jaxnav research toggle (beyond the paper; off by default)."""
+    return dataclasses.field(default=default, metadata={"research": True, "doc": doc})
+
+
+def _positive(section, *names):
+    for k in names:
+        if getattr(section, k) < 1:
+            raise ConfigError(f"config key '{section.SECTION}.{k}' must be >= 1, got {getattr(section, k)!r}")
+
+
+def _nonnegative(section, *names):
+    for k in names:
+        if getattr(section, k) < 0:
+            raise ConfigError(f"config key '{section.SECTION}.{k}' must be >= 0, got {getattr(section, k)!r}")
+
+
+def _above_zero(section, *names):
+    for k in names:
+        if getattr(section, k) <= 0:
+            raise ConfigError(f"config key '{section.SECTION}.{k}' must be > 0, got {getattr(section, k)!r}")
+
+
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Everything that defines a training run. See ``configs/*.yaml`` and the README's table.
+class RunConfig:
+    """Bookkeeping: what the run is called, its seeds, devices and chunks."""
 
-    Shapes (``num_envs``, ``rollout_len``, slot counts, ``hidden``, ``horizon``) are static: a
-    change recompiles. ``env`` holds :class:`EnvParams` overrides (numbers, vmappable).
-    """
-
+    SECTION: typing.ClassVar[str] = "run"
     name: str = "default"
-    # --- method (design §4: variants are config values) ---------------------------------------
+    seed: int = 0
+    num_seeds: int = 1                # seeds trained side by side (vmapped)
+    devices: str = "all"              # "all" or a number: the device mesh (jaxnav.learn.distribute)
+    updates_per_chunk: int = 10       # updates per compiled chunk (progress/checkpoint granularity)
+    run_dir: str = "runs"
+    eval_episodes: int = 256          # quick evaluation at the end of training (0: skip)
+
+    def check(self):
+        _positive(self, "num_seeds", "updates_per_chunk")
+        _nonnegative(self, "eval_episodes")
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodConfig:
+    """Which compared method (a row of :mod:`jaxnav.methods`; DESIGN §4)."""
+
+    SECTION: typing.ClassVar[str] = "method"
     algo: Literal["ppo", "a2c"] = "ppo"
     isi: IsiChoice = "a"
-    encoder: Literal["st_gat", "st_gcn", "st_sage", "lstm"] = "st_gat"
     tp: TpChoice = "weighted"
     interactivity: bool = True
-    # --- environment ----------------------------------------------------------------------------
+
+    def check(self):
+        if self.tp == "weighted" and not self.interactivity:
+            raise ConfigError("config key 'method.tp': 'weighted' needs method.interactivity: true (the weights are "
+                              "the interactivity scores); use tp: equal for an unweighted predictor")
+        if self.interactivity and self.tp == "none":
+            raise ConfigError("config key 'method.interactivity': true needs a with-ego trajectory predictor "
+                              "(method.tp: weighted or equal)")
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """The training world: static shapes, and :class:`EnvParams` overrides (numbers)."""
+
+    SECTION: typing.ClassVar[str] = "world"
     layout: Literal["four_way", "t_junction"] = "four_way"
     n_vehicles: int = 8
     n_pedestrians: int = 4
     env: dict = dataclasses.field(default_factory=dict)
-    train_p_aggressive_spread: float = 0.0   # RL envs at p(Aggressive) p .. p + spread, one per slot (jaxnav's; paper: 0)
-    # --- networks -------------------------------------------------------------------------------
+    # RL envs at p(Aggressive) p .. p + spread, one per slot (paper: 0)
+    p_aggressive_spread: float = research(0.0, "RL environments over a range of p(Aggressive)")
+
+    def check(self):
+        _nonnegative(self, "n_vehicles", "n_pedestrians")
+
+    def __hash__(self):
+        return hash((self.layout, self.n_vehicles, self.n_pedestrians, tuple(sorted(self.env.items())),
+                     self.p_aggressive_spread))
+
+
+@dataclasses.dataclass(frozen=True)
+class EncoderConfig:
+    """The spatio-temporal graph encoder (:class:`jaxnav.nets.Encoder`); ``hidden`` is the width
+    of every network (encoder, heads, policy). Shared by the RL trainer and the supervised
+    inference pre-trainer (:class:`jaxnav.learn.identify.IdentifyConfig`)."""
+
+    SECTION: typing.ClassVar[str] = "encoder"
+    kind: Literal["st_gat", "st_gcn", "st_sage", "lstm"] = "st_gat"
     hidden: int = 64
-    horizon: int = 10                 # T_f, predicted future points, one per decision interval
-    policy_input: Literal["flat", "ego_attention"] = "flat"   # how the policy reads the rows (nets.policy)
-    encoder_motion_inputs: bool = False   # encoders also read each slot's change of velocity (nets.Encoder)
-    encoder_relative_edges: bool = False  # st_gat with relational messages, dynamic attention (nets.Encoder)
-    # --- RL -------------------------------------------------------------------------------------
-    total_env_steps: int = 2_000_000  # simulator steps (0.1 s) per seed
+    motion_inputs: bool = research(False, "encoders also read each slot's change of velocity")
+    relative_edges: bool = research(False, "st_gat with relational messages, dynamic attention")
+
+    def check(self):
+        _positive(self, "hidden")
+        if self.relative_edges and self.kind != "st_gat":
+            raise ConfigError(f"config key 'encoder.relative_edges' needs encoder.kind 'st_gat', got {self.kind!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    """The policy network's input (:class:`jaxnav.nets.Policy`) and its decision interval."""
+
+    SECTION: typing.ClassVar[str] = "policy"
+    input: Literal["flat", "ego_attention"] = "flat"   # how the policy reads the rows (nets.policy)
     decision_interval: int = 1        # simulator steps per policy decision (the action is held)
+
+    def check(self):
+        _positive(self, "decision_interval")
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """The RL optimiser (PPO, or A2C with ``method.algo: a2c``): budget, batch, returns, rates."""
+
+    SECTION: typing.ClassVar[str] = "ppo"
+    total_env_steps: int = 2_000_000  # simulator steps (0.1 s) per seed
     num_envs: int = 64
     rollout_len: int = 128            # decisions per environment per update
     update_epochs: int = 4
@@ -66,104 +175,178 @@ class TrainConfig:
     gae_lambda_per_s: float = 0.95 ** 10  # GAE trace decay per second of simulated time
     bootstrap_truncation: bool = True # a time-limited episode bootstraps from V(final observation)
     clip_eps: float = 0.2
-    ent_coef: float = 0.01
-    ent_schedule: Literal["constant", "linear"] = "constant"   # linear: ent_coef -> ent_coef_end
-    ent_coef_end: float = 0.0
-    lr_schedule: Literal["constant", "linear"] = "constant"    # linear: every rate -> 0 at the end
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     lr_policy: float = 1e-4           # paper §VIII-A
     lr_value: float = 1e-3            # paper §VIII-A
-    lr_aux: float = 1e-3              # supervised heads and encoder, paper §VIII-A
-    aux_epochs: int = 1               # passes of the supervised update per rollout (separate encoder)
-    coupled_aux_weight: float = 0.1   # ISI(e): weight of the supervised losses in the coupled loss
+    lr_schedule: Literal["constant", "linear"] = "constant"    # linear: every rate -> 0 at the end
+    ent_coef: float = 0.01
+    ent_schedule: Literal["constant", "linear"] = "constant"   # linear: ent_coef -> ent_coef_end
+    ent_coef_end: float = 0.0
+
+    def check(self):
+        _positive(self, "total_env_steps", "num_envs", "rollout_len", "update_epochs", "num_minibatches")
+        for k in ("gamma_per_s", "gae_lambda_per_s"):
+            if not 0.0 <= getattr(self, k) <= 1.0:
+                raise ConfigError(f"config key 'ppo.{k}' must lie in [0, 1], got {getattr(self, k)!r}")
+        _above_zero(self, "lr_policy", "lr_value", "clip_eps", "max_grad_norm")
+        _nonnegative(self, "ent_coef", "ent_coef_end", "vf_coef")
+        if self.num_envs % self.num_minibatches:
+            raise ConfigError(f"config key 'ppo.num_minibatches' ({self.num_minibatches}) must divide "
+                              f"'ppo.num_envs' ({self.num_envs})")
+
+
+@dataclasses.dataclass(frozen=True)
+class AuxiliaryConfig:
+    """The supervised heads (internal-state inference, trajectory prediction) and their step."""
+
+    SECTION: typing.ClassVar[str] = "auxiliary"
+    horizon: int = 10                 # T_f, predicted future points, one per decision interval
+    lr: float = 1e-3                  # supervised heads and encoder, paper §VIII-A
+    epochs: int = 1                   # passes of the supervised update per rollout (separate encoder)
+    coupled_weight: float = 0.1       # ISI(e): weight of the supervised losses in the coupled loss
     tp_loss_weight: float = 1.0       # weight of the TP loss beside the ISI cross-entropy (paper: unstated)
-    # --- counterfactual pre-training (w/o ego predictor) ----------------------------------------
-    pretrain_env_steps: int = 300_000
-    pretrain_num_envs: int = 64
-    pretrain_rollout_len: int = 64
-    pretrain_epochs: int = 2
-    # --- supervised pre-training of the inference network (jaxnav's, off in the paper) ----------
-    isi_pretrain_env_steps: int = 0   # simulator steps of scripted-ego rollouts (0: none)
-    isi_pretrain_num_envs: int = 32
-    isi_pretrain_rollout_len: int = 33  # encoder observations (one per decision) per training sequence
-    isi_pretrain_epochs: int = 8      # Adam steps per rollout segment
-    isi_pretrain_lr: float = 2e-3     # cosine-annealed to 0 over the pre-training
-    # or: a finished supervised run's checkpoint directory (bench/headroom.py --identify-checkpoint
-    # DIR writes DIR/<layout>) whose inference network starts the run's ("": none)
-    isi_pretrain_from: str = ""
-    # --- run ------------------------------------------------------------------------------------
-    seed: int = 0
-    num_seeds: int = 1
-    devices: str = "all"              # "all" or a number: the device mesh (jaxnav.learn.distribute)
-    updates_per_chunk: int = 10       # updates per compiled chunk (progress/checkpoint granularity)
-    run_dir: str = "runs"
-    eval_episodes: int = 256          # quick evaluation at the end of training (0: skip)
+
+    def check(self):
+        _positive(self, "horizon", "epochs")
+        _above_zero(self, "lr")
+        _nonnegative(self, "coupled_weight", "tp_loss_weight")
+
+
+@dataclasses.dataclass(frozen=True)
+class CounterfactualConfig:
+    """Pre-training of the frozen w/o-ego trajectory predictor (in the world without the ego)."""
+
+    SECTION: typing.ClassVar[str] = "counterfactual"
+    env_steps: int = 300_000
+    num_envs: int = 64
+    rollout_len: int = 64
+    epochs: int = 2
+
+    def check(self):
+        _positive(self, "num_envs", "rollout_len", "epochs")
+        _nonnegative(self, "env_steps")
+
+
+@dataclasses.dataclass(frozen=True)
+class InferencePretrainConfig:
+    """Optional supervised pre-training of the inference network before RL (jaxnav's; off in the
+    paper): scripted-ego rollouts (``env_steps``), or a finished supervised run's directory
+    (``from_run``, written by ``train.py --reader``) whose inference network starts the run's."""
+
+    SECTION: typing.ClassVar[str] = "inference_pretrain"
+    env_steps: int = research(0, "simulator steps of scripted-ego rollouts (0: none)")
+    num_envs: int = 32
+    rollout_len: int = 33             # encoder observations (one per decision) per training sequence
+    epochs: int = 8                   # Adam steps per rollout segment
+    lr: float = 2e-3                  # cosine-annealed to 0 over the pre-training
+    from_run: str = research("", "a supervised reader's directory (train.py --reader) to start from")
+
+    def check(self):
+        _positive(self, "num_envs", "rollout_len", "epochs")
+        _nonnegative(self, "env_steps")
+        _above_zero(self, "lr")
+
+
+SECTION_TYPES = {t.SECTION: t for t in (RunConfig, MethodConfig, WorldConfig, EncoderConfig, PolicyConfig, PPOConfig,
+                                        AuxiliaryConfig, CounterfactualConfig, InferencePretrainConfig)}
+assert tuple(SECTION_TYPES) == compat.SECTIONS
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run: nine sections (see the module docstring, the
+    config-key table of docs/training.md and ``configs/*.yaml``).
+
+    Shapes (``ppo.num_envs``, ``ppo.rollout_len``, slot counts, ``encoder.hidden``,
+    ``auxiliary.horizon``) are static: a change recompiles.
+    """
+
+    run: RunConfig = RunConfig()
+    method: MethodConfig = MethodConfig()
+    world: WorldConfig = WorldConfig()
+    encoder: EncoderConfig = EncoderConfig()
+    policy: PolicyConfig = PolicyConfig()
+    ppo: PPOConfig = PPOConfig()
+    auxiliary: AuxiliaryConfig = AuxiliaryConfig()
+    counterfactual: CounterfactualConfig = CounterfactualConfig()
+    inference_pretrain: InferencePretrainConfig = InferencePretrainConfig()
 
     # -- derived -------------------------------------------------------------------------------
     @property
     def steps_per_update(self) -> int:
         """Simulator steps per update (``num_envs x rollout_len x decision_interval``)."""
-        return self.num_envs * self.rollout_len * self.decision_interval
+        return self.ppo.num_envs * self.ppo.rollout_len * self.policy.decision_interval
 
     @property
     def decision_seconds(self) -> float:
         """Simulated seconds per decision (``decision_interval x`` the simulator's 0.1 s)."""
-        from jaxnav.sim.layout import DT
-
-        return self.decision_interval * DT
+        return self.policy.decision_interval * DT
 
     @property
     def gamma(self) -> float:
         """Discount per decision, ``gamma_per_s ** decision_seconds``."""
-        return self.gamma_per_s ** self.decision_seconds
+        return self.ppo.gamma_per_s ** self.decision_seconds
 
     @property
     def gamma_step(self) -> float:
         """Discount per simulator step (within a decision's held steps)."""
-        from jaxnav.sim.layout import DT
-
-        return self.gamma_per_s ** DT
+        return self.ppo.gamma_per_s ** DT
 
     @property
     def gae_lambda(self) -> float:
         """GAE lambda per decision, ``gae_lambda_per_s ** decision_seconds``."""
-        return self.gae_lambda_per_s ** self.decision_seconds
+        return self.ppo.gae_lambda_per_s ** self.decision_seconds
 
     @property
     def num_updates(self) -> int:
-        return max(1, self.total_env_steps // self.steps_per_update)
+        """Updates of the run: ``total_env_steps // steps_per_update``, at least one."""
+        return max(1, self.ppo.total_env_steps // self.steps_per_update)
 
     @property
-    def method(self) -> MethodSpec:
+    def spec(self) -> MethodSpec:
         """The method's wiring (:mod:`jaxnav.methods`): what the policy reads, what is shared,
         which optimisers step, the auxiliary weight."""
-        return method_spec(self.isi, self.tp, self.interactivity, self.coupled_aux_weight)
+        m = self.method
+        return method_spec(m.isi, m.tp, m.interactivity, self.auxiliary.coupled_weight)
 
     def env_params(self) -> EnvParams:
-        """The training world's :class:`EnvParams` (layout defaults + ``env`` overrides)."""
-        from jaxnav.sim import make
-
-        base = make(self.layout, n_vehicles=self.n_vehicles, n_pedestrians=self.n_pedestrians).default_params
-        return validate_params(base.replace(**self.env))
+        """The training world's :class:`EnvParams` (layout defaults + ``world.env`` overrides)."""
+        w = self.world
+        base = make(w.layout, n_vehicles=w.n_vehicles, n_pedestrians=w.n_pedestrians).default_params
+        return validate_params(base.replace(**w.env))
 
     def to_dict(self) -> dict:
+        """Nested plain mapping, one entry per section (what ``config.yaml`` holds)."""
         return dataclasses.asdict(self)
 
-    def replace(self, **kw) -> "TrainConfig":
-        return from_dict({**self.to_dict(), **kw})
+    def override(self, overrides: dict | list[str]) -> "TrainConfig":
+        """A validated copy with ``overrides`` applied: dotted keys (``{"ppo.lr_policy": 2e-3}``),
+        ``key=value`` strings, or nested section mappings (``{"ppo": {"lr_policy": 2e-3}}``)."""
+        over = parse_overrides(overrides) if isinstance(overrides, list) else _nest(overrides)
+        return from_dict(_merge(self.to_dict(), over))
+
+    def replace(self, **sections) -> "TrainConfig":
+        """A validated copy with whole sections or section mappings replaced or merged
+        (``cfg.replace(ppo={"lr_policy": 2e-3})``); see also :meth:`override`."""
+        over = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in sections.items()}
+        return self.override(over)
 
     def __hash__(self):
         return hash(yaml.safe_dump(self.to_dict(), sort_keys=True))
 
 
-_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
-# keys of older configs and what replaced them (for a clear error, and to read old run dirs)
-_RENAMED = {"gamma": "gamma_per_s", "gae_lambda": "gae_lambda_per_s"}
-_LEGACY_VALUES = {"decision_interval": 1, "bootstrap_truncation": False, "ent_schedule": "constant", "ent_coef_end": 0.0, "lr_schedule": "constant"}
-# keys added later, with the value that reproduces what runs written before them did
-_ADDED_KEYS = {"policy_input": "flat"}
-_HINTS = typing.get_type_hints(TrainConfig)
+def research_keys(cfg: TrainConfig | None = None) -> list[str]:
+    """The research toggles as dotted keys; with ``cfg``, only those it sets away from their default."""
+    out = []
+    for name, t in SECTION_TYPES.items():
+        for f in dataclasses.fields(t):
+            if f.metadata.get("research"):
+                if cfg is None or getattr(getattr(cfg, name), f.name) != f.default:
+                    out.append(f"{name}.{f.name}")
+    return out
+
+
 _ENV_FIELDS = {f.name: f for f in dataclasses.fields(EnvParams)}
 
 
@@ -246,136 +429,173 @@ def _coerce_env(env: dict) -> dict:
     return out
 
 
+def _coerce_devices(value) -> str:
+    """``run.devices``: ``"all"`` or a positive integer (kept as its string)."""
+    if isinstance(value, str) and value == "all":
+        return value
+    if not isinstance(value, bool):
+        try:
+            n = int(value)
+            if n >= 1 and float(value) == n:
+                return str(n)
+        except (TypeError, ValueError):
+            pass
+    raise ConfigError(f"config key 'run.devices' must be 'all' or a positive integer, got {value!r}")
+
+
+def _coerce_env(env: dict, where: str = "world.env") -> dict:
+    out = {}
+    defaults = EnvParams()
+    if not isinstance(env, dict):
+        raise ConfigError(f"config key {where!r} must be a mapping, got {env!r}")
+    for k, v in env.items():
+        if k not in _ENV_FIELDS:
+            raise ConfigError(f"unknown config key '{where}.{k}'; EnvParams fields are {sorted(_ENV_FIELDS)}")
+        default = getattr(defaults, k)
+        hint = bool if isinstance(default, bool) else int if isinstance(default, int) else float
+        out[k] = coerce_value(f"{where}.{k}", v, hint)
+    try:
+        validate_params(defaults.replace(**out))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return out
+
+
+def _section(name: str, values) -> Any:
+    """Section ``name`` from a mapping, every key checked and coerced, then its own checks."""
+    t = SECTION_TYPES[name]
+    if dataclasses.is_dataclass(values):
+        values = dataclasses.asdict(values)
+    if not isinstance(values, dict):
+        raise ConfigError(f"config section {name!r} must be a mapping, got {values!r}")
+    hints = typing.get_type_hints(t)
+    fields = {f.name for f in dataclasses.fields(t)}
+    kwargs = {}
+    for k, v in values.items():
+        key = f"{name}.{k}"
+        if k in compat.RENAMED and name == "ppo":
+            raise ConfigError(f"config key {key!r} was replaced by 'ppo.{compat.RENAMED[k]}', stated per second "
+                              f"of simulated time (the old per-step value g is g ** 10 per second at dt = 0.1 s)")
+        if k not in fields:
+            raise ConfigError(f"unknown config key {key!r}; section {name!r} has {', '.join(sorted(fields))}")
+        if key == "run.devices":
+            kwargs[k] = _coerce_devices(v)
+        elif key == "world.env":
+            kwargs[k] = _coerce_env(v)
+        else:
+            kwargs[k] = coerce_value(key, v, hints[k])
+    section = t(**kwargs)
+    section.check()
+    return section
+
+
 def _check(cfg: TrainConfig) -> None:
-    positive = ("total_env_steps", "num_envs", "rollout_len", "update_epochs", "num_minibatches",
-                "hidden", "horizon", "num_seeds", "updates_per_chunk", "pretrain_num_envs", "decision_interval",
-                "pretrain_rollout_len", "pretrain_epochs", "aux_epochs", "isi_pretrain_num_envs",
-                "isi_pretrain_rollout_len", "isi_pretrain_epochs")
-    for k in positive:
-        if getattr(cfg, k) < 1:
-            raise ConfigError(f"config key {k!r} must be >= 1, got {getattr(cfg, k)!r}")
-    for k in ("n_vehicles", "n_pedestrians", "pretrain_env_steps", "eval_episodes", "isi_pretrain_env_steps"):
-        if getattr(cfg, k) < 0:
-            raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
-    for k in ("gamma_per_s", "gae_lambda_per_s"):
-        if not 0.0 <= getattr(cfg, k) <= 1.0:
-            raise ConfigError(f"config key {k!r} must lie in [0, 1], got {getattr(cfg, k)!r}")
-    for k in ("lr_policy", "lr_value", "lr_aux", "clip_eps", "max_grad_norm", "isi_pretrain_lr"):
-        if getattr(cfg, k) <= 0:
-            raise ConfigError(f"config key {k!r} must be > 0, got {getattr(cfg, k)!r}")
-    for k in ("ent_coef", "ent_coef_end", "vf_coef", "coupled_aux_weight", "tp_loss_weight"):
-        if getattr(cfg, k) < 0:
-            raise ConfigError(f"config key {k!r} must be >= 0, got {getattr(cfg, k)!r}")
-    p_top = float(cfg.env_params().p_aggressive) + cfg.train_p_aggressive_spread
+    """The checks that span sections (each section has checked its own keys)."""
+    spec, ip = cfg.spec, cfg.inference_pretrain
+    p_top = float(cfg.env_params().p_aggressive) + cfg.world.p_aggressive_spread
     if not 0.0 <= p_top <= 1.0:
-        raise ConfigError(f"config key 'train_p_aggressive_spread' ({cfg.train_p_aggressive_spread}) takes the "
+        raise ConfigError(f"config key 'world.p_aggressive_spread' ({cfg.world.p_aggressive_spread}) takes the "
                           f"training worlds' p(Aggressive) to {p_top:.3g}, outside [0, 1] (the world's "
-                          f"env.p_aggressive plus the spread)")
-    if cfg.isi_pretrain_env_steps and not cfg.method.isi_head:
-        raise ConfigError(f"config key 'isi_pretrain_env_steps' pre-trains the inferred-state head; isi "
-                          f"{cfg.isi!r} has none (use isi: a, b, c, d or e)")
-    if cfg.isi_pretrain_from and not cfg.method.isi_head:
-        raise ConfigError(f"config key 'isi_pretrain_from' initialises the inferred-state head; isi "
-                          f"{cfg.isi!r} has none (use isi: a, b, c, d or e)")
-    if cfg.isi_pretrain_from and cfg.isi_pretrain_env_steps:
-        raise ConfigError("config keys 'isi_pretrain_from' and 'isi_pretrain_env_steps' both set the inference "
-                          "network's start: give one (isi_pretrain_env_steps: 0 to start from the saved run)")
-    if cfg.isi_pretrain_env_steps and cfg.isi_pretrain_env_steps < cfg.isi_pretrain_num_envs * cfg.isi_pretrain_rollout_len * cfg.decision_interval:
-        raise ConfigError(f"config key 'isi_pretrain_env_steps' ({cfg.isi_pretrain_env_steps}) is less than one "
-                          f"pre-training iteration (isi_pretrain_num_envs x isi_pretrain_rollout_len x "
-                          f"decision_interval = {cfg.isi_pretrain_num_envs * cfg.isi_pretrain_rollout_len * cfg.decision_interval})")
-    if cfg.encoder_relative_edges and cfg.encoder != "st_gat":
-        raise ConfigError(f"config key 'encoder_relative_edges' needs encoder 'st_gat', got {cfg.encoder!r}")
-    if cfg.num_envs % cfg.num_minibatches:
-        raise ConfigError(f"config key 'num_minibatches' ({cfg.num_minibatches}) must divide 'num_envs' ({cfg.num_envs})")
+                          f"world.env.p_aggressive plus the spread)")
+    if ip.env_steps and not spec.isi_head:
+        raise ConfigError(f"config key 'inference_pretrain.env_steps' pre-trains the inferred-state head; method.isi "
+                          f"{cfg.method.isi!r} has none (use isi: a, b, c, d or e)")
+    if ip.from_run and not spec.isi_head:
+        raise ConfigError(f"config key 'inference_pretrain.from_run' initialises the inferred-state head; method.isi "
+                          f"{cfg.method.isi!r} has none (use isi: a, b, c, d or e)")
+    if ip.from_run and ip.env_steps:
+        raise ConfigError("config keys 'inference_pretrain.from_run' and 'inference_pretrain.env_steps' both set the "
+                          "inference network's start: give one (env_steps: 0 to start from the saved run)")
+    one = ip.num_envs * ip.rollout_len * cfg.policy.decision_interval
+    if ip.env_steps and ip.env_steps < one:
+        raise ConfigError(f"config key 'inference_pretrain.env_steps' ({ip.env_steps}) is less than one "
+                          f"pre-training iteration (inference_pretrain.num_envs x rollout_len x "
+                          f"policy.decision_interval = {one})")
     # future-trajectory targets need t + horizon inside the segment (jaxnav.learn.targets)
-    if cfg.horizon >= cfg.rollout_len:
-        raise ConfigError(f"config key 'rollout_len' ({cfg.rollout_len}) must exceed 'horizon' "
-                          f"({cfg.horizon}): the trajectory targets reach 'horizon' decisions ahead "
+    if cfg.auxiliary.horizon >= cfg.ppo.rollout_len:
+        raise ConfigError(f"config key 'ppo.rollout_len' ({cfg.ppo.rollout_len}) must exceed 'auxiliary.horizon' "
+                          f"({cfg.auxiliary.horizon}): the trajectory targets reach 'horizon' decisions ahead "
                           f"inside each rollout segment")
-    if cfg.interactivity and cfg.horizon >= cfg.pretrain_rollout_len:
-        raise ConfigError(f"config key 'pretrain_rollout_len' ({cfg.pretrain_rollout_len}) must exceed "
-                          f"'horizon' ({cfg.horizon}): the w/o-ego predictor's targets reach 'horizon' "
-                          f"decisions ahead inside each pre-training segment")
-    if cfg.tp == "weighted" and not cfg.interactivity:
-        raise ConfigError("config key 'tp': 'weighted' needs interactivity: true (the weights are the "
-                          "interactivity scores); use tp: equal for an unweighted predictor")
-    if cfg.interactivity and cfg.tp == "none":
-        raise ConfigError("config key 'interactivity': true needs a with-ego trajectory predictor "
-                          "(tp: weighted or equal)")
+    if cfg.method.interactivity and cfg.auxiliary.horizon >= cfg.counterfactual.rollout_len:
+        raise ConfigError(f"config key 'counterfactual.rollout_len' ({cfg.counterfactual.rollout_len}) must exceed "
+                          f"'auxiliary.horizon' ({cfg.auxiliary.horizon}): the w/o-ego predictor's targets reach "
+                          f"'horizon' decisions ahead inside each pre-training segment")
 
 
-def from_dict(d: dict) -> TrainConfig:
-    """Build a validated :class:`TrainConfig` from a plain mapping (unknown keys are errors)."""
+def from_dict(d: dict, *, saved_run: bool = False, where: str = "config") -> TrainConfig:
+    """Build a validated :class:`TrainConfig` from a mapping of sections (unknown keys are
+    errors). Old flat keys are mapped by :mod:`jaxnav.config_compat` (with a
+    :class:`~jaxnav.config_compat.FlatKeyWarning` unless ``saved_run``)."""
     if not isinstance(d, dict):
         raise ConfigError(f"a config must be a mapping, got {type(d).__name__}")
-    kwargs = {}
-    for k, v in d.items():
-        if k in _RENAMED:
-            raise ConfigError(f"config key {k!r} was replaced by {_RENAMED[k]!r}, stated per second of simulated "
-                              f"time (the old per-step value g is g ** 10 per second at dt = 0.1 s)")
-        if k not in _FIELDS:
-            raise ConfigError(f"unknown config key {k!r}; known keys: {', '.join(sorted(_FIELDS))}")
-        if k == "devices":
-            kwargs[k] = _coerce_devices(v)
-            continue
-        kwargs[k] = _coerce_env(v) if k == "env" else coerce_value(k, v, _HINTS[k])
-    cfg = TrainConfig(**kwargs)
+    d = compat.sectioned(d, saved_run=saved_run, where=where)
+    for k in d:
+        if k in compat.RENAMED:
+            raise ConfigError(f"config key {k!r} was replaced by 'ppo.{compat.RENAMED[k]}', stated per second of "
+                              f"simulated time (the old per-step value g is g ** 10 per second at dt = 0.1 s)")
+        if k not in SECTION_TYPES:
+            raise ConfigError(f"unknown config key {k!r}; a config has the sections {', '.join(SECTION_TYPES)}")
+    cfg = TrainConfig(**{k: _section(k, v) for k, v in d.items()})
     _check(cfg)
     return cfg
 
 
-def upgrade_legacy(d: dict) -> dict:
-    """A config mapping written by an older jaxnav (per-step ``gamma`` / ``gae_lambda`` at one
-    decision per 0.1 s step; no ``policy_input``) in today's keys, with the same meaning. For
-    reading old run dirs."""
-    from jaxnav.sim.layout import DT
+def _set(tree: dict, path: tuple[str, ...], value) -> None:
+    for p in path[:-1]:
+        nxt = tree.get(p)
+        if not isinstance(nxt, dict):
+            nxt = tree[p] = {}
+        tree = nxt
+    tree[path[-1]] = value
 
-    d = dict(d)
-    for k, v in _ADDED_KEYS.items():
-        d.setdefault(k, v)
-    if not any(old in d for old in _RENAMED):
-        return d
-    for old, new in _RENAMED.items():
-        if old in d:
-            d[new] = float(d.pop(old)) ** (1.0 / DT)
-    # what those versions did, whatever today's defaults are
-    for k, v in _LEGACY_VALUES.items():
-        d.setdefault(k, v)
-    return d
+
+def _nest(mapping: dict) -> dict:
+    """Dotted keys (``"ppo.lr_policy"``) and old flat names as nested sections."""
+    out: dict = {}
+    for k, v in mapping.items():
+        if "." in k or compat.is_flat_key(k, v) and k not in SECTION_TYPES:
+            _set(out, compat.dotted(k), v)
+        elif isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
 
 
 def parse_overrides(items: list[str]) -> dict:
-    """``["lr_policy=3e-4", "env.p_aggressive=0.7"]`` -> nested dict (values parsed as YAML)."""
+    """``["ppo.lr_policy=3e-4", "world.env.p_aggressive=0.7"]`` -> nested sections (values
+    parsed as YAML). Old flat names (``lr_policy=3e-4``, ``env.p_aggressive=0.7``) are mapped,
+    with a :class:`~jaxnav.config_compat.FlatKeyWarning`."""
     out: dict = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
         key, raw = item.split("=", 1)
         value = yaml.safe_load(raw) if raw != "" else ""
-        if key.startswith("env."):
-            out.setdefault("env", {})[key[4:]] = value
-        else:
-            out[key] = value
+        _set(out, compat.dotted(key), value)
     return out
 
 
 def env_overrides(items: list[str]) -> dict:
     """``["vehicle_spawn_rate=0.4", "pedestrians=false"]`` -> checked :class:`EnvParams` field
     values, ready for ``params.replace(**...)``; an unknown field, a bad value or a missing ``=``
-    is a ``ConfigError`` naming it (the ``env.`` keys of a training config, for the scripts that
-    take a world without a training config, e.g. ``bench/headroom.py --env``)."""
+    is a ``ConfigError`` naming it (the ``world.env`` keys of a training config, for the scripts
+    that take a world without a training config, e.g. ``bench/headroom.py --env``)."""
+    env = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"environment override {item!r} must look like field=value")
-    return _coerce_env(parse_overrides([f"env.{i}" for i in items]).get("env", {}))
+        key, raw = item.split("=", 1)
+        env[key] = yaml.safe_load(raw) if raw != "" else ""
+    return _coerce_env(env, where="env")
 
 
 def _merge(base: dict, over: dict) -> dict:
+    """``over`` merged into ``base`` section by section (and ``world.env`` field by field)."""
     merged = dict(base)
     for k, v in over.items():
-        if k == "env" and isinstance(v, dict):
-            merged["env"] = {**base.get("env", {}), **v}
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            merged[k] = _merge(base[k], v)
         else:
             merged[k] = v
     return merged
@@ -383,15 +603,17 @@ def _merge(base: dict, over: dict) -> dict:
 
 def load_config(path: str | os.PathLike | None = None, overrides: dict | list[str] | None = None) -> TrainConfig:
     """Load ``path`` (YAML; ``None`` = the built-in defaults, i.e. the full method) and apply
-    ``overrides`` (a dict, or ``key=value`` strings). A YAML file may name a ``base:`` file
-    (relative to itself) whose keys it extends."""
+    ``overrides`` (a mapping of sections or dotted keys, or ``key=value`` strings). A YAML file
+    may name a ``base:`` file (relative to itself) whose sections it extends."""
     data: dict = {}
+    where = "config"
     if path is not None:
         data = _read_yaml(path)
+        where = os.fspath(path)
     if overrides:
-        over = parse_overrides(overrides) if isinstance(overrides, list) else dict(overrides)
+        over = parse_overrides(overrides) if isinstance(overrides, list) else _nest(dict(overrides))
         data = _merge(data, over)
-    return from_dict(data)
+    return from_dict(data, where=where)
 
 
 def _read_yaml(path) -> dict:
@@ -403,9 +625,16 @@ def _read_yaml(path) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a config file must hold a mapping")
     base = data.pop("base", None)
+    data = compat.sectioned(data, where=path)
     if base is not None:
         data = _merge(_read_yaml(os.path.join(os.path.dirname(path), base)), data)
     return data
+
+
+def load_saved_config(data: dict) -> TrainConfig:
+    """A run directory's saved config (today's sections, or any older flat form) as a
+    :class:`TrainConfig` (:func:`jaxnav.config_compat.sectioned` with ``saved_run``)."""
+    return from_dict(data, saved_run=True)
 
 
 def save_config(cfg: TrainConfig, path: str) -> None:

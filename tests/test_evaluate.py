@@ -309,7 +309,7 @@ def test_manipulation_flips_half_of_the_eligible_vehicles(run):
     assert n > 100
     # one flip draw per vehicle slot per scenario (flips persist over the episode), so the
     # independent trials are the 32 x N slot draws, not the vehicle-steps
-    assert _binomial_ok(table.rows[0]["flip_frac_mean"], 0.5, 32 * run.cfg.n_vehicles)
+    assert _binomial_ok(table.rows[0]["flip_frac_mean"], 0.5, 32 * run.cfg.world.n_vehicles)
     assert st["flipped_other"].sum() == 0                  # inferred aggressive ones are never touched
     assert table.rows[0]["manipulate"] == "cons2aggr"
 
@@ -323,7 +323,7 @@ def test_t_junction_transfer_with_aggr2cons(run):
     st = table.episode_stats
     assert st["flipped_other"].sum() == 0
     if st["flip_eligible"].sum() > 50:
-        assert _binomial_ok(r["flip_frac_mean"], 0.5, 16 * run.cfg.n_vehicles)
+        assert _binomial_ok(r["flip_frac_mean"], 0.5, 16 * run.cfg.world.n_vehicles)
     # the T-junction world (§VIII-D): conservative drivers always yield, aggressive never, and no
     # pedestrians unless asked for; the training layout keeps the training world's
     assert r["pedestrians"] is False
@@ -507,8 +507,8 @@ def test_policy_probe_reads_memories_on_the_same_decisions(run):
     assert abs(probe.logistic_probe(x[:300], y_noise[:300], x[300:], y_noise[300:]) - 0.5) < 0.12
     rec = probe.collect(run, episodes=6, p_aggressive=0.5, seed=0)
     b, t = rec["done"].shape
-    assert b == 6 and t == -(-250 // run.cfg.decision_interval)
-    assert rec["memory"].shape == rec["init_memory"].shape == (b, t, 4 * run.cfg.hidden)
+    assert b == 6 and t == -(-250 // run.cfg.policy.decision_interval)
+    assert rec["memory"].shape == rec["init_memory"].shape == (b, t, 4 * run.cfg.encoder.hidden)
     assert not np.allclose(rec["memory"], rec["init_memory"])        # two nets, one trajectory
     np.testing.assert_array_equal(rec["memory"][:, 0], 0.0)            # a fresh episode's memory
     for name, _ in probe.LANES:

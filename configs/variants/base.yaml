@@ -1,6 +1,8 @@
 # Base: PPO on the distance-ordered observations, no auxiliary task.
 base: ../default.yaml
-name: base
-isi: none
-tp: none
-interactivity: false
+run:
+  name: base
+method:
+  isi: none
+  tp: none
+  interactivity: false

@@ -1,7 +1,9 @@
 # Base(A2C): the Base policy trained with advantage actor-critic.
 base: ../default.yaml
-name: base_a2c
-algo: a2c
-isi: none
-tp: none
-interactivity: false
+run:
+  name: base_a2c
+method:
+  algo: a2c
+  isi: none
+  tp: none
+  interactivity: false

@@ -1,6 +1,8 @@
 # Base+ISI(a)+TP+IS: the full method (same as configs/default.yaml).
 base: ../default.yaml
-name: full
-isi: a
-tp: weighted
-interactivity: true
+run:
+  name: full
+method:
+  isi: a
+  tp: weighted
+  interactivity: true

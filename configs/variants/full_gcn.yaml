@@ -1,4 +1,6 @@
 # The full method with the ST-GCN encoder (appendix ablation).
 base: ../default.yaml
-name: full_gcn
-encoder: st_gcn
+run:
+  name: full_gcn
+encoder:
+  kind: st_gcn

@@ -1,4 +1,6 @@
 # The full method with the ST-SAGE encoder (appendix ablation).
 base: ../default.yaml
-name: full_sage
-encoder: st_sage
+run:
+  name: full_sage
+encoder:
+  kind: st_sage

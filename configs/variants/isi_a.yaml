@@ -1,6 +1,8 @@
 # Base+ISI(a): separate ISI encoder; policy reads true states in training, inferred at test.
 base: ../default.yaml
-name: isi_a
-isi: a
-tp: none
-interactivity: false
+run:
+  name: isi_a
+method:
+  isi: a
+  tp: none
+  interactivity: false

@@ -1,7 +1,10 @@
 # Base+ISI(a)-LSTM: ISI(a) with a per-agent LSTM instead of the graph encoder.
 base: ../default.yaml
-name: isi_a_lstm
-isi: a
-encoder: lstm
-tp: none
-interactivity: false
+run:
+  name: isi_a_lstm
+method:
+  isi: a
+  tp: none
+  interactivity: false
+encoder:
+  kind: lstm

@@ -1,6 +1,8 @@
 # Base+ISI(c): separate encoder; the policy reads inferred states in training and testing.
 base: ../default.yaml
-name: isi_c
-isi: c
-tp: none
-interactivity: false
+run:
+  name: isi_c
+method:
+  isi: c
+  tp: none
+  interactivity: false

@@ -1,6 +1,8 @@
 # Base+ISI(d): as (c) but with the encoder shared by the policy.
 base: ../default.yaml
-name: isi_d
-isi: d
-tp: none
-interactivity: false
+run:
+  name: isi_d
+method:
+  isi: d
+  tp: none
+  interactivity: false

@@ -1,6 +1,8 @@
 # Base+ISI(GT): true internal states in training and testing (upper bound).
 base: ../default.yaml
-name: isi_gt
-isi: gt
-tp: none
-interactivity: false
+run:
+  name: isi_gt
+method:
+  isi: gt
+  tp: none
+  interactivity: false

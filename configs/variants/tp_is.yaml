@@ -1,6 +1,8 @@
 # Base+TP+IS: trajectory prediction and interactivity without internal-state inference.
 base: ../default.yaml
-name: tp_is
-isi: none
-tp: weighted
-interactivity: true
+run:
+  name: tp_is
+method:
+  isi: none
+  tp: weighted
+  interactivity: true

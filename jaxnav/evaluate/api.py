@@ -66,7 +66,7 @@ def method_name(result) -> str:
     """A run's label: its directory's name (``runs/<name>``), else its config name."""
     if result.run_dir:
         return os.path.basename(os.path.normpath(result.run_dir))
-    return result.cfg.name
+    return result.cfg.run.name
 
 
 def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None = None,
@@ -117,9 +117,9 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     ps = check_p(p_aggressive)
     result = load(result)
     cfg = result.cfg
-    layout = cfg.layout if layout is None else layout
-    spec = cfg.method
-    check_manipulation(manipulate, spec, f"{method_name(result)} has isi={cfg.isi!r}")
+    layout = cfg.world.layout if layout is None else layout
+    spec = cfg.spec
+    check_manipulation(manipulate, spec, f"{method_name(result)} has isi={cfg.method.isi!r}")
     base = eval_env_params(cfg, layout, pedestrians)
     if ps is None:
         ps = [float(np.asarray(base.p_aggressive))]

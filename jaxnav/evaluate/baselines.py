@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxnav.evaluate.checks import check_args, check_p
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
 from jaxnav.evaluate.scenarios import in_chunks, run_scenarios
 from jaxnav.evaluate.table import EvalTable

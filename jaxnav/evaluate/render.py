@@ -60,9 +60,9 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
         raise ValueError("render takes a single p_aggressive value")
     result = load(result)
     cfg = result.cfg
-    layout = cfg.layout if layout is None else layout
-    spec = cfg.method
-    check_manipulation(manipulate, spec, f"isi={cfg.isi!r}")
+    layout = cfg.world.layout if layout is None else layout
+    spec = cfg.spec
+    check_manipulation(manipulate, spec, f"isi={cfg.method.isi!r}")
     base = eval_env_params(cfg, layout, pedestrians)
     if ps is not None:
         base = base.replace(p_aggressive=ps[0])
@@ -79,7 +79,7 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
     out_dir = out_dir or os.path.join(result.run_dir or ".", "frames")
     os.makedirs(out_dir, exist_ok=True)
     has_isi, has_is = spec.isi_head, spec.counterfactual
-    n = cfg.n_vehicles
+    n = cfg.world.n_vehicles
     frames, gifs, outcomes, first = [], [], [], None
     for i in range(int(k)):
         done = trace["done"][i]
@@ -118,7 +118,7 @@ def _four_panel(result, trace, first, layout, has_isi, has_is, path):
 
     plt, _ = rnd.pyplot()
     t_end, i, outcome = first
-    n = result.cfg.n_vehicles
+    n = result.cfg.world.n_vehicles
     ts = sorted(set(int(round(x)) for x in np.linspace(0, t_end, 4)))
     fig, axes = plt.subplots(1, len(ts), figsize=(4 * len(ts), 4.3), dpi=100)
     axes = np.atleast_1d(axes)

@@ -47,11 +47,11 @@ def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
     aggressive never, no pedestrians) with the training noise/timing overrides.
     ``pedestrians`` (``True`` / ``False``) overrides that world's ``pedestrians``; ``None``
     keeps it."""
-    if layout == cfg.layout:
+    if layout == cfg.world.layout:
         base = cfg.env_params()
     else:
-        base = make(layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians).default_params
-        keep = {k: v for k, v in cfg.env.items()
+        base = make(layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians).default_params
+        keep = {k: v for k, v in cfg.world.env.items()
                 if k not in ("p_aggressive", "p_yield_conservative", "p_yield_aggressive", "pedestrians")}
         base = validate_params(base.replace(**keep))
     return with_pedestrians(base, pedestrians)
@@ -158,7 +158,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
     (the networks still run, so the inference metrics stay meaningful)."""
 
     has_tp = networks.tp_head is not None
-    horizon = cfg.horizon if has_tp else 1
+    horizon = cfg.auxiliary.horizon if has_tp else 1
 
     def step_record(ob, action, ex, result):
         rec = dict(trait_correct=ex["trait_correct"], intention_correct=ex["intention_correct"])
@@ -185,14 +185,14 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         carry0 = {"net": jax.vmap(lambda _: R.initial_carry(cfg, networks, env.num_agents))(jnp.arange(keys.shape[0])),
                   "manip": jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)}
         return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=horizon,
-                             step_record=step_record, trace=trace, decision_interval=cfg.decision_interval)
+                             step_record=step_record, trace=trace, decision_interval=cfg.policy.decision_interval)
 
     return run
 
 
 def _env_and_networks(cfg, layout):
 
-    return make(layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians), build_networks(cfg)
+    return make(layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians), build_networks(cfg)
 
 
 @functools.lru_cache(maxsize=32)

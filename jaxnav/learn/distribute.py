@@ -1,7 +1,7 @@
 """Training over a device mesh, on one host or many (``jax.distributed``).
 
 A run's batch is laid out on a 1-D :class:`jax.sharding.Mesh` with axis :data:`AXIS` over
-``cfg.devices`` devices (``"all"``: every device of every process), in one of two ways:
+``cfg.run.devices`` devices (``"all"``: every device of every process), in one of two ways:
 
 * ``seeds`` — when ``num_seeds`` is a multiple of the device count, each device trains its own
   seeds (the runner's leading seed axis is sharded; nothing is communicated);

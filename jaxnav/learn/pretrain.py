@@ -42,16 +42,16 @@ class Pretrainer:
 
     def __init__(self, cfg: TrainConfig, iterations_per_chunk: int = 5):
         self.cfg = cfg
-        self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
+        self.env = make_env(cfg.world.layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians)
         # the run's training worlds without the ego (one world, or its p(Aggressive) range)
-        self.env_params = training_worlds(cfg, cfg.env_params().replace(ego=False), cfg.pretrain_num_envs)
+        self.env_params = training_worlds(cfg, cfg.env_params().replace(ego=False), cfg.counterfactual.num_envs)
         self.encoder = make_encoder(cfg, with_ego=False)
-        self.head = nets.TrajectoryHead(horizon=cfg.horizon, hidden=cfg.hidden)
-        self.tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr_aux, eps=1e-5))
+        self.head = nets.TrajectoryHead(horizon=cfg.auxiliary.horizon, hidden=cfg.encoder.hidden)
+        self.tx = optax.chain(optax.clip_by_global_norm(cfg.ppo.max_grad_norm), optax.adam(cfg.auxiliary.lr, eps=1e-5))
         self.iterations_per_chunk = iterations_per_chunk
         # pretrain_rollout_len counts observations at the decision interval, as the learner sees them
-        steps_per_iteration = cfg.pretrain_num_envs * cfg.pretrain_rollout_len * cfg.decision_interval
-        self.num_iterations = max(1, cfg.pretrain_env_steps // steps_per_iteration)
+        steps_per_iteration = cfg.counterfactual.num_envs * cfg.counterfactual.rollout_len * cfg.policy.decision_interval
+        self.num_iterations = max(1, cfg.counterfactual.env_steps // steps_per_iteration)
         self.chunk = jax.jit(self._chunk)
 
     def init(self, key) -> PretrainState:
@@ -61,12 +61,12 @@ class Pretrainer:
         obs0 = jnp.zeros((a, 7), jnp.float32)
         carry1 = self.encoder.initial_carry(a)
         enc_p = self.encoder.init(k_enc, carry1, obs0, jnp.zeros(a, bool))["params"]
-        emb = jnp.zeros((a, 2 * cfg.hidden), jnp.float32)
+        emb = jnp.zeros((a, 2 * cfg.encoder.hidden), jnp.float32)
         head_p = self.head.init(k_head, emb, obs0)["params"]
         params = {"encoder": enc_p, "head": head_p}
 
-        st, ob = driver.reset(self.env, jax.random.split(k_env, cfg.pretrain_num_envs), self.env_params)
-        carry = jax.vmap(lambda _: self.encoder.initial_carry(a))(jnp.arange(cfg.pretrain_num_envs))
+        st, ob = driver.reset(self.env, jax.random.split(k_env, cfg.counterfactual.num_envs), self.env_params)
+        carry = jax.vmap(lambda _: self.encoder.initial_carry(a))(jnp.arange(cfg.counterfactual.num_envs))
         return PretrainState(params=params, opt_state=self.tx.init(params), env_state=st, ob=ob, carry=carry,
                              key=key, iteration=jnp.zeros((), jnp.int32))
 
@@ -86,22 +86,22 @@ class Pretrainer:
         ``[T, B, A]``, targets ``[T, B, A, horizon, 2]`` m, target mask ``[T, B, A, horizon]``;
         the ego's slot masked out)."""
         cfg = self.cfg
-        b = cfg.pretrain_num_envs
+        b = cfg.counterfactual.num_envs
         # no ego: the action is ignored; each step key goes to the simulator
-        keys = driver.step_keys(key, cfg.pretrain_rollout_len, b)
+        keys = driver.step_keys(key, cfg.counterfactual.rollout_len, b)
         (st, ob, _, _), (o, tp, na, es, dn) = driver.drive(
             self.env, _no_action, env_params, env_state, ob, jnp.zeros((b,)), (keys, keys),
             record=lambda ob, a, ex, r: (ob.obs, ob.true_pos, ob.new_agent, ob.episode_start, r.done),
-            decision_interval=cfg.decision_interval)
+            decision_interval=cfg.policy.decision_interval)
         reset = na | es[..., None]
-        tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.horizon)
+        tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.auxiliary.horizon)
         tmask = tmask & (jnp.arange(o.shape[2]) > 0)[:, None]
         return st, ob, o, reset, tgt, tmask
 
     def _iteration(self, s: PretrainState, _):
         cfg = self.cfg
         key, k_roll, k_mb = jax.random.split(s.key, 3)
-        b = cfg.pretrain_num_envs
+        b = cfg.counterfactual.num_envs
 
         # COLLECT TRAJECTORIES
         st, ob, o, reset, tgt, tmask = self._collect(self.env_params, s.env_state, s.ob, k_roll)
@@ -128,7 +128,7 @@ class Pretrainer:
             return jax.lax.scan(mb, c, idx)
 
         (params, opt_state), loss = jax.lax.scan(epoch, (s.params, s.opt_state),
-                                                 jax.random.split(k_mb, cfg.pretrain_epochs))
+                                                 jax.random.split(k_mb, cfg.counterfactual.epochs))
         # carry the encoder memory forward to the next rollout (and measure the fit on the way)
         carry, mu = self._predict_sequence(params, s.carry, o, reset)
         ade = displacement_error(mu, tgt, tmask)
@@ -147,7 +147,7 @@ class Pretrainer:
         encoder's memory carried from segment to segment as in training, no update. Returns
         (ADE over every masked future point of every segment, float; per-segment ADEs
         ``[segments]``)."""
-        b, a = self.cfg.pretrain_num_envs, self.env.num_agents
+        b, a = self.cfg.counterfactual.num_envs, self.env.num_agents
         k_env, key = jax.random.split(raw_key(key))
         env_params = env_params.replace(ego=jnp.zeros_like(jnp.asarray(env_params.ego)))     # no ego, as in training
         st, ob = driver.reset(self.env, jax.random.split(k_env, b), env_params)

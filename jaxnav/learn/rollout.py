@@ -81,7 +81,7 @@ def policy_variables(params):
 
 def aux_forward(cfg: TrainConfig, networks: Networks, aux_params, carry, obs, slot_reset):
     """Auxiliary encoder and heads for one env step. Returns (carry, outputs dict)."""
-    n = cfg.n_vehicles
+    n = cfg.world.n_vehicles
     out: dict[str, Any] = {}
     if networks.aux_encoder is None:
         return carry, out
@@ -122,7 +122,7 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     from ``manipulate_key`` (default: this step's key) — pass a key that is constant over an
     episode so that each vehicle slot keeps its draw instead of flickering.
     """
-    n = cfg.n_vehicles
+    n = cfg.world.n_vehicles
     obs = ob.obs
     num = obs.shape[0]
     slot_reset = ob.new_agent | ob.episode_start
@@ -131,14 +131,14 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     if networks.aux_encoder is not None:
         carry["aux"], aux = aux_forward(cfg, networks, params["aux"], carry["aux"], obs, slot_reset)
     present = obs[:, 6] > 0.5
-    mu_without = jnp.zeros((num, cfg.horizon, 2), jnp.float32)
+    mu_without = jnp.zeros((num, cfg.auxiliary.horizon, 2), jnp.float32)
     w = jnp.zeros((num,), jnp.float32)
     if networks.cf_encoder is not None:
         carry["cf"], mu_without = cf_forward(networks, cf_params, carry["cf"], obs, slot_reset)
         mask = present & (jnp.arange(num) > 0)
         w = jax.lax.stop_gradient(nets.interactivity(aux["mu"], mu_without, mask))
 
-    spec = cfg.method
+    spec = cfg.spec
     source = spec.states(phase)
     k_pol, k_man = jax.random.split(key)
     k_man = k_man if manipulate_key is None else manipulate_key
@@ -200,9 +200,9 @@ def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Trans
 
 def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",
             manipulate="none", greedy=False, steps=None):
-    """Drive ``steps`` (default ``cfg.rollout_len``) decisions over a batch of environments, each
-    holding its action for ``cfg.decision_interval`` simulator steps; with
-    ``cfg.bootstrap_truncation`` the value of the observation a time-limited episode ended on is
+    """Drive ``steps`` (default ``cfg.ppo.rollout_len``) decisions over a batch of environments, each
+    holding its action for ``cfg.policy.decision_interval`` simulator steps; with
+    ``cfg.ppo.bootstrap_truncation`` the value of the observation a time-limited episode ended on is
     recorded (``Transition.final_value``).
 
     ``runner_env`` is a dict with ``env_state`` ``[B]``, ``ob`` (:class:`Observation` ``[B]``) and
@@ -211,11 +211,11 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     into the policy's and the simulator's key. Returns (new runner_env, :class:`Transition`
     ``[T, B]``).
     """
-    steps = cfg.rollout_len if steps is None else steps
+    steps = cfg.ppo.rollout_len if steps is None else steps
     batch = runner_env["ob"].obs.shape[0]
     policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
     bootstrap = None
-    if cfg.bootstrap_truncation:
+    if cfg.ppo.bootstrap_truncation:
         value_key = jax.random.PRNGKey(0)        # the value does not depend on the key
 
         def bootstrap(carry, final_ob):
@@ -223,24 +223,24 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
 
     (env_state, ob, carry, _), traj = driver.drive(
         env, policy, env_params, runner_env["env_state"], runner_env["ob"], runner_env["carry"],
-        driver.step_keys(key, steps, batch), record=_transition, decision_interval=cfg.decision_interval,
+        driver.step_keys(key, steps, batch), record=_transition, decision_interval=cfg.policy.decision_interval,
         reward_discount=cfg.gamma_step, bootstrap=bootstrap)
     return {"env_state": env_state, "ob": ob, "carry": carry}, traj
 
 
 def training_worlds(cfg, env_params, num_envs: int | None = None):
-    """The worlds the ``num_envs`` (default ``cfg.num_envs``) training environments run in:
-    ``env_params`` itself (one shared world) unless ``cfg.train_p_aggressive_spread`` is set,
+    """The worlds the ``num_envs`` (default ``cfg.ppo.num_envs``) training environments run in:
+    ``env_params`` itself (one shared world) unless ``cfg.world.p_aggressive_spread`` is set,
     then every leaf broadcast to ``[num_envs]`` with environment ``i`` at p(Aggressive)
     ``p + spread · i / (num_envs − 1)`` (``p`` the world's; a fixed world per environment slot
     for the whole run). Works on a shared world and, under ``vmap``, on one lane of a
     p(Aggressive) sweep. The counterfactual pre-training draws its ``pretrain_num_envs``
     environments from the same range."""
 
-    spread = cfg.train_p_aggressive_spread
+    spread = cfg.world.p_aggressive_spread
     if not spread:
         return env_params
-    frac = jnp.linspace(0.0, 1.0, cfg.num_envs if num_envs is None else num_envs)   # [0.] for one
+    frac = jnp.linspace(0.0, 1.0, cfg.ppo.num_envs if num_envs is None else num_envs)   # [0.] for one
     return batched_params(env_params, jnp.clip(env_params.p_aggressive + spread * frac, 0.0, 1.0))
 
 

@@ -21,7 +21,7 @@ from jaxnav.config import ConfigError, TrainConfig, from_dict, save_config
 from jaxnav.learn import distribute
 from jaxnav.learn.identify import IdentifyConfig, restore_isi, train_isi, world_differences
 from jaxnav.learn.pretrain import pretrain_counterfactual
-from jaxnav.learn.rundir import (_NOT_COMPILED, RESUMABLE_CHANGES, TrainResult, check_resume, check_step,  # noqa: F401 (re-exported)
+from jaxnav.learn.rundir import (RESUMABLE_CHANGES, TrainResult, check_resume, check_step,  # noqa: F401 (re-exported)
                                  compiled_config, get_pretrainer, get_trainer, load_run, load_run_config,
                                  read_metrics, restore_counterfactual, use_older_hint, write_metrics,
                                  zeros_template)
@@ -42,7 +42,7 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
     if checkpoint.latest_step(cf_dir) is not None:
         return restore_counterfactual(cfg, run_dir, key)
     distribute.barrier("jaxnav_before_pretrain")      # nobody reads a half-written one
-    steps_per_it = cfg.pretrain_num_envs * cfg.pretrain_rollout_len * cfg.decision_interval
+    steps_per_it = cfg.counterfactual.num_envs * cfg.counterfactual.rollout_len * cfg.policy.decision_interval
     bar = _progress(pt.num_iterations * steps_per_it, "pretrain w/o-ego predictor", quiet)
     last = {"done": 0}
 
@@ -71,13 +71,13 @@ def isi_pretrain_config(cfg: TrainConfig):
     ``isi_pretrain_rollout_len`` decisions per segment, ``isi_pretrain_epochs`` Adam steps per
     segment at ``isi_pretrain_lr`` cosine-annealed to 0, for ``isi_pretrain_env_steps`` simulator
     steps (whole segments, at least one), the mixed scripted ego, the run's seed."""
-    k = cfg.decision_interval
-    rollout = cfg.isi_pretrain_rollout_len * k
-    return IdentifyConfig(hidden=cfg.hidden, num_envs=cfg.isi_pretrain_num_envs, rollout_len=rollout,
-                          iterations=max(1, cfg.isi_pretrain_env_steps // (cfg.isi_pretrain_num_envs * rollout)),
-                          epochs=cfg.isi_pretrain_epochs, lr=cfg.isi_pretrain_lr, lr_schedule="cosine",
-                          seed=cfg.seed, motion_inputs=cfg.encoder_motion_inputs, encoder=cfg.encoder,
-                          relative_edges=cfg.encoder_relative_edges, observe_every=k)
+    k = cfg.policy.decision_interval
+    rollout = cfg.inference_pretrain.rollout_len * k
+    return IdentifyConfig(hidden=cfg.encoder.hidden, num_envs=cfg.inference_pretrain.num_envs, rollout_len=rollout,
+                          iterations=max(1, cfg.inference_pretrain.env_steps // (cfg.inference_pretrain.num_envs * rollout)),
+                          epochs=cfg.inference_pretrain.epochs, lr=cfg.inference_pretrain.lr, lr_schedule="cosine",
+                          seed=cfg.run.seed, motion_inputs=cfg.encoder.motion_inputs, encoder=cfg.encoder.kind,
+                          relative_edges=cfg.encoder.relative_edges, observe_every=k)
 
 
 def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
@@ -93,7 +93,7 @@ def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
 
 
 def _isi_from(cfg: TrainConfig, env):
-    """The inference network of the finished supervised run ``cfg.isi_pretrain_from`` and its
+    """The inference network of the finished supervised run ``cfg.inference_pretrain.from_run`` and its
     :class:`~jaxnav.learn.identify.IdentifyConfig`; a ``ConfigError`` names what does not fit
     the run (no finished run there, another layout, encoder, width, extension or view than the
     method's encoder at one observation per decision). A reader trained on another world than
@@ -104,23 +104,23 @@ def _isi_from(cfg: TrainConfig, env):
 
     world = cfg.env_params()
     try:
-        params, icfg = restore_isi(env, world, cfg.isi_pretrain_from)
+        params, icfg = restore_isi(env, world, cfg.inference_pretrain.from_run)
     except ValueError as e:
-        raise ConfigError(f"config key 'isi_pretrain_from': {e}") from None
-    want = dict(hidden=cfg.hidden, encoder=cfg.encoder, motion_inputs=cfg.encoder_motion_inputs,
-                relative_edges=cfg.encoder_relative_edges, observe_every=cfg.decision_interval)
+        raise ConfigError(f"config key 'inference_pretrain.from_run': {e}") from None
+    want = dict(hidden=cfg.encoder.hidden, encoder=cfg.encoder.kind, motion_inputs=cfg.encoder.motion_inputs,
+                relative_edges=cfg.encoder.relative_edges, observe_every=cfg.policy.decision_interval)
     diff = [f"{k}: saved {getattr(icfg, k)!r}, the run's {v!r}" for k, v in want.items() if getattr(icfg, k) != v]
     if diff:
-        raise ConfigError(f"config key 'isi_pretrain_from': the network in {cfg.isi_pretrain_from} does not fit "
+        raise ConfigError(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} does not fit "
                           f"this run's encoder ({'; '.join(diff)}; the run's: hidden, encoder, "
                           f"encoder_motion_inputs, encoder_relative_edges, decision_interval)")
-    worlds = world_differences(cfg.isi_pretrain_from, world)
-    if cfg.train_p_aggressive_spread > 0:
+    worlds = world_differences(cfg.inference_pretrain.from_run, world)
+    if cfg.world.p_aggressive_spread > 0:
         lo = float(world.p_aggressive)
-        worlds.append(f"the run trains over p_aggressive {lo:g} .. {lo + cfg.train_p_aggressive_spread:g} "
+        worlds.append(f"the run trains over p_aggressive {lo:g} .. {lo + cfg.world.p_aggressive_spread:g} "
                       f"(train_p_aggressive_spread), the reader on one world")
     if worlds:
-        warnings.warn(f"config key 'isi_pretrain_from': the network in {cfg.isi_pretrain_from} was trained on "
+        warnings.warn(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} was trained on "
                       f"another world than this run's ({'; '.join(worlds)}); it starts the run all the same",
                       UserWarning, stacklevel=2)
     return params, icfg
@@ -195,8 +195,8 @@ def sweep_configs(cfg: TrainConfig, p_aggressive) -> list[TrainConfig]:
     out = []
     for p in values:
         d = cfg.to_dict()
-        d["name"] = f"{cfg.name}_p{p:g}"
-        d["env"] = {**d.get("env", {}), "p_aggressive": p}
+        d["run"]["name"] = f"{cfg.run.name}_p{p:g}"
+        d["world"]["env"] = {**d["world"]["env"], "p_aggressive": p}
         out.append(from_dict(d))          # validates p like a config file would
     return out
 
@@ -205,7 +205,7 @@ def train_sweep(cfg: TrainConfig, p_aggressive, resume: bool = True, quiet: bool
                 from_step: int | None = None) -> list[TrainResult]:
     """Train ``cfg``'s seeds at each p(Aggressive) of ``p_aggressive``, all side by side in one
     compiled program: ``len(p_aggressive) x num_seeds`` lanes, each lane a seed in its own world,
-    spread over the device mesh like seeds (``cfg.devices``). Each value gets its own ordinary
+    spread over the device mesh like seeds (``cfg.run.devices``). Each value gets its own ordinary
     run directory (:func:`sweep_configs`: ``runs/<name>_p<p>/``, its own counterfactual
     pre-training, checkpoints and metrics, the same seed keys as a run of it alone), so
     ``eval.py --compare`` and :func:`load_run` read them unchanged. Resumes from the newest
@@ -244,13 +244,14 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     side; one run directory per group. With one group this is the plain program (the world is
     compiled in); with several the lanes' :class:`EnvParams` are stacked and vmapped."""
     cfg0 = cfgs[0]
-    S, G = cfg0.num_seeds, len(cfgs)
+    S, G = cfg0.run.num_seeds, len(cfgs)
     for c in cfgs[1:]:
-        if compiled_config(c).replace(env={}) != compiled_config(cfg0).replace(env={}) or c.seed != cfg0.seed \
-                or c.num_seeds != S or c.total_env_steps != cfg0.total_env_steps \
-                or any(getattr(c, f) != getattr(cfg0, f) for f in _NOT_COMPILED if f.startswith("isi_pretrain")):
-            raise ConfigError(f"the groups of a sweep may differ only in env and name ({c.name} vs {cfg0.name})")
-    run_dirs = [os.path.join(c.run_dir, c.name) for c in cfgs]
+        if compiled_config(c).override({"world.env": {}}) != compiled_config(cfg0).override({"world.env": {}}) \
+                or c.run.seed != cfg0.run.seed \
+                or c.run.num_seeds != S or c.ppo.total_env_steps != cfg0.ppo.total_env_steps \
+                or c.inference_pretrain != cfg0.inference_pretrain:
+            raise ConfigError(f"the groups of a sweep may differ only in env and name ({c.run.name} vs {cfg0.run.name})")
+    run_dirs = [os.path.join(c.run.run_dir, c.run.name) for c in cfgs]
     ckpt_dirs = [os.path.join(d, "checkpoints") for d in run_dirs]
     trainer = get_trainer(cfg0)
     trainer.placement(S * G)                  # a batch that does not divide over the devices fails here
@@ -280,11 +281,11 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     # a resumed run restores its inference network with the rest (the source is not read again);
     # a fresh one reads it here, refused before the counterfactual pre-training if it does not fit
     # (the groups of a sweep share isi_pretrain_from, so one restore serves them all)
-    saved_isi = _isi_from(cfg0, trainer.env)[0] if cfg0.isi_pretrain_from and start is None else None
+    saved_isi = _isi_from(cfg0, trainer.env)[0] if cfg0.inference_pretrain.from_run and start is None else None
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):
-        k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.seed))
-        cf_params.append(_counterfactual(c, d, k_cf, quiet) if c.method.counterfactual else None)
+        k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.run.seed))
+        cf_params.append(_counterfactual(c, d, k_cf, quiet) if c.spec.counterfactual else None)
         seed_keys.append(jax.random.split(k_train, S))
     if G == 1:
         lane_worlds = None
@@ -296,7 +297,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
     if saved_isi is not None:
         runner = _with_isi_pretrained(trainer, runner, [saved_isi] * G, S)
-    elif cfg0.isi_pretrain_env_steps:
+    elif cfg0.inference_pretrain.env_steps:
         runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, trainer.env, quiet) for c, d in zip(cfgs, run_dirs)],
                                       S)
     metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
@@ -330,7 +331,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
 
     total = cfg0.num_updates
     lanes = S * G
-    name = cfg0.name if G == 1 else f"sweep {', '.join(c.name for c in cfgs)}"
+    name = cfg0.run.name if G == 1 else f"sweep {', '.join(c.run.name for c in cfgs)}"
     bar = _progress(total * cfg0.steps_per_update * lanes, f"train {name}", quiet)
     bar.update(done * cfg0.steps_per_update * lanes)
     try:
@@ -339,7 +340,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             runner, m = trainer.chunk_placed(runner, lane_worlds)
             jax.block_until_ready(runner.params)
             dt = time.perf_counter() - t0
-            k = cfg0.updates_per_chunk
+            k = cfg0.run.updates_per_chunk
             m = distribute.to_host(m)
             new_rows = [_rows(c, _lanes(m, g, S), done) for g, c in enumerate(cfgs)]
             bad = sorted({key for nr in new_rows for r in nr for key, v in r.items() if not np.isfinite(v)})
@@ -377,7 +378,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     if main:
         try:
             for c, d, r in zip(cfgs, run_dirs, rows):
-                learning_curve(r, os.path.join(d, "learning_curve.png"), title=c.name)
+                learning_curve(r, os.path.join(d, "learning_curve.png"), title=c.run.name)
         except Exception as e:  # plotting must never lose a finished run
             print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
     params = distribute.to_host(runner.params)

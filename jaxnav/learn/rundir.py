@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 
 from jaxnav import checkpoint
-from jaxnav.config import ConfigError, TrainConfig, from_dict, upgrade_legacy
+from jaxnav.config import ConfigError, InferencePretrainConfig, TrainConfig, load_saved_config
 from jaxnav.files import atomic_write
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.trainer import Trainer
@@ -30,7 +30,7 @@ from jaxnav.learn.trainer import Trainer
 
 # config keys that may change between a run and its resumption
 # (run_dir: a run directory moved elsewhere resumes where it now is)
-RESUMABLE_CHANGES = {"total_env_steps", "eval_episodes", "updates_per_chunk", "devices", "run_dir"}
+RESUMABLE_CHANGES = {"ppo.total_env_steps", "run.eval_episodes", "run.updates_per_chunk", "run.devices", "run.run_dir"}
 
 
 @dataclasses.dataclass
@@ -50,18 +50,19 @@ class TrainResult:
 
 
 # keys that do not change what is computed inside a compiled chunk
-_NOT_COMPILED = dict(name="_", run_dir="_", total_env_steps=1, eval_episodes=0, seed=0, num_seeds=1,
-                     # the inference network's pre-training runs before the trainer (its own compile)
-                     **{f.name: f.default for f in dataclasses.fields(TrainConfig) if f.name.startswith("isi_pretrain")})
+_NOT_COMPILED = {"run.name": "_", "run.run_dir": "_", "ppo.total_env_steps": 1, "run.eval_episodes": 0, "run.seed": 0,
+                 "run.num_seeds": 1,
+                 # the inference network's pre-training runs before the trainer (its own compile)
+                 **{f"inference_pretrain.{f.name}": f.default for f in dataclasses.fields(InferencePretrainConfig)}}
 
 
 def compiled_config(cfg: TrainConfig) -> TrainConfig:
     """``cfg`` with the keys that do not change compiled code normalised, so configs that
     compute the same share one :class:`Trainer` / compiled evaluation."""
     keep = {}
-    if cfg.lr_schedule == "linear" or cfg.ent_schedule == "linear":
-        keep["total_env_steps"] = cfg.total_env_steps        # the schedules' length is compiled in
-    return cfg.replace(**{**_NOT_COMPILED, **keep})
+    if cfg.ppo.lr_schedule == "linear" or cfg.ppo.ent_schedule == "linear":
+        keep["ppo.total_env_steps"] = cfg.ppo.total_env_steps        # the schedules' length is compiled in
+    return cfg.override({**_NOT_COMPILED, **keep})
 
 
 def get_trainer(cfg: TrainConfig) -> Trainer:
@@ -84,13 +85,24 @@ def _pretrainer(cfg: TrainConfig):
     return Pretrainer(cfg)
 
 
+def _flatten(d: dict, prefix: str = "") -> dict:
+    """``{"ppo": {"lr_policy": x}}`` -> ``{"ppo.lr_policy": x}`` (``world.env`` kept whole)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and k != "env":
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def check_resume(cfg: TrainConfig, run_dir: str):
     path = os.path.join(run_dir, "config.yaml")
     if not os.path.exists(path):
         return
     with open(path) as f:
-        old = upgrade_legacy(yaml.safe_load(f) or {})
-    new = cfg.to_dict()
+        old = _flatten(load_saved_config(yaml.safe_load(f) or {}).to_dict())
+    new = _flatten(cfg.to_dict())
     diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
     if diff:
         raise ConfigError(f"{run_dir} holds a run with a different config (keys {diff}); pick another "
@@ -164,7 +176,7 @@ def load_run_config(run_dir: str) -> TrainConfig:
         raise checkpoint.CheckpointError(f"{run_dir} has no config.yaml: not a jaxnav run directory")
     try:
         with open(cfg_path) as f:
-            return from_dict(upgrade_legacy(yaml.safe_load(f) or {}))
+            return load_saved_config(yaml.safe_load(f) or {})
     except (ConfigError, yaml.YAMLError) as e:
         raise checkpoint.CheckpointError(f"{cfg_path} is not a valid config: {e}") from e
 
@@ -179,10 +191,10 @@ def load_run(run_dir: str, step: int | None = None) -> TrainResult:
     check_step("step", step)
     cfg = load_run_config(run_dir)
     trainer = get_trainer(cfg)
-    key = jax.random.PRNGKey(cfg.seed)
+    key = jax.random.PRNGKey(cfg.run.seed)
     k_cf, k_train = jax.random.split(key)
-    cf_params = restore_counterfactual(cfg, run_dir, k_cf) if cfg.method.counterfactual else None
-    seed_keys = jax.random.split(k_train, cfg.num_seeds)
+    cf_params = restore_counterfactual(cfg, run_dir, k_cf) if cfg.spec.counterfactual else None
+    seed_keys = jax.random.split(k_train, cfg.run.num_seeds)
     template = zeros_template(trainer.init_seeds, seed_keys, cf_params)
     try:
         restored = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template, step=step)

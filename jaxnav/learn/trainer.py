@@ -2,22 +2,22 @@
 
 ``make_train(cfg, cf_params) -> train(key)`` is pure: every environment step, network call,
 target and update of the whole run happens inside nested ``lax.scan``s. :class:`Trainer` exposes
-the same computation in compiled *chunks* of ``cfg.updates_per_chunk`` updates so that progress
+the same computation in compiled *chunks* of ``cfg.run.updates_per_chunk`` updates so that progress
 bars, ``metrics.csv`` and checkpoints happen between chunks (Stoix style); ``jaxnav.train``
 (:mod:`jaxnav.learn.run`) drives it.
 
 One update (:meth:`Trainer.update`) is four named steps, each a method with its own docstring::
 
-    _collect            rollout of cfg.rollout_len steps x cfg.num_envs environments
+    _collect            rollout of cfg.ppo.rollout_len steps x cfg.ppo.num_envs environments
     _targets            GAE advantages; future-trajectory targets with masks
-    _update_auxiliary   (separate-encoder methods) cfg.aux_epochs passes of CE + TP loss
-    _update_policy      cfg.update_epochs x cfg.num_minibatches recurrent PPO minibatches
+    _update_auxiliary   (separate-encoder methods) cfg.auxiliary.epochs passes of CE + TP loss
+    _update_policy      cfg.ppo.update_epochs x cfg.ppo.num_minibatches recurrent PPO minibatches
                         (whole sequences, minibatches over environments); shared-encoder
                         methods add the supervised losses here; a joint optimiser (ISI(e))
                         steps all params on the coupled loss.
 
 How a method is wired (optimiser groups, shared encoder, auxiliary weight) is read from its
-:class:`jaxnav.methods.MethodSpec` (``cfg.method``).
+:class:`jaxnav.methods.MethodSpec` (``cfg.spec``).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def _adam(lr, max_norm, total_steps: int | None = None):
 
 class Trainer:
     """Compiled training of one method. ``init(key)`` -> :class:`Runner`; ``chunk(runner)`` ->
-    (runner, metrics) runs ``cfg.updates_per_chunk`` updates (both vmapped over seeds when the
+    (runner, metrics) runs ``cfg.run.updates_per_chunk`` updates (both vmapped over seeds when the
     runner has a leading seed axis, see :meth:`init_seeds` / :meth:`chunk_seeds`).
 
     The world is ``cfg.env_params()`` unless an :class:`~jaxnav.EnvParams` is passed: ``init``,
@@ -69,9 +69,9 @@ class Trainer:
 
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg
-        self.env = make_env(cfg.layout, n_vehicles=cfg.n_vehicles, n_pedestrians=cfg.n_pedestrians)
+        self.env = make_env(cfg.world.layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians)
         self.env_params = cfg.env_params()
-        self.spec = cfg.method
+        self.spec = cfg.spec
         self.networks: Networks = build_networks(cfg)
         self.txs = self._optimisers()
         self.chunk = jax.jit(self._chunk)
@@ -81,28 +81,28 @@ class Trainer:
 
     # -- optimisers ------------------------------------------------------------------------------
     def _optimisers(self):
-        """One Adam per optimiser group; ``cfg.lr_schedule == "linear"`` anneals each to 0 over
+        """One Adam per optimiser group; ``cfg.ppo.lr_schedule == "linear"`` anneals each to 0 over
         the optimiser steps the run gives it."""
         cfg = self.cfg
-        linear = cfg.lr_schedule == "linear"
-        ppo_steps = cfg.num_updates * (cfg.update_epochs * cfg.num_minibatches if cfg.algo == "ppo" else 1)
-        aux_steps = cfg.num_updates * cfg.aux_epochs * cfg.num_minibatches
-        adam = lambda lr, steps: _adam(lr, cfg.max_grad_norm, steps if linear else None)
+        linear = cfg.ppo.lr_schedule == "linear"
+        ppo_steps = cfg.num_updates * (cfg.ppo.update_epochs * cfg.ppo.num_minibatches if cfg.method.algo == "ppo" else 1)
+        aux_steps = cfg.num_updates * cfg.auxiliary.epochs * cfg.ppo.num_minibatches
+        adam = lambda lr, steps: _adam(lr, cfg.ppo.max_grad_norm, steps if linear else None)
         if self.spec.optimiser_groups == ("all",):
-            return {"all": adam(cfg.lr_policy, ppo_steps)}
-        txs = {"actor": adam(cfg.lr_policy, ppo_steps), "critic": adam(cfg.lr_value, ppo_steps)}
+            return {"all": adam(cfg.ppo.lr_policy, ppo_steps)}
+        txs = {"actor": adam(cfg.ppo.lr_policy, ppo_steps), "critic": adam(cfg.ppo.lr_value, ppo_steps)}
         if self.networks.aux_encoder is not None:
-            txs["aux"] = adam(cfg.lr_aux, aux_steps)
+            txs["aux"] = adam(cfg.auxiliary.lr, aux_steps)
         return txs
 
     def ent_coef(self, update):
-        """The entropy coefficient at ``update`` (0-based): ``cfg.ent_coef``, or with
-        ``ent_schedule: linear`` falling linearly to ``cfg.ent_coef_end`` at the last update."""
+        """The entropy coefficient at ``update`` (0-based): ``cfg.ppo.ent_coef``, or with
+        ``ent_schedule: linear`` falling linearly to ``cfg.ppo.ent_coef_end`` at the last update."""
         cfg = self.cfg
-        if cfg.ent_schedule == "constant":
-            return jnp.asarray(cfg.ent_coef, jnp.float32)
+        if cfg.ppo.ent_schedule == "constant":
+            return jnp.asarray(cfg.ppo.ent_coef, jnp.float32)
         frac = jnp.clip(update / max(1, cfg.num_updates - 1), 0.0, 1.0)
-        return (cfg.ent_coef + frac * (cfg.ent_coef_end - cfg.ent_coef)).astype(jnp.float32)
+        return (cfg.ppo.ent_coef + frac * (cfg.ppo.ent_coef_end - cfg.ppo.ent_coef)).astype(jnp.float32)
 
     def _apply(self, params, opt_state, grads, groups):
         params, opt_state = dict(params), dict(opt_state)
@@ -119,7 +119,7 @@ class Trainer:
     def init_params(self, key, cf_params=None):
         """Fresh trainable params ``{"actor", "critic", "aux"?}`` for one seed."""
         cfg, nw = self.cfg, self.networks
-        n, a = cfg.n_vehicles, self.env.num_agents
+        n, a = cfg.world.n_vehicles, self.env.num_agents
         obs = jnp.zeros((a, 7), jnp.float32).at[0, 4].set(1.0).at[0, 6].set(1.0)
         k_pol, k_enc, k_isi, k_tp = jax.random.split(key, 4)
         params: dict = {}
@@ -155,7 +155,7 @@ class Trainer:
         else:
             opt_state = {g: self.txs[g].init(params[g]) for g in self.txs}
         env_params = R.training_worlds(self.cfg, self.env_params if env_params is None else env_params)
-        env = R.reset_envs(self.cfg, self.env, self.networks, env_params, k_env, self.cfg.num_envs)
+        env = R.reset_envs(self.cfg, self.env, self.networks, env_params, k_env, self.cfg.ppo.num_envs)
         if cf_params is None:
             cf_params = {}
         return Runner(params=params, opt_state=opt_state, cf_params=cf_params, env=env, key=k_run,
@@ -174,13 +174,13 @@ class Trainer:
 
     # -- on a device mesh (jaxnav.learn.distribute) ----------------------------------------------
     def placement(self, num_seeds: int) -> distribute.Placement:
-        """Where ``num_seeds`` seed-stacked runners live on ``cfg.devices`` (raises ``ValueError``
+        """Where ``num_seeds`` seed-stacked runners live on ``cfg.run.devices`` (raises ``ValueError``
         before compiling when the batch does not divide over the devices)."""
         return self._placed_fns(num_seeds)[0]
 
     def _placed_fns(self, num_seeds: int):
         if num_seeds not in self._placed:
-            pl = distribute.plan(num_seeds, self.cfg.num_envs, self.cfg.devices)
+            pl = distribute.plan(num_seeds, self.cfg.ppo.num_envs, self.cfg.run.devices)
             if pl.mesh is None:
                 self._placed[num_seeds] = (pl, self.init_seeds, self.chunk_seeds)
             else:
@@ -267,7 +267,7 @@ class Trainer:
 
     # -- losses --------------------------------------------------------------------------------------
     def _aux_loss(self, out, traj, tgt, tmask):
-        """Supervised losses over a [T, b] batch: ISI cross-entropy + ``cfg.tp_loss_weight`` x the
+        """Supervised losses over a [T, b] batch: ISI cross-entropy + ``cfg.auxiliary.tp_loss_weight`` x the
         (interactivity-weighted) TP loss; ``info`` reports both unweighted."""
         nw = self.networks
         total = jnp.zeros(())
@@ -290,7 +290,7 @@ class Trainer:
             l_tp = nets.trajectory_loss(mu, tgt, mask, weights)
             sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - tgt, 0.0)), -1)
             ade = jnp.sum(jnp.sqrt(sq + 1e-12) * mask) / jnp.maximum(mask.sum(), 1)
-            total = total + self.cfg.tp_loss_weight * l_tp
+            total = total + self.cfg.auxiliary.tp_loss_weight * l_tp
             info.update(tp_loss=l_tp, ade=ade)
         return total, info
 
@@ -307,13 +307,13 @@ class Trainer:
                 states = inferred_states(out["trait_logits"], out["intention_logits"])
             aux_total, info = self._aux_loss(out, traj, tgt, tmask)
         logits, values = self._policy_sequence(params, carry0["policy"], traj, states, context)
-        if cfg.algo == "ppo":
-            l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.clip_eps, ent_coef)
-            l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.clip_eps)
+        if cfg.method.algo == "ppo":
+            l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.ppo.clip_eps, ent_coef)
+            l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
         else:
             l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, ent_coef)
             l_v = losses.a2c_value_loss(values, ret)
-        total = l_pi + cfg.vf_coef * l_v + spec.aux_weight * aux_total
+        total = l_pi + cfg.ppo.vf_coef * l_v + spec.aux_weight * aux_total
         return total, {**info, **i_pi, "value_loss": l_v}
 
     # -- one update ----------------------------------------------------------------------------------
@@ -336,7 +336,7 @@ class Trainer:
         return runner, metrics
 
     def _collect(self, runner: Runner, key, env_params=None):
-        """COLLECT TRAJECTORIES: ``cfg.rollout_len`` act+env steps of the ``cfg.num_envs``
+        """COLLECT TRAJECTORIES: ``cfg.ppo.rollout_len`` act+env steps of the ``cfg.ppo.num_envs``
         environments through the simulator's driver. Returns (runner env after the segment,
         :class:`~jaxnav.learn.rollout.Transition` ``[T, B]``)."""
         env_params = R.training_worlds(self.cfg, self.env_params if env_params is None else env_params)
@@ -349,25 +349,25 @@ class Trainer:
         with their mask. Returns the update's data tuple ``(traj, adv, ret, tgt, tmask)``."""
         cfg, nw = self.cfg, self.networks
         act_last = jax.vmap(lambda c, ob, k: R.act(cfg, nw, runner.params, runner.cf_params, c, ob, k))
-        _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(key, cfg.num_envs))
+        _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(key, cfg.ppo.num_envs))
         discount = cfg.gamma_step ** traj.sim_steps.astype(jnp.float32)       # gamma per decision
         adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], discount, cfg.gae_lambda,
                                final_values=traj.final_value)
         present = traj.obs[..., 6] > 0.5
-        tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.horizon)
+        tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.auxiliary.horizon)
         return traj, adv, ret, tgt, tmask
 
     def _minibatches(self, carry0, data, key, n_mb):
         """Split the segment over environments into ``n_mb`` random minibatches of whole
         sequences: (initial carries ``[n_mb, b, ...]``, data ``[n_mb, T, b, ...]``)."""
-        perm = jax.random.permutation(key, self.cfg.num_envs)
+        perm = jax.random.permutation(key, self.cfg.ppo.num_envs)
         idx = perm.reshape(n_mb, -1)
         take_t = lambda x: jnp.take(x, idx, axis=1).swapaxes(0, 1)     # [n_mb, T, b, ...]
         take_b = lambda x: jnp.take(x, idx, axis=0)                    # [n_mb, b, ...]
         return jax.tree.map(take_b, carry0), jax.tree.map(take_t, data)
 
     def _update_auxiliary(self, params, opt_state, carry0, data, key):
-        """UPDATE AUXILIARY (separate encoder): ``cfg.aux_epochs`` passes over minibatches of the
+        """UPDATE AUXILIARY (separate encoder): ``cfg.auxiliary.epochs`` passes over minibatches of the
         supervised losses (ISI cross-entropy + TP), stepping only the ``aux`` params. Returns
         (params, opt_state, mean metrics)."""
         cfg = self.cfg
@@ -385,18 +385,18 @@ class Trainer:
                 p, o = self._apply(p, o, {"aux": g}, ["aux"])
                 return (p, o), inf
 
-            return jax.lax.scan(aux_mb, c, self._minibatches(carry0, data, k, cfg.num_minibatches))
+            return jax.lax.scan(aux_mb, c, self._minibatches(carry0, data, k, cfg.ppo.num_minibatches))
 
-        (params, opt_state), info = jax.lax.scan(aux_epoch, (params, opt_state), jax.random.split(key, cfg.aux_epochs))
+        (params, opt_state), info = jax.lax.scan(aux_epoch, (params, opt_state), jax.random.split(key, cfg.auxiliary.epochs))
         return params, opt_state, jax.tree.map(jnp.mean, info)
 
     def _update_policy(self, params, opt_state, carry0, data, key, ent_coef):
-        """UPDATE NETWORK: recurrent PPO (``cfg.update_epochs`` x ``cfg.num_minibatches``) or A2C
+        """UPDATE NETWORK: recurrent PPO (``cfg.ppo.update_epochs`` x ``cfg.ppo.num_minibatches``) or A2C
         (one full-batch step) on :meth:`_ppo_loss`, stepping the spec's optimiser groups.
         Returns (params, opt_state, mean metrics)."""
         cfg = self.cfg
         groups = list(self.spec.optimiser_groups)
-        epochs, n_mb = (cfg.update_epochs, cfg.num_minibatches) if cfg.algo == "ppo" else (1, 1)
+        epochs, n_mb = (cfg.ppo.update_epochs, cfg.ppo.num_minibatches) if cfg.method.algo == "ppo" else (1, 1)
 
         def ppo_epoch(c, k):
             def ppo_mb(c2, mb):
@@ -432,7 +432,7 @@ class Trainer:
 
     def _chunk(self, runner: Runner, env_params=None):
         return jax.lax.scan(lambda r, _: self.update(r, None, env_params), runner, None,
-                            length=self.cfg.updates_per_chunk)
+                            length=self.cfg.run.updates_per_chunk)
 
     def update_fn(self):
         """One update as a jitted function (for tests and benchmarks)."""
@@ -443,8 +443,8 @@ def make_train(cfg: TrainConfig, cf_params=None):
     """PureJaxRL shape: returns a pure ``train(key) -> (runner, metrics)`` that runs all
     ``cfg.num_updates`` updates in one compiled scan (``jax.vmap(train)`` over keys trains seeds
     side by side). ``cf_params`` are the frozen pre-trained counterfactual params (required when
-    ``cfg.interactivity``; see :mod:`jaxnav.learn.pretrain`)."""
-    if cfg.method.counterfactual and cf_params is None:
+    ``cfg.method.interactivity``; see :mod:`jaxnav.learn.pretrain`)."""
+    if cfg.spec.counterfactual and cf_params is None:
         raise ValueError("this method uses interactivity: pass the pre-trained counterfactual params "
                          "(jaxnav.learn.pretrain.pretrain_counterfactual)")
     trainer = Trainer(cfg)

@@ -32,22 +32,22 @@ class Networks:
 def make_encoder(cfg: TrainConfig, with_ego: bool) -> nets.Encoder:
     """The graph encoder ``cfg`` asks for (kind, width, extensions; the simulator's fixed slot
     layout); ``with_ego=False`` is the counterfactual one (the pre-trainer's)."""
-    return nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=with_ego,
-                        slot_layout=(cfg.n_vehicles, cfg.n_pedestrians),
-                        motion_inputs=cfg.encoder_motion_inputs, relative_edges=cfg.encoder_relative_edges)
+    return nets.Encoder(kind=cfg.encoder.kind, hidden=cfg.encoder.hidden, with_ego=with_ego,
+                        slot_layout=(cfg.world.n_vehicles, cfg.world.n_pedestrians),
+                        motion_inputs=cfg.encoder.motion_inputs, relative_edges=cfg.encoder.relative_edges)
 
 
 def build_networks(cfg: TrainConfig) -> Networks:
-    """The flax modules ``cfg.method`` has (sizes from ``cfg``)."""
-    h, spec = cfg.hidden, cfg.method
+    """The flax modules ``cfg.spec`` has (sizes from ``cfg``)."""
+    h, spec = cfg.encoder.hidden, cfg.spec
     encoder = functools.partial(make_encoder, cfg)
     return Networks(
-        policy=nets.Policy(hidden=h, arch=cfg.policy_input),
+        policy=nets.Policy(hidden=h, arch=cfg.policy.input),
         aux_encoder=encoder(True) if spec.aux_encoder else None,
         isi_head=nets.InternalStateHead(hidden=h) if spec.isi_head else None,
-        tp_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if spec.tp_head else None,
+        tp_head=nets.TrajectoryHead(horizon=cfg.auxiliary.horizon, hidden=h) if spec.tp_head else None,
         cf_encoder=encoder(False) if spec.counterfactual else None,
-        cf_head=nets.TrajectoryHead(horizon=cfg.horizon, hidden=h) if spec.counterfactual else None,
+        cf_head=nets.TrajectoryHead(horizon=cfg.auxiliary.horizon, hidden=h) if spec.counterfactual else None,
     )
 
 

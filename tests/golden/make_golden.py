@@ -46,7 +46,7 @@ def compute(run_dir: str) -> dict:
                                               float(np.sum(np.abs(x), dtype=np.float64))]
     cf = np.concatenate([np.asarray(x).ravel() for x in jax.tree.leaves(result.cf_params)])
     h.update(cf.tobytes())
-    table = jaxnav.evaluate(result, episodes=cfg.eval_episodes, p_aggressive=P_AGGRESSIVE)
+    table = jaxnav.evaluate(result, episodes=cfg.run.eval_episodes, p_aggressive=P_AGGRESSIVE)
     evaluation = [{k: v for k, v in row.items() if k.endswith("_mean")} for row in table.to_dict()["rows"]]
     return {"metrics": result.metrics, "params": params, "cf_params_sum": float(cf.astype(np.float64).sum()),
             "evaluation": evaluation, "sha256": h.hexdigest()}

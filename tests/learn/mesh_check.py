@@ -41,12 +41,12 @@ def check_envs():
     assert len(jax.devices()) == 4, jax.devices()
     cfg = tiny(num_envs=8, num_minibatches=2)
     cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
-    tr4, r4, m4 = _train(cfg.replace(devices="4"), 1, cf)
+    tr4, r4, m4 = _train(cfg.override({"run.devices": "4"}), 1, cf)
     assert tr4.placement(1).mode == "envs"
     env_leaf = jax.tree.leaves(r4.env)[0]
     assert len(env_leaf.sharding.device_set) == 4 and not env_leaf.sharding.is_fully_replicated
     assert jax.tree.leaves(r4.params)[0].sharding.is_fully_replicated
-    tr1, r1, m1 = _train(cfg.replace(devices="1"), 1, cf)
+    tr1, r1, m1 = _train(cfg.override({"run.devices": "1"}), 1, cf)
     assert tr1.placement(1).mode == "single"
     _close(r4.params, r1.params, "params")
     _close(r4.opt_state, r1.opt_state, "optimiser state")
@@ -112,11 +112,11 @@ def check_sweep():
         for seeds, mode in ((2, "seeds"),):
             cfg = tiny(isi="none", tp="none", interactivity=False, num_seeds=seeds, run_dir=root,
                        name=f"sw{seeds}")
-            four = train_sweep(cfg.replace(devices="all"), (0.2, 0.9), resume=False, quiet=True)
-            assert Trainer(cfg.replace(devices="all")).placement(2 * seeds).mode == mode
-            one = train_sweep(cfg.replace(devices="1"), (0.2, 0.9), resume=False, quiet=True)
+            four = train_sweep(cfg.override({"run.devices": "all"}), (0.2, 0.9), resume=False, quiet=True)
+            assert Trainer(cfg.override({"run.devices": "all"})).placement(2 * seeds).mode == mode
+            one = train_sweep(cfg.override({"run.devices": "1"}), (0.2, 0.9), resume=False, quiet=True)
             for a, b in zip(four, one):
-                _close(a.params, b.params, f"sweep {mode} {a.cfg.name}")
+                _close(a.params, b.params, f"sweep {mode} {a.cfg.run.name}")
                 assert [r["completion_rate"] for r in a.metrics] == [r["completion_rate"] for r in b.metrics]
 
 

@@ -37,7 +37,7 @@ def main(argv):
     leaves = [np.asarray(x).tolist() for x in jax.tree.leaves(result.params)]
     with open(out, "w") as f:
         json.dump({"process": jax.process_index(), "step": result.step, "params": leaves,
-                   "mode": get_trainer(cfg).placement(cfg.num_seeds).mode}, f)
+                   "mode": get_trainer(cfg).placement(cfg.run.num_seeds).mode}, f)
 
 
 if __name__ == "__main__":

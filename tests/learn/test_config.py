@@ -14,9 +14,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 def test_defaults_are_the_full_method():
     cfg = load_config()
-    assert (cfg.isi, cfg.tp, cfg.interactivity, cfg.encoder, cfg.algo) == ("a", "weighted", True, "st_gat", "ppo")
-    assert cfg.lr_policy == 1e-4 and cfg.lr_value == 1e-3 and cfg.lr_aux == 1e-3
-    assert cfg.method.states("train") == "gt" and cfg.method.states("test") == "inferred"
+    assert (cfg.method.isi, cfg.method.tp, cfg.method.interactivity, cfg.encoder.kind, cfg.method.algo) == ("a", "weighted", True, "st_gat", "ppo")
+    assert cfg.ppo.lr_policy == 1e-4 and cfg.ppo.lr_value == 1e-3 and cfg.auxiliary.lr == 1e-3
+    assert cfg.spec.states("train") == "gt" and cfg.spec.states("test") == "inferred"
 
 
 @pytest.mark.parametrize("path", sorted(glob.glob(os.path.join(ROOT, "configs", "**", "*.yaml"), recursive=True)))
@@ -28,7 +28,7 @@ def test_every_shipped_config_loads(path):
 def test_overrides_and_env_keys():
     cfg = load_config(os.path.join(ROOT, "configs", "smoke.yaml"),
                       overrides=["lr_policy=3e-4", "env.p_aggressive=0.7", "interactivity=false", "tp=equal"])
-    assert cfg.lr_policy == 3e-4 and cfg.env == {"p_aggressive": 0.7} and not cfg.interactivity
+    assert cfg.ppo.lr_policy == 3e-4 and cfg.world.env == {"p_aggressive": 0.7} and not cfg.method.interactivity
     assert cfg.env_params().p_aggressive == 0.7
     assert parse_overrides(["num_envs=32"]) == {"num_envs": 32}
     assert load_config(overrides={"total_env_steps": 2e6}).total_env_steps == 2_000_000
@@ -90,14 +90,14 @@ def test_bad_files(tmp_path):
     (tmp_path / "parent.yaml").write_text("num_envs: 16\nhidden: 32\n")
     child.write_text("base: parent.yaml\nhidden: 8\n")
     cfg = load_config(child)
-    assert cfg.num_envs == 16 and cfg.hidden == 8
+    assert cfg.ppo.num_envs == 16 and cfg.encoder.hidden == 8
 
 
 def test_config_is_hashable_and_replace_validates():
     cfg = jaxnav.load_config()
     assert hash(cfg) == hash(load_config())
     with pytest.raises(ConfigError, match="isi"):
-        cfg.replace(isi="z")
+        cfg.override({"method.isi": "z"})
 
 
 def test_discount_is_stated_per_second_and_old_keys_are_named():
@@ -107,7 +107,7 @@ def test_discount_is_stated_per_second_and_old_keys_are_named():
     np.testing.assert_allclose(cfg.gamma, 0.9 ** 0.3)          # per 0.3 s decision
     np.testing.assert_allclose(cfg.gamma_step, 0.9 ** 0.1)     # per simulator step
     np.testing.assert_allclose(cfg.gae_lambda, 0.6 ** 0.3)
-    assert cfg.steps_per_update == cfg.num_envs * cfg.rollout_len * 3
+    assert cfg.steps_per_update == cfg.ppo.num_envs * cfg.ppo.rollout_len * 3
     with pytest.raises(ConfigError, match="gamma_per_s"):
         load_config(None, ["gamma=0.99"])
     # an old run's config.yaml reads with the same meaning (per 0.1 s step, one decision each)

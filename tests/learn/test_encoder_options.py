@@ -17,10 +17,10 @@ def test_both_encoders_and_their_carries_follow_the_config():
         nw = build_networks(cfg)
         for enc in (nw.aux_encoder, nw.cf_encoder, Pretrainer(cfg).encoder):
             assert (enc.motion_inputs, enc.relative_edges) == (on, on)
-        carry = R.initial_carry(cfg, nw, 1 + cfg.n_vehicles + cfg.n_pedestrians)
+        carry = R.initial_carry(cfg, nw, 1 + cfg.world.n_vehicles + cfg.world.n_pedestrians)
         assert ("prev" in carry["aux"]) == on and ("prev" in carry["cf"]) == on
         if on:
-            assert carry["aux"]["prev"].shape == (1 + cfg.n_vehicles + cfg.n_pedestrians, 3)
+            assert carry["aux"]["prev"].shape == (1 + cfg.world.n_vehicles + cfg.world.n_pedestrians, 3)
 
 
 def test_encoder_options_are_checked():

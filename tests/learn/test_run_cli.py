@@ -42,10 +42,10 @@ def trained(tmp_path_factory):
     metrics.csv text after each, and the intact params of both checkpoints."""
     root = tmp_path_factory.mktemp("trained")
     cfg = tiny(**FAST)
-    assert cfg.num_updates == 2 * cfg.updates_per_chunk
+    assert cfg.num_updates == 2 * cfg.run.updates_per_chunk
 
     def stop_after_first(done, rows):
-        if done == cfg.updates_per_chunk:
+        if done == cfg.run.updates_per_chunk:
             raise KeyboardInterrupt
 
     with pytest.MonkeyPatch.context() as mp:
@@ -235,9 +235,9 @@ def test_train_from_step_drops_the_later_checkpoints_and_rows_at_once(trained, t
     with pytest.raises(CheckpointError, match="no checkpoint 3 .*holds 2 and 4"):
         jaxnav.train(cfg, quiet=True, from_step=3)
     assert checkpoint.all_steps(str(run_dir / "checkpoints")) == [2, 4]         # a failed try changes nothing
-    short = cfg.replace(total_env_steps=cfg.updates_per_chunk * cfg.steps_per_update)
+    short = cfg.override({"ppo.total_env_steps": cfg.run.updates_per_chunk * cfg.steps_per_update})
     result = jaxnav.train(short, quiet=True, from_step=2)
     assert result.step == 2 and _tree_equal(result.params, trained["params"][2])
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["2"]
-    k = cfg.updates_per_chunk
+    k = cfg.run.updates_per_chunk
     assert (run_dir / "metrics.csv").read_text().splitlines() == trained["final_csv"].splitlines()[:1 + k]

@@ -34,24 +34,24 @@ def swept(tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep")
     cfg = tiny(**FAST, run_dir=str(root / "runs"))
     results = jaxnav.train_sweep(cfg, PS, quiet=True)
-    alone = jaxnav.train(cfg.replace(name="alone", env={"p_aggressive": 0.9}), quiet=True)
+    alone = jaxnav.train(cfg.override({"run.name": "alone", "world.env": {"p_aggressive": 0.9}}), quiet=True)
     return dict(cfg=cfg, root=root, results=results, alone=alone)
 
 
 def test_sweep_writes_one_ordinary_run_directory_per_value(swept):
     cfg, results = swept["cfg"], swept["results"]
-    assert [r.cfg.name for r in results] == ["tiny_p0.2", "tiny_p0.9"]
+    assert [r.cfg.run.name for r in results] == ["tiny_p0.2", "tiny_p0.9"]
     for r, p in zip(results, PS):
-        assert r.run_dir == os.path.join(cfg.run_dir, f"tiny_p{p:g}")
+        assert r.run_dir == os.path.join(cfg.run.run_dir, f"tiny_p{p:g}")
         with open(os.path.join(r.run_dir, "config.yaml")) as f:
             assert yaml.safe_load(f)["env"]["p_aggressive"] == p
         assert [row["update"] for row in r.metrics] == list(range(1, cfg.num_updates + 1))
         assert {"completion_rate_seed0", "completion_rate_seed1"} <= set(r.metrics[0])
         assert checkpoint.all_steps(os.path.join(r.run_dir, "checkpoints")) == [2, 4]
-        assert jax.tree.leaves(r.params)[0].shape[0] == cfg.num_seeds
+        assert jax.tree.leaves(r.params)[0].shape[0] == cfg.run.num_seeds
         loaded = run_mod.load_run(r.run_dir)          # an ordinary run directory
         _close(loaded.params, r.params, rtol=0, atol=0)
-        assert loaded.cfg.env["p_aggressive"] == p
+        assert loaded.cfg.world.env["p_aggressive"] == p
     # the lanes learn different things: their worlds differ
     assert not np.allclose(jax.tree.leaves(results[0].params)[0], jax.tree.leaves(results[1].params)[0])
 
@@ -68,8 +68,8 @@ def test_a_sweep_group_equals_the_same_run_alone(swept):
 def test_sweep_resumes_from_the_newest_step_every_group_has(swept, tmp_path):
     cfg, results = swept["cfg"], swept["results"]
     root = tmp_path / "runs"
-    shutil.copytree(cfg.run_dir, root)
-    c = cfg.replace(run_dir=str(root))
+    shutil.copytree(cfg.run.run_dir, root)
+    c = cfg.override({"run.run_dir": str(root)})
     # a kill between the two groups' saves: the second group lacks the newest checkpoint
     checkpoint.discard_after(str(root / "tiny_p0.9" / "checkpoints"), 2)
     resumed = jaxnav.train_sweep(c, PS, quiet=True)
@@ -81,7 +81,7 @@ def test_sweep_resumes_from_the_newest_step_every_group_has(swept, tmp_path):
 
 def test_interrupted_sweep_resumes_to_the_same_result(swept, tmp_path):
     cfg, results = swept["cfg"], swept["results"]
-    c = cfg.replace(run_dir=str(tmp_path / "runs"))
+    c = cfg.override({"run.run_dir": str(tmp_path / "runs")})
 
     def stop(done, rows):
         assert len(rows) == len(PS) and all(len(r) == done for r in rows)

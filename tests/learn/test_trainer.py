@@ -160,7 +160,7 @@ def test_policy_memory_restarts_exactly_at_episode_starts(full):
     start[3, 0] = True                          # env 0 starts a new episode at t=3, env 1 does not
     a = obs.shape[1]
     w = np.zeros((T, B, a), np.float32)
-    states = jnp.zeros((T, B, cfg.n_vehicles, 4))
+    states = jnp.zeros((T, B, cfg.world.n_vehicles, 4))
     carry0 = jax.tree.map(lambda x: x[:B], runner.env["carry"]["policy"])
     seq_j = _Seq(obs=jnp.asarray(seq), episode_start=jnp.asarray(start), interactivity=jnp.asarray(w))
     logits, values = tr._policy_sequence(runner.params, carry0, seq_j, states, None)
@@ -187,7 +187,7 @@ def test_variant_wiring(variant):
     present = np.asarray(traj.vehicle_present)
     st = np.asarray(traj.states_in)
     gt = np.concatenate([np.eye(2)[np.asarray(traj.trait)], np.eye(2)[np.asarray(traj.intention)]], -1)
-    source = cfg.method.states("train")
+    source = cfg.spec.states("train")
     if source == "gt":
         np.testing.assert_allclose(st[present], gt[present])
     elif source == "inferred":
@@ -197,14 +197,14 @@ def test_variant_wiring(variant):
         assert (st == 0).all()
 
     # which parameters the policy-optimisation loss reaches
-    tgt_shape = traj.obs.shape[:3] + (cfg.horizon, 2)
+    tgt_shape = traj.obs.shape[:3] + (cfg.auxiliary.horizon, 2)
     grads, _ = jax.grad(tr._ppo_loss, has_aux=True)(
         runner.params, runner.env["carry"], traj, jnp.ones(traj.reward.shape), jnp.zeros(traj.reward.shape),
-        jnp.zeros(tgt_shape), jnp.zeros(tgt_shape[:-1], bool), cfg.ent_coef)
+        jnp.zeros(tgt_shape), jnp.zeros(tgt_shape[:-1], bool), cfg.ppo.ent_coef)
     norms = {g: float(optax_global_norm(grads[g])) for g in grads}
     assert norms["actor"] > 0 and norms["critic"] >= 0
     if "aux" in grads:
-        if cfg.method.shared_encoder:
+        if cfg.spec.shared_encoder:
             assert norms["aux"] > 0, "shared encoder: the policy loss must reach it"
         else:
             assert norms["aux"] == 0, "separate encoder: the policy loss must not reach it"
@@ -235,8 +235,8 @@ def optax_global_norm(tree):
 def test_other_algorithms_and_encoders_update(over, cf_params):
     cfg = tiny(**over)
     tr = get_trainer(cfg)
-    cf = cf_params if cfg.method.counterfactual and cfg.encoder == "st_gat" else None
-    if cfg.method.counterfactual and cf is None:
+    cf = cf_params if cfg.spec.counterfactual and cfg.encoder.kind == "st_gat" else None
+    if cfg.spec.counterfactual and cf is None:
         cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
     runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(4))
     new_runner, metrics = tr.update_fn()(runner)
@@ -352,23 +352,23 @@ def test_train_p_aggressive_spread_gives_each_env_its_world():
         got = np.asarray(getattr(worlds, name))
         assert got.shape == (2,), name
         np.testing.assert_allclose(got, np.float32(getattr(base, name)), err_msg=name)
-    assert R.training_worlds(cfg.replace(train_p_aggressive_spread=0.0), base) is base
+    assert R.training_worlds(cfg.override({"world.p_aggressive_spread": 0.0}), base) is base
     tr = get_trainer(cfg)
     runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
     env_out, traj = jax.jit(tr._collect)(runner, jax.random.PRNGKey(1))
     assert np.asarray(traj.done).any(axis=0).all()                  # every env started a new episode
     # the counterfactual pre-training (no ego) draws its environments from the same range
-    pt = Pretrainer(cfg.replace(pretrain_num_envs=2))
+    pt = Pretrainer(cfg.override({"counterfactual.num_envs": 2}))
     np.testing.assert_allclose(np.asarray(pt.env_params.p_aggressive), [0.0, 1.0])
     assert not np.asarray(pt.env_params.ego).any()
-    n = cfg.n_vehicles
+    n = cfg.world.n_vehicles
     for ob in (runner.env["ob"], env_out["ob"], jax.jit(pt.init)(jax.random.PRNGKey(2)).ob):
         trait, present = np.asarray(ob.trait), np.asarray(ob.obs[:, 1:1 + n, 6] > 0.5)
         assert present[0].any() and present[1].any()
         assert np.all(trait[0][present[0]] == 0) and np.all(trait[1][present[1]] == 1)
-    assert float(Pretrainer(cfg.replace(train_p_aggressive_spread=0.0)).env_params.p_aggressive) == 0.0
+    assert float(Pretrainer(cfg.override({"world.p_aggressive_spread": 0.0})).env_params.p_aggressive) == 0.0
     # one lane of a p(Aggressive) sweep: the spread starts from that lane's p
-    lanes = jax.vmap(lambda p: R.training_worlds(cfg.replace(train_p_aggressive_spread=0.4),
+    lanes = jax.vmap(lambda p: R.training_worlds(cfg.override({"world.p_aggressive_spread": 0.4}),
                                                  base.replace(p_aggressive=p)).p_aggressive)
     np.testing.assert_allclose(np.asarray(lanes(jnp.asarray([0.1, 0.5]))), [[0.1, 0.5], [0.5, 0.9]], atol=1e-6)
 
@@ -394,10 +394,10 @@ def test_resume_equals_uninterrupted(tmp_path):
                isi_pretrain_epochs=1)
     straight = jaxnav.train(cfg, quiet=True)
 
-    cfg2 = cfg.replace(name="interrupted")
+    cfg2 = cfg.override({"run.name": "interrupted"})
 
     def stop_after_first(done, rows):
-        if done == cfg.updates_per_chunk:
+        if done == cfg.run.updates_per_chunk:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
@@ -474,24 +474,24 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
 
     cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved", lr_aux=1e-12)
     env = get_trainer(cfg).env
-    icfg = IdentifyConfig(hidden=cfg.hidden, num_envs=2, rollout_len=6, iterations=2, epochs=1,
-                          observe_every=cfg.decision_interval)
+    icfg = IdentifyConfig(hidden=cfg.encoder.hidden, num_envs=2, rollout_len=6, iterations=2, epochs=1,
+                          observe_every=cfg.policy.decision_interval)
     d = str(tmp_path / "identify")
     saved, _ = train_isi(env, cfg.env_params(), icfg, chunk_iterations=1, checkpoint_dir=d)
     with warnings.catch_warnings():
         warnings.simplefilter("error")                  # the run's own world: no warning
-        restored, got_cfg = _isi_from(cfg.replace(isi_pretrain_from=d), env)
+        restored, got_cfg = _isi_from(cfg.override({"inference_pretrain.from_run": d}), env)
     assert got_cfg == icfg and _tree_equal(restored, saved)
     # another world, or a range of worlds, is allowed but named
     p = float(cfg.env_params().p_aggressive)
     with pytest.warns(UserWarning, match=rf"another world.*p_aggressive: saved {p!r}, now 0\.25\b"):
-        other_world, _ = _isi_from(cfg.replace(isi_pretrain_from=d, env={**cfg.env, "p_aggressive": 0.25}), env)
+        other_world, _ = _isi_from(cfg.override({"inference_pretrain.from_run": d, "world.env": {**cfg.world.env, "p_aggressive": 0.25}}), env)
     assert _tree_equal(other_world, saved)
     with pytest.warns(UserWarning, match=r"trains over p_aggressive .*train_p_aggressive_spread"):
-        _isi_from(cfg.replace(isi_pretrain_from=d, train_p_aggressive_spread=0.2), env)
+        _isi_from(cfg.override({"inference_pretrain.from_run": d, "world.p_aggressive_spread": 0.2}), env)
 
-    run = jaxnav.train(cfg.replace(isi_pretrain_from=d), quiet=True)
-    fresh = jaxnav.train(cfg.replace(name="fresh"), quiet=True)
+    run = jaxnav.train(cfg.override({"inference_pretrain.from_run": d}), quiet=True)
+    fresh = jaxnav.train(cfg.override({"run.name": "fresh"}), quiet=True)
     for lane in range(2):
         for part in ("encoder", "isi"):
             got = jax.tree.map(lambda x: np.asarray(x)[lane], run.params["aux"][part])
@@ -502,25 +502,25 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
 
     # what does not fit is a ConfigError naming it
     with pytest.raises(jaxnav.ConfigError, match="hidden: saved 8, the run's 16"):
-        _isi_from(cfg.replace(isi_pretrain_from=d, hidden=16), env)
-    k = cfg.decision_interval
+        _isi_from(cfg.override({"inference_pretrain.from_run": d, "encoder.hidden": 16}), env)
+    k = cfg.policy.decision_interval
     with pytest.raises(jaxnav.ConfigError, match=f"observe_every: saved {k}, the run's {k + 1}"):
-        _isi_from(cfg.replace(isi_pretrain_from=d, decision_interval=k + 1), env)
+        _isi_from(cfg.override({"inference_pretrain.from_run": d, "policy.decision_interval": k + 1}), env)
     with pytest.raises(jaxnav.ConfigError, match="holds no supervised identifiability run"):
-        _isi_from(cfg.replace(isi_pretrain_from=str(tmp_path / "nowhere")), env)
+        _isi_from(cfg.override({"inference_pretrain.from_run": str(tmp_path / "nowhere")}), env)
     unfinished = str(tmp_path / "unfinished")
     shutil.copytree(d, unfinished)
     shutil.rmtree(os.path.join(unfinished, "2"))
     with pytest.raises(jaxnav.ConfigError, match="has not finished: 1 of 2 iterations"):
-        _isi_from(cfg.replace(isi_pretrain_from=unfinished), env)
+        _isi_from(cfg.override({"inference_pretrain.from_run": unfinished}), env)
     other = jaxnav.make("t_junction", n_vehicles=4, n_pedestrians=2)
     with pytest.raises(jaxnav.ConfigError, match="layout"):
-        _isi_from(cfg.replace(isi_pretrain_from=d), other)
+        _isi_from(cfg.override({"inference_pretrain.from_run": d}), other)
     # refused before the counterfactual pre-training starts
     with pytest.raises(jaxnav.ConfigError, match="isi_pretrain_from"):
-        jaxnav.train(cfg.replace(name="refused", isi_pretrain_from=unfinished), quiet=True)
+        jaxnav.train(cfg.override({"run.name": "refused", "inference_pretrain.from_run": unfinished}), quiet=True)
     assert not (tmp_path / "refused" / "counterfactual").exists()
     # resuming (here: the finished run) restores it without reading the source again
     os.rename(d, str(tmp_path / "moved"))
-    again = jaxnav.train(cfg.replace(isi_pretrain_from=d), quiet=True)
+    again = jaxnav.train(cfg.override({"inference_pretrain.from_run": d}), quiet=True)
     assert _tree_equal(again.params, run.params)
