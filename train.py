@@ -8,6 +8,12 @@ from the older checkpoint ``N`` instead (e.g. the one an error names when the ne
 the later checkpoints and the metrics rows after ``N`` are discarded. The ``key=value``
 overrides may stand anywhere among the options.
 
+``--reader`` trains the method's inference network alone instead, supervised on scripted-ego
+rollouts (the ``encoder`` and ``inference_pretrain`` sections; ``inference_pretrain.env_steps``
+sets its budget), into ``runs/<name>_reader/`` with a progress bar, checkpoints and resume, and
+prints its held-out accuracy on ``run.eval_episodes`` fixed scenarios; an RL run then starts
+from it with ``inference_pretrain.from_run=runs/<name>_reader``.
+
 ``--sweep-p-aggressive 0.5 0.7 0.9`` trains the config's seeds at each p(Aggressive) side by
 side in one compiled program (spread over the device mesh like seeds) and writes one ordinary
 run directory per value, ``runs/<name>_p0.5/`` ... (``eval.py --compare`` reads them).
@@ -38,6 +44,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--sweep-p-aggressive", type=probability, nargs="+", default=None, metavar="P",
                     help="train the seeds at each of these p(Aggressive) side by side; one run directory "
                          "per value, runs/<name>_p<P>/")
+    ap.add_argument("--reader", action="store_true",
+                    help="train the inference network alone (supervised), into runs/<name>_reader/")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. ppo.lr_policy=3e-4 world.env.p_aggressive=0.7")
     return ap
 
@@ -47,6 +55,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     options (``--quiet lr_policy=3e-4 --fresh total_env_steps=1e5``). Exits 2 on bad input."""
     ap = parser()
     args = ap.parse_intermixed_args(argv)
+    if args.reader and (args.from_step is not None or args.sweep_p_aggressive is not None):
+        ap.error("--reader trains the inference network alone; it takes neither --from-step nor --sweep-p-aggressive")
     if args.from_step is not None and args.fresh:
         ap.error("--from-step resumes from a checkpoint; it cannot be combined with --fresh")
     return args
@@ -65,6 +75,9 @@ def main(argv=None):
         return 2
     import jaxnav
     from jaxnav.learn.run import train, train_sweep
+
+    if args.reader:
+        return _reader(cfg, args)
 
     try:
         if args.sweep_p_aggressive is not None:
@@ -89,6 +102,35 @@ def main(argv=None):
             table = jaxnav.evaluate(result, episodes=cfg.run.eval_episodes)
             print(table)
             print(f"-> {write_eval_json(table, result.run_dir)}")
+    return 0
+
+
+def _reader(cfg, args) -> int:
+    """``--reader``: the supervised inference network alone, then its held-out accuracy."""
+    from jaxnav.config import ConfigError
+    from jaxnav.evaluate.identifiability import heldout_accuracy
+    from jaxnav.learn.run import isi_pretrain_config, train_reader
+    from jaxnav.sim import make
+    from jaxnav.sim.scenarios import scenario_keys
+
+    try:
+        params, hist, directory = train_reader(cfg, resume=not args.fresh, quiet=args.quiet)
+    except (ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    print(f"finished reader {directory}: {len(hist[0])} iterations; training trait accuracy {hist[1][-1]:.3f}, "
+          f"intention {hist[2][-1]:.3f}")
+    if cfg.run.eval_episodes and not args.no_eval:
+        w = cfg.world
+        env = make(w.layout, n_vehicles=w.n_vehicles, n_pedestrians=w.n_pedestrians)
+        acc = heldout_accuracy(env, cfg.env_params(), params, scenario_keys(cfg.run.eval_episodes),
+                               isi_pretrain_config(cfg))
+        print(f"held-out ({cfg.run.eval_episodes} fixed scenarios): trait {acc['trait_acc']:.3f} "
+              f"(within 30 m {acc['trait_acc_near']:.3f}), intention {acc['intention_acc']:.3f} "
+              f"(within 30 m {acc['intention_acc_near']:.3f})")
+    print(f"start a run from it: python train.py --config {args.config} inference_pretrain.from_run={directory}")
     return 0
 
 

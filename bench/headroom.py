@@ -127,7 +127,8 @@ def main(argv=None):
                 print(f"{what}: "
                       + ", ".join(f"p={p:.1f}: {v:+.3f}" for p, v in zip(args.p_aggressive, value)))
         if not args.no_identify:
-            from jaxnav.learn.identify import heldout_accuracy, train_isi, trait_bayes_ceiling
+            from jaxnav.evaluate.identifiability import heldout_accuracy, trait_bayes_ceiling
+            from jaxnav.learn.identify import train_isi
 
             cfg = identify_cfg
             t0 = time.perf_counter()

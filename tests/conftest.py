@@ -11,6 +11,8 @@ processes (``tests/learn/procs.py``) inherit the level.
 
 import os
 
+import pytest
+
 OPT_FLAG = "--xla_backend_optimization_level"
 TEST_OPT_LEVEL = f"{OPT_FLAG}=0"
 
@@ -22,7 +24,7 @@ if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
 # collection order (`--no-loadscope-reorder`, pyproject.toml; its default orders files by their
 # number of tests), so starting the long ones first keeps both workers busy to the end (longest
 # processing time first) instead of leaving one idle while the other runs a long file it took
-# late. Seconds on one worker, session 24 (`docs/performance.md#tests`); a file not named here
+# late. Seconds on one worker, as measured (`docs/performance.md#tests`); a file not named here
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
     "tests/learn/test_trainer.py": 514, "tests/learn/test_distribute.py": 155, "tests/test_policies.py": 128,
@@ -41,5 +43,12 @@ def file_key(item) -> str:
 
 def pytest_collection_modifyitems(session, config, items):
     """Order the collected tests file by file, longest files (``FILE_SECONDS``) first; a stable
-    sort, so every file's tests keep their order (and their module-scoped fixtures)."""
+    sort, so every file's tests keep their order (and their module-scoped fixtures). Tests of
+    the research/ investigations (marker ``research``) are skipped unless the marker expression
+    names them (``-m research``)."""
     items.sort(key=lambda item: -FILE_SECONDS.get(file_key(item), 0))
+    if "research" not in (config.getoption("markexpr", "") or ""):
+        skip = pytest.mark.skip(reason="a research/ investigation: run with -m research")
+        for item in items:
+            if "research" in item.keywords:
+                item.add_marker(skip)

@@ -134,11 +134,12 @@ def test_draws_follow_the_weights():
     assert abs(np.asarray(draws).mean() - 0.2) < 0.01
 
 
+@pytest.mark.research
 def test_lane_bench_reads_shares_that_sum_to_one(capsys):
     import importlib.util
     import os
 
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "motion_filter.py")
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "research", "motion_filter.py")
     spec = importlib.util.spec_from_file_location("motion_filter", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)

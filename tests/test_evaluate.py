@@ -493,10 +493,11 @@ def test_package_level_evaluate_is_callable(sweep):
     assert "evaluate" in jaxnav.__all__
 
 
+@pytest.mark.research
 def test_policy_probe_reads_memories_on_the_same_decisions(run):
-    """bench/policy_probe.py: the logistic read-out on synthetic data, and the trained and the
+    """research/policy_probe.py: the logistic read-out on synthetic data, and the trained and the
     initial network's memories recorded side by side along the trained policy's decisions."""
-    spec = importlib.util.spec_from_file_location("policy_probe", os.path.join(ROOT, "bench", "policy_probe.py"))
+    spec = importlib.util.spec_from_file_location("policy_probe", os.path.join(ROOT, "research", "policy_probe.py"))
     probe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(probe)
     rng = np.random.default_rng(0)

@@ -239,8 +239,9 @@ def test_headroom_bench_runs_a_changed_world(tmp_path, capsys):
     assert "layout: saved 't_junction', now 'four_way'" in err.err and "always_go" not in err.out
 
 
+@pytest.mark.research
 def test_trait_cue_diagnostic_runs(capsys):
-    spec = importlib.util.spec_from_file_location("trait_cues", os.path.join(ROOT, "bench", "trait_cues.py"))
+    spec = importlib.util.spec_from_file_location("trait_cues", os.path.join(ROOT, "research", "trait_cues.py"))
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     bench.main(["--batch", "4", "--env", "max_steps=20"])

@@ -26,6 +26,7 @@ from jaxnav.learn.rundir import (RESUMABLE_CHANGES, TrainResult, check_resume, c
                                  read_metrics, restore_counterfactual, use_older_hint, write_metrics,
                                  zeros_template)
 from jaxnav.learn.trainer import Trainer
+from jaxnav.sim import make as make_env
 from jaxnav.plots import learning_curve
 
 def _progress(total, desc, disable):
@@ -90,6 +91,43 @@ def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
     if not np.all(np.isfinite(np.asarray(hist[0]))):
         raise FloatingPointError("the inference network's supervised pre-training produced non-finite losses")
     return params
+
+
+def reader_dir(cfg: TrainConfig) -> str:
+    """Where :func:`train_reader` writes ``cfg``'s supervised inference reader:
+    ``<run.run_dir>/<run.name>_reader``."""
+    return os.path.join(cfg.run.run_dir, f"{cfg.run.name}_reader")
+
+
+def train_reader(cfg: TrainConfig, resume: bool = True, quiet: bool = False):
+    """Train ``cfg``'s inference network (graph encoder + internal-state head) alone, supervised
+    on scripted-ego rollouts (:func:`jaxnav.learn.identify.train_isi` with
+    :func:`isi_pretrain_config`: the ``encoder`` section, one observation per decision, the
+    ``inference_pretrain`` section's sizes for ``inference_pretrain.env_steps`` simulator steps),
+    into :func:`reader_dir`, with a progress bar and a checkpoint after every 25 iterations;
+    an interrupted run resumes there. A later RL run starts from it with
+    ``inference_pretrain.from_run=<that directory>``.
+
+    Returns ``(params {"encoder", "isi"}, history (loss, trait_acc, intention_acc), directory)``.
+    Raises ``ConfigError`` when ``inference_pretrain.env_steps`` is 0 or the method has no
+    inference head, ``ValueError`` when the directory holds another reader's checkpoints."""
+    if not cfg.spec.isi_head:
+        raise ConfigError(f"a reader is the inference network of an ISI method; method.isi {cfg.method.isi!r} has none "
+                          f"(use isi: a, b, c, d or e)")
+    if not cfg.inference_pretrain.env_steps:
+        raise ConfigError("config key 'inference_pretrain.env_steps' is 0: set the reader's budget, e.g. "
+                          "inference_pretrain.env_steps=2000000")
+    directory = reader_dir(cfg)
+    if not resume and os.path.isdir(directory):
+        import shutil
+
+        shutil.rmtree(directory)
+    env = make_env(cfg.world.layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians)
+    params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
+                             checkpoint_dir=directory, progress=not quiet)
+    if not np.all(np.isfinite(np.asarray(hist[0]))):
+        raise FloatingPointError("the reader's supervised training produced non-finite losses")
+    return params, hist, directory
 
 
 def _isi_from(cfg: TrainConfig, env):

@@ -27,7 +27,6 @@ CPU is 3x faster than batch-minor arrays (measured while building this).
 from __future__ import annotations
 
 from functools import partial
-from typing import Any
 
 import jax
 import jax.numpy as jnp

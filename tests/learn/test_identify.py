@@ -10,7 +10,8 @@ import pytest
 
 import jaxnav
 from jaxnav.evaluate.scenarios import scenario_keys
-from jaxnav.learn.identify import IdentifyConfig, heldout_accuracy, train_isi
+from jaxnav.evaluate.identifiability import heldout_accuracy
+from jaxnav.learn.identify import IdentifyConfig, train_isi
 
 # the module's run uses both encoder extensions (the richer path; the paper's encoder differs only
 # in the Encoder's flags, checked by test_modules_follow_the_config and tests/nets)
@@ -114,7 +115,7 @@ def test_encoder_view_by_hand_and_the_heldout_measure_looks_every_k_steps(traine
 
 
 def test_trait_bayes_ceiling_matches_hand_computed_values():
-    from jaxnav.learn.identify import trait_bayes_ceiling
+    from jaxnav.evaluate.identifiability import trait_bayes_ceiling
 
     p = jaxnav.EnvParams()                                   # P(yield | trait) 0.9 / 0.1, p_aggressive 0.5
     # intention alone: guess "aggressive" iff not yielding, right with probability 0.9
@@ -185,7 +186,7 @@ def _bench(name):
     import importlib.util
     import os
 
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "bench",
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "research",
                         f"{name}.py")
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
@@ -193,6 +194,7 @@ def _bench(name):
     return mod
 
 
+@pytest.mark.research
 def test_stop_lane_bench_bin_rule_by_hand_and_shares(capsys):
     bench = _bench("stop_lane_cues")
     # bins [9.0, 9.25): labels 0, 0, 1 -> 2 right; [20.0, 20.25): 1, 1 -> 2 right; [30, 30.25): 0 -> 1 right

@@ -1,5 +1,5 @@
 """The counterfactual predictor's error measures (jaxnav.learn.pretrain): the ADE by hand, and
-the held-out ADE on fresh ego-less worlds behind bench/counterfactual_fit.py."""
+the held-out ADE on fresh ego-less worlds behind research/counterfactual_fit.py."""
 
 import numpy as np
 import jax
@@ -46,11 +46,12 @@ def test_heldout_ade_is_deterministic_and_sees_the_world(fitted):
     assert float(pt.heldout_ade(params, world, jax.random.PRNGKey(4), 2)[0]) != float(ade)
 
 
+@pytest.mark.research
 def test_counterfactual_fit_bench_prints_a_row_per_spread(fitted, capsys):
     import importlib.util
     import os
 
-    path = os.path.join(os.path.dirname(__file__), "..", "..", "bench", "counterfactual_fit.py")
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "research", "counterfactual_fit.py")
     spec = importlib.util.spec_from_file_location("counterfactual_fit", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)

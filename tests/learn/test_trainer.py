@@ -84,13 +84,14 @@ def test_tp_loss_weight_scales_only_the_tp_term(full):
     np.testing.assert_allclose(float(tq), float(i1["isi_loss"] + 0.25 * i1["tp_loss"]), rtol=1e-6)
 
 
+@pytest.mark.research
 def test_aux_gradient_bench_splits_the_losses_by_head(full, cf_params):
-    """bench/aux_gradients.py: each head gets the gradient of its own loss only, the shared
+    """research/aux_gradients.py: each head gets the gradient of its own loss only, the shared
     encoder both, and the norms and cosine are consistent with the summed gradient."""
     import importlib.util
     import os
 
-    path = os.path.join(os.path.dirname(__file__), "..", "..", "bench", "aux_gradients.py")
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "research", "aux_gradients.py")
     spec = importlib.util.spec_from_file_location("aux_gradients", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)

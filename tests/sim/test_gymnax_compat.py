@@ -10,13 +10,21 @@ from gymnax.wrappers.purerl import FlattenObservationWrapper, LogWrapper
 import jaxnav
 
 
-def test_is_a_gymnax_environment():
-    env = jaxnav.make("four_way")
+def test_is_a_gymnax_environment_on_request():
+    env = jaxnav.make("four_way", gymnax=True)
     assert isinstance(env, environment.Environment)
+    plain = jaxnav.make("four_way")
+    assert not isinstance(plain, environment.Environment) and plain == env   # same world, shared compiles
+    assert (plain.action_space().n, plain.observation_space().shape) == (env.action_space().n,
+                                                                         env.observation_space().shape)
+    key = jax.random.key(3)
+    o1, s1 = plain.reset(key, plain.default_params)
+    o2, s2 = env.reset(key, env.default_params)
+    np.testing.assert_array_equal(np.asarray(o1), np.asarray(o2))
 
 
 def test_log_and_flatten_wrappers_in_vmapped_scan():
-    env = jaxnav.make("four_way", n_vehicles=4, n_pedestrians=2)
+    env = jaxnav.make("four_way", n_vehicles=4, n_pedestrians=2, gymnax=True)
     wrapped = LogWrapper(FlattenObservationWrapper(env))
     params = env.default_params
     batch, steps = 8, 300
@@ -44,7 +52,7 @@ def test_log_and_flatten_wrappers_in_vmapped_scan():
 
 
 def test_gymnasium_bridge_steps_the_environment():
-    env = jaxnav.make("four_way")
+    env = jaxnav.make("four_way", gymnax=True)
     gym_env = GymnaxToGymWrapper(env, seed=0)
     obs, info = gym_env.reset(seed=1)
     assert np.asarray(obs).shape == (13, 7)

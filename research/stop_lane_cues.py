@@ -63,7 +63,8 @@ def main(argv=None):
     from jaxnav.sim.scenarios import scenario_reset_keys, scenario_step_keys
     from jaxnav.policies import make_policy
     from jaxnav.sim import driver
-    from jaxnav.learn.identify import near_centre, standing_and_front
+    from jaxnav.evaluate.identifiability import standing_and_front
+    from jaxnav.learn.identify import near_centre
     from jaxnav.sim.layout import lane_arrays
 
     env = jaxnav.make("four_way")

@@ -28,7 +28,8 @@ import numpy as np  # noqa: E402
 from jaxnav.policies import belief  # noqa: E402
 from jaxnav import policies as Pol  # noqa: E402
 from jaxnav.evaluate.metrics import reduce_metrics  # noqa: E402
-from jaxnav.evaluate.scenarios import batched_params, run_scenarios, scenario_keys  # noqa: E402
+from jaxnav.evaluate.scenarios import run_scenarios
+from jaxnav.sim.scenarios import batched_params, scenario_keys  # noqa: E402
 from jaxnav.sim import layout as L  # noqa: E402
 from jaxnav.sim import make  # noqa: E402
 

@@ -22,7 +22,7 @@ crossing lanes and the stop-sign lane):
 These are the cues the paper's classes offer through speed (desired speeds 8.4-9.0 m/s,
 std 0.2 m/s); the minimum gaps and the yield behaviour are further cues, not counted in the
 table. Last, the trait accuracy of a Bayes reader that sees the class parameters themselves
-(desired speed, minimum gap, intention; :func:`jaxnav.learn.identify.trait_bayes_ceiling`):
+(desired speed, minimum gap, intention; :func:`jaxnav.evaluate.identifiability.trait_bayes_ceiling`):
 the ceiling of a reader of each driver's own motion.
 """
 
@@ -147,7 +147,7 @@ def main(argv=None):
                   f"steps; stood still so far, median: conservative {med[0]:.1f} s, aggressive {med[1]:.1f} s; "
                   f"the others' mean speed {_mean(v[stop_lane & ~at_line]):.2f} m/s")
 
-    from jaxnav.learn.identify import trait_bayes_ceiling
+    from jaxnav.evaluate.identifiability import trait_bayes_ceiling
 
     cues = (("desired_speed",), ("min_gap",), ("intention",), ("desired_speed", "min_gap"),
             ("desired_speed", "min_gap", "intention"))
