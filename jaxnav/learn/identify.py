@@ -30,7 +30,7 @@ import numpy as np
 import optax
 
 from jaxnav import checkpoint, nets
-from jaxnav.config import coerce_value
+from jaxnav.config import ConfigError, EncoderConfig, _section, coerce_value
 from jaxnav.files import atomic_write
 from jaxnav.learn import losses
 from jaxnav.policies import POLICIES, make_policy
@@ -39,9 +39,11 @@ from jaxnav.sim import driver
 
 @dataclasses.dataclass(frozen=True)
 class IdentifyConfig:
-    """Sizes of the supervised identifiability run (hashable: compiled once per value)."""
+    """Sizes of the supervised identifiability run (hashable: compiled once per value). The
+    network is the training config's :class:`~jaxnav.config.EncoderConfig` (kind, width,
+    extensions) plus an internal-state head."""
 
-    hidden: int = 64
+    encoder: EncoderConfig = EncoderConfig()
     num_envs: int = 32
     rollout_len: int = 100
     iterations: int = 150
@@ -51,12 +53,32 @@ class IdentifyConfig:
     near_m: float = 30.0
     seen_s: float = 5.0
     seed: int = 0
-    motion_inputs: bool = False
-    encoder: str = "st_gat"
-    relative_edges: bool = False
     far_weight: float = 1.0
     lr_schedule: str = "constant"
     observe_every: int = 1
+
+
+# the fields an IdentifyConfig had before its network became an EncoderConfig
+_ENCODER_FIELDS = {"hidden": "hidden", "encoder": "kind", "motion_inputs": "motion_inputs",
+                   "relative_edges": "relative_edges"}
+
+
+def upgrade_saved(d: dict) -> dict:
+    """IdentifyConfig fields in today's form: the flat ``hidden`` / ``encoder`` (a kind) /
+    ``motion_inputs`` / ``relative_edges`` of older checkpoints and command lines moved into
+    ``encoder`` (a mapping); dotted ``encoder.hidden`` keys nested; fields a checkpoint lacks
+    (added after it was written) keep their defaults when built."""
+    d = dict(d)
+    enc = d.pop("encoder", {})
+    enc = {"kind": enc} if isinstance(enc, str) else dict(enc)
+    for old, new in _ENCODER_FIELDS.items():
+        if old in d and old != "encoder":
+            enc[new] = d.pop(old)
+    for k in [k for k in d if k.startswith("encoder.")]:
+        enc[k.split(".", 1)[1]] = d.pop(k)
+    if enc:
+        d["encoder"] = enc
+    return d
 
 
 def identify_config(overrides: dict | None = None) -> IdentifyConfig:
@@ -64,16 +86,20 @@ def identify_config(overrides: dict | None = None) -> IdentifyConfig:
     ``"300"`` are converted to the field's type by :func:`jaxnav.config.coerce_value`, as for a
     training config). An unknown field, a value of the wrong kind, a size below 1, an unknown ego
     or an encoder combination :class:`~jaxnav.nets.Encoder` refuses is a ``ValueError`` naming it."""
+    over = upgrade_saved(dict(overrides or {}))
     hints = typing.get_type_hints(IdentifyConfig)
-    unknown = sorted(set(overrides or {}) - set(hints))
+    unknown = sorted(set(over) - set(hints))
     if unknown:
         raise ValueError(f"unknown IdentifyConfig field(s) {unknown}; choose from {sorted(hints)}")
-    cfg = IdentifyConfig(**{k: coerce_value(k, v, hints[k]) for k, v in (overrides or {}).items()})
+    try:
+        enc = _section("encoder", over.pop("encoder", {}))
+    except ConfigError as e:
+        raise ValueError(str(e)) from None
+    cfg = IdentifyConfig(encoder=enc, **{k: coerce_value(k, v, hints[k]) for k, v in over.items()})
     egos = POLICIES + ("mixed",)
     if cfg.ego_policy not in egos:
         raise ValueError(f"IdentifyConfig.ego_policy must be one of {egos}, got {cfg.ego_policy!r}")
-    nets.Encoder(kind=cfg.encoder, relative_edges=cfg.relative_edges)       # checks kind / combination
-    for name in ("hidden", "num_envs", "rollout_len", "iterations", "epochs", "observe_every"):
+    for name in ("num_envs", "rollout_len", "iterations", "epochs", "observe_every"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"IdentifyConfig.{name} must be >= 1, got {getattr(cfg, name)}")
     if cfg.rollout_len % cfg.observe_every:
@@ -123,9 +149,10 @@ def loss_weights(present, true_pos, cfg: IdentifyConfig) -> jax.Array:
 
 
 def _modules(env, cfg: IdentifyConfig):
-    enc = nets.Encoder(kind=cfg.encoder, hidden=cfg.hidden, with_ego=True, slot_layout=(env.n_vehicles, env.n_pedestrians),
-                       motion_inputs=cfg.motion_inputs, relative_edges=cfg.relative_edges)
-    return enc, nets.InternalStateHead(hidden=cfg.hidden)
+    e = cfg.encoder
+    enc = nets.Encoder(kind=e.kind, hidden=e.hidden, with_ego=True, slot_layout=(env.n_vehicles, env.n_pedestrians),
+                       motion_inputs=e.motion_inputs, relative_edges=e.relative_edges)
+    return enc, nets.InternalStateHead(hidden=e.hidden)
 
 
 def _sequence_logits(enc, head, params, carry0, obs, reset, n):
@@ -155,7 +182,7 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
         k_enc, k_head, k_env = jax.random.split(key, 3)
         obs0 = jnp.zeros((a, 7), jnp.float32)
         enc_p = enc.init(k_enc, enc.initial_carry(a), obs0, jnp.zeros(a, bool))["params"]
-        head_p = head.init(k_head, jnp.zeros((n, 2 * cfg.hidden)))["params"]
+        head_p = head.init(k_head, jnp.zeros((n, 2 * cfg.encoder.hidden)))["params"]
         params = {"encoder": enc_p, "isi": head_p}
         state, ob = driver.reset(env, jax.random.split(k_env, b), env_params)
         carry = jax.vmap(lambda _: enc.initial_carry(a))(jnp.arange(b))
@@ -219,9 +246,7 @@ def _check_checkpoint_run(directory: str, description: dict) -> None:
         saved = json.load(f)
     # an IdentifyConfig field added after the checkpoint was written reads as its default (the
     # behaviour the run had); any other missing or changed entry is a difference
-    saved.setdefault("identify", {})
-    for k, v in dataclasses.asdict(IdentifyConfig()).items():
-        saved["identify"].setdefault(k, v)
+    saved["identify"] = dataclasses.asdict(identify_config(upgrade_saved(saved.get("identify", {}))))
     diff = [f"{part}.{k}: saved {saved.get(part, {}).get(k)!r}, now {v!r}"
             for part in ("env_params", "identify") for k, v in description[part].items()
             if saved.get(part, {}).get(k) != v]
@@ -298,11 +323,10 @@ def restore_isi(env, env_params, directory: str):
     path = os.path.join(directory, CHECKPOINT_CONFIG)
     if not os.path.exists(path):
         raise ValueError(f"{directory} holds no supervised identifiability run (no {CHECKPOINT_CONFIG}); "
-                         f"bench/headroom.py --identify-checkpoint DIR writes one to DIR/<layout>")
+                         f"python train.py --reader writes one (runs/<name>_reader)")
     with open(path) as f:
         saved = json.load(f)
-    known = {f.name for f in dataclasses.fields(IdentifyConfig)}
-    cfg = IdentifyConfig(**{k: v for k, v in saved.get("identify", {}).items() if k in known})
+    cfg = identify_config(upgrade_saved(saved.get("identify", {})))
     slots = [env.n_vehicles, env.n_pedestrians]
     if saved.get("layout") != str(env.layout.name) or saved.get("slots") != slots:
         raise ValueError(f"{directory} holds a run on layout {saved.get('layout')!r} with slots {saved.get('slots')} "

@@ -74,11 +74,10 @@ def isi_pretrain_config(cfg: TrainConfig):
     steps (whole segments, at least one), the mixed scripted ego, the run's seed."""
     k = cfg.policy.decision_interval
     rollout = cfg.inference_pretrain.rollout_len * k
-    return IdentifyConfig(hidden=cfg.encoder.hidden, num_envs=cfg.inference_pretrain.num_envs, rollout_len=rollout,
+    return IdentifyConfig(encoder=cfg.encoder, num_envs=cfg.inference_pretrain.num_envs, rollout_len=rollout,
                           iterations=max(1, cfg.inference_pretrain.env_steps // (cfg.inference_pretrain.num_envs * rollout)),
                           epochs=cfg.inference_pretrain.epochs, lr=cfg.inference_pretrain.lr, lr_schedule="cosine",
-                          seed=cfg.run.seed, motion_inputs=cfg.encoder.motion_inputs, encoder=cfg.encoder.kind,
-                          relative_edges=cfg.encoder.relative_edges, observe_every=k)
+                          seed=cfg.run.seed, observe_every=k)
 
 
 def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
@@ -145,18 +144,20 @@ def _isi_from(cfg: TrainConfig, env):
         params, icfg = restore_isi(env, world, cfg.inference_pretrain.from_run)
     except ValueError as e:
         raise ConfigError(f"config key 'inference_pretrain.from_run': {e}") from None
-    want = dict(hidden=cfg.encoder.hidden, encoder=cfg.encoder.kind, motion_inputs=cfg.encoder.motion_inputs,
-                relative_edges=cfg.encoder.relative_edges, observe_every=cfg.policy.decision_interval)
-    diff = [f"{k}: saved {getattr(icfg, k)!r}, the run's {v!r}" for k, v in want.items() if getattr(icfg, k) != v]
+    want = {**{f"encoder.{k}": v for k, v in dataclasses.asdict(cfg.encoder).items()},
+            "observe_every": cfg.policy.decision_interval}
+    have = {**{f"encoder.{k}": v for k, v in dataclasses.asdict(icfg.encoder).items()},
+            "observe_every": icfg.observe_every}
+    diff = [f"{k}: saved {have[k]!r}, the run's {v!r}" for k, v in want.items() if have[k] != v]
     if diff:
-        raise ConfigError(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} does not fit "
-                          f"this run's encoder ({'; '.join(diff)}; the run's: hidden, encoder, "
-                          f"encoder_motion_inputs, encoder_relative_edges, decision_interval)")
+        raise ConfigError(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} "
+                          f"does not fit this run's encoder ({'; '.join(diff)}; observe_every is the run's "
+                          f"policy.decision_interval)")
     worlds = world_differences(cfg.inference_pretrain.from_run, world)
     if cfg.world.p_aggressive_spread > 0:
         lo = float(world.p_aggressive)
         worlds.append(f"the run trains over p_aggressive {lo:g} .. {lo + cfg.world.p_aggressive_spread:g} "
-                      f"(train_p_aggressive_spread), the reader on one world")
+                      f"(world.p_aggressive_spread), the reader on one world")
     if worlds:
         warnings.warn(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} was trained on "
                       f"another world than this run's ({'; '.join(worlds)}); it starts the run all the same",

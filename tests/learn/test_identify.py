@@ -11,12 +11,13 @@ import pytest
 import jaxnav
 from jaxnav.evaluate.scenarios import scenario_keys
 from jaxnav.evaluate.identifiability import heldout_accuracy
+from jaxnav.config import EncoderConfig
 from jaxnav.learn.identify import IdentifyConfig, train_isi
 
 # the module's run uses both encoder extensions (the richer path; the paper's encoder differs only
 # in the Encoder's flags, checked by test_modules_follow_the_config and tests/nets)
-TINY = IdentifyConfig(hidden=8, num_envs=4, rollout_len=12, iterations=3, epochs=2, motion_inputs=True,
-                      relative_edges=True, far_weight=0.5, lr_schedule="cosine")
+TINY = IdentifyConfig(encoder=EncoderConfig(hidden=8, motion_inputs=True, relative_edges=True), num_envs=4,
+                      rollout_len=12, iterations=3, epochs=2, far_weight=0.5, lr_schedule="cosine")
 SMALL = dict(n_vehicles=4, n_pedestrians=2)
 
 
@@ -138,14 +139,18 @@ def test_identify_config_overrides_are_checked():
     from jaxnav.learn.identify import identify_config
 
     cfg = identify_config({"motion_inputs": "true", "relative_edges": "1", "epochs": "8", "lr": "2e-3"})
-    assert cfg == dataclasses.replace(IdentifyConfig(), motion_inputs=True, relative_edges=True, epochs=8, lr=2e-3)
+    want = dataclasses.replace(IdentifyConfig(), encoder=EncoderConfig(motion_inputs=True, relative_edges=True),
+                               epochs=8, lr=2e-3)
+    assert cfg == want                              # the older flat field names, mapped into the encoder
+    assert identify_config({"encoder.motion_inputs": True, "encoder": {"relative_edges": True}, "epochs": 8,
+                            "lr": 2e-3}) == want
     assert identify_config() == IdentifyConfig()
     for bad, what in (({"epoch": 8}, r"unknown IdentifyConfig field\(s\) \['epoch'\]"),
                       ({"epochs": "8.5"}, "'epochs' must be an int"),
-                      ({"motion_inputs": "yes please"}, "'motion_inputs' must be a bool"),
+                      ({"motion_inputs": "yes please"}, "'encoder.motion_inputs' must be a bool"),
                       ({"lr": True}, "'lr' must be a number"), ({"iterations": 0}, "iterations must be >= 1"),
                       ({"ego_policy": "yolo"}, "ego_policy must be one of"),
-                      ({"encoder": "lstm", "relative_edges": True}, "relative_edges needs kind='st_gat'"),
+                      ({"encoder": "lstm", "relative_edges": True}, "'encoder.relative_edges' needs encoder.kind 'st_gat'"),
                       ({"far_weight": 1.5}, r"far_weight must be in \[0, 1\]"),
                       ({"lr_schedule": "linear"}, "lr_schedule must be one of"),
                       ({"observe_every": 3}, r"rollout_len \(100\) must be a multiple of observe_every \(3\)"),
@@ -178,7 +183,7 @@ def test_modules_follow_the_config(trained):
     assert params["encoder"]["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6     # kinematics + velocity change
     enc, _ = _modules(env, IdentifyConfig())
     assert (enc.kind, enc.motion_inputs, enc.relative_edges) == ("st_gat", False, False)
-    enc, _ = _modules(env, dataclasses.replace(IdentifyConfig(), encoder="lstm", motion_inputs=True))
+    enc, _ = _modules(env, dataclasses.replace(IdentifyConfig(), encoder=EncoderConfig(kind="lstm", motion_inputs=True)))
     assert (enc.kind, enc.motion_inputs, enc.relative_edges) == ("lstm", True, False)
 
 

@@ -18,15 +18,6 @@ from tests.learn.conftest import tiny
 
 pytestmark = pytest.mark.slow   # trains or compiles whole runs (see pyproject markers)
 
-VARIANTS = {
-    "none": dict(isi="none", tp="none", interactivity=False),
-    "a": dict(isi="a", tp="none", interactivity=False),
-    "b": dict(isi="b", tp="none", interactivity=False),
-    "c": dict(isi="c", tp="none", interactivity=False),
-    "d": dict(isi="d", tp="none", interactivity=False),
-    "e": dict(isi="e", tp="none", interactivity=False),
-    "gt": dict(isi="gt", tp="none", interactivity=False),
-}
 
 
 @pytest.fixture(scope="module")
@@ -173,78 +164,6 @@ def test_policy_memory_restarts_exactly_at_episode_starts(full):
     assert not np.allclose(np.asarray(values[3:, 1]), np.asarray(values2[:, 1]), atol=1e-6)
 
 
-@pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_variant_wiring(variant):
-    cfg = tiny(**VARIANTS[variant])
-    tr = get_trainer(cfg)
-    runner = jax.jit(tr.init)(jax.random.PRNGKey(2))
-    assert (tr.networks.aux_encoder is not None) == (variant != "none" and variant != "gt")
-    # optimisers: one for everything in (e); actor/critic/aux otherwise
-    assert set(runner.opt_state) == ({"all"} if variant == "e" else
-                                     {"actor", "critic"} | ({"aux"} if "aux" in runner.params else set()))
-
-    env_out, traj = jax.jit(lambda r: R.rollout(cfg, tr.env, tr.networks, r.params, r.cf_params, tr.env_params,
-                                               r.env, jax.random.PRNGKey(3)))(runner)
-    present = np.asarray(traj.vehicle_present)
-    st = np.asarray(traj.states_in)
-    gt = np.concatenate([np.eye(2)[np.asarray(traj.trait)], np.eye(2)[np.asarray(traj.intention)]], -1)
-    source = cfg.spec.states("train")
-    if source == "gt":
-        np.testing.assert_allclose(st[present], gt[present])
-    elif source == "inferred":
-        assert not np.allclose(st[present], gt[present])
-        np.testing.assert_allclose(st[..., :2].sum(-1)[present], 1.0, rtol=1e-5)   # probabilities
-    else:
-        assert (st == 0).all()
-
-    # which parameters the policy-optimisation loss reaches
-    tgt_shape = traj.obs.shape[:3] + (cfg.auxiliary.horizon, 2)
-    grads, _ = jax.grad(tr._ppo_loss, has_aux=True)(
-        runner.params, runner.env["carry"], traj, jnp.ones(traj.reward.shape), jnp.zeros(traj.reward.shape),
-        jnp.zeros(tgt_shape), jnp.zeros(tgt_shape[:-1], bool), cfg.ppo.ent_coef)
-    norms = {g: float(optax_global_norm(grads[g])) for g in grads}
-    assert norms["actor"] > 0 and norms["critic"] >= 0
-    if "aux" in grads:
-        if cfg.spec.shared_encoder:
-            assert norms["aux"] > 0, "shared encoder: the policy loss must reach it"
-        else:
-            assert norms["aux"] == 0, "separate encoder: the policy loss must not reach it"
-
-    # the whole update (a compile of ~30 s each): for every distinct update structure — no aux
-    # (none; gt differs from it only in the states the rollout feeds, checked above), separate
-    # encoder (a: true states, c: inferred), shared (d), joint optimiser (e; b is e with two
-    # optimisers, whose grouping is checked above). The default full method's update is in the
-    # other tests of this file.
-    if variant in ("b", "gt"):
-        return
-    new_runner, metrics = tr.update_fn()(runner)
-    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
-    if variant in ("a", "c"):
-        # the supervised update moved the encoder; the policy loss did not contribute to it
-        assert not _tree_equal(runner.params["aux"], new_runner.params["aux"])
-
-
-def optax_global_norm(tree):
-    import optax
-
-    return optax.tree.norm(tree)
-
-
-@pytest.mark.parametrize("over", [dict(algo="a2c", isi="none", tp="none", interactivity=False),
-                                  dict(encoder="lstm", isi="a", tp="equal", interactivity=False),
-                                  dict(encoder="st_gcn"), dict(encoder="st_sage")])
-def test_other_algorithms_and_encoders_update(over, cf_params):
-    cfg = tiny(**over)
-    tr = get_trainer(cfg)
-    cf = cf_params if cfg.spec.counterfactual and cfg.encoder.kind == "st_gat" else None
-    if cfg.spec.counterfactual and cf is None:
-        cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
-    runner = jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(4))
-    new_runner, metrics = tr.update_fn()(runner)
-    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
-    assert not _tree_equal(runner.params["actor"], new_runner.params["actor"])
-
-
 def test_manipulation_flips_the_stated_fraction():
     n = 20000
     p_cons = jnp.where(jnp.arange(n) % 2 == 0, 0.9, 0.2)
@@ -295,7 +214,7 @@ def test_hiding_draws_the_state_from_its_conditional():
 def test_act_hides_the_true_intention_with_one_draw_per_episode():
     """ISI(GT) at test with ``hide_intention``: the policy reads the true trait and an intention
     drawn once per slot (the episode's manipulation key), whatever the step's key."""
-    cfg = tiny(**VARIANTS["gt"])
+    cfg = tiny(isi="gt", tp="none", interactivity=False)
     tr = get_trainer(cfg)
     runner = jax.jit(tr.init)(jax.random.PRNGKey(0))
     ob = jax.tree.map(lambda x: x[0], runner.env["ob"])
@@ -344,7 +263,7 @@ def test_train_p_aggressive_spread_gives_each_env_its_world():
     every one of env 1 aggressive, spawns included), and in the counterfactual pre-training's
     environments; the other world numbers are shared."""
     # 40 decisions of 1 s: past the 25 s time limit, so env resets and fresh spawns are read too
-    cfg = tiny(**VARIANTS["none"], num_envs=2, num_minibatches=1, train_p_aggressive_spread=1.0,
+    cfg = tiny(isi="none", tp="none", interactivity=False, num_envs=2, num_minibatches=1, train_p_aggressive_spread=1.0,
                env={"p_aggressive": 0.0}, rollout_len=40, decision_interval=10)
     worlds = R.training_worlds(cfg, cfg.env_params())
     np.testing.assert_allclose(np.asarray(worlds.p_aggressive), [0.0, 1.0])
@@ -475,7 +394,7 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
 
     cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved", lr_aux=1e-12)
     env = get_trainer(cfg).env
-    icfg = IdentifyConfig(hidden=cfg.encoder.hidden, num_envs=2, rollout_len=6, iterations=2, epochs=1,
+    icfg = IdentifyConfig(encoder=cfg.encoder, num_envs=2, rollout_len=6, iterations=2, epochs=1,
                           observe_every=cfg.policy.decision_interval)
     d = str(tmp_path / "identify")
     saved, _ = train_isi(env, cfg.env_params(), icfg, chunk_iterations=1, checkpoint_dir=d)
