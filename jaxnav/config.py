@@ -310,6 +310,23 @@ class TrainConfig:
         m = self.method
         return method_spec(m.isi, m.tp, m.interactivity, self.auxiliary.coupled_weight)
 
+    @property
+    def label(self) -> str:
+        """The method's name as the paper writes it, with what sets this run apart: the
+        algorithm (``Base(A2C)``), a non-graph or other graph encoder (``-LSTM``, ``(ST-GCN)``),
+        another training layout (``[t_junction]``)."""
+        label = self.spec.label
+        if self.method.algo == "a2c":
+            label = label.replace("Base", "Base(A2C)", 1)
+        kind = self.encoder.kind
+        if kind == "lstm":
+            label += "-LSTM"
+        elif kind != "st_gat" and self.spec.aux_encoder:
+            label += f" ({kind.upper().replace('_', '-')})"
+        if self.world.layout != "four_way":
+            label += f" [{self.world.layout}]"
+        return label
+
     def env_params(self) -> EnvParams:
         """The training world's :class:`EnvParams` (layout defaults + ``world.env`` overrides)."""
         w = self.world

@@ -20,14 +20,10 @@ from jaxnav.checkpoint import CheckpointError
 from jaxnav.evaluate.render import slot_labels
 from jaxnav.learn.targets import future_trajectories
 
-# the package (``import jaxnav.evaluate as E`` would bind the function ``jaxnav.evaluate``)
 E = importlib.import_module("jaxnav.evaluate")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = dict(name="tiny", n_vehicles=4, n_pedestrians=2, hidden=8, horizon=3, num_envs=4, rollout_len=8,
-            num_minibatches=2, update_epochs=1, updates_per_chunk=2, total_env_steps=128,
-            pretrain_env_steps=64, pretrain_num_envs=4, pretrain_rollout_len=8, pretrain_epochs=1,
-            eval_episodes=0)
+from tests.learn.conftest import TINY  # noqa: E402  (4 vehicles, 2 pedestrians, width 8, 128 steps)
 PS = [0.5, 0.7, 0.9]
 
 
@@ -41,7 +37,7 @@ def _binomial_ok(frac, p, n, sigmas=4.0):
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    cfg = jaxnav.load_config(overrides={**TINY, "run_dir": str(tmp_path_factory.mktemp("runs"))})
+    cfg = jaxnav.load_config(overrides={**TINY, "run.run_dir": str(tmp_path_factory.mktemp("runs"))})
     return jaxnav.train(cfg, quiet=True)
 
 
@@ -360,14 +356,15 @@ def test_bad_arguments_are_clear_errors(run, no_compile):
         E.evaluate(run, episodes=0)
     with pytest.raises(ValueError, match="batch_size"):
         E.evaluate(run, episodes=4, batch_size=0)
-    base = jaxnav.load_config(overrides={**TINY, "isi": "none", "tp": "none", "interactivity": False})
+    base = jaxnav.load_config(overrides={**TINY, "method.isi": "none", "method.tp": "none",
+                                         "method.interactivity": False})
     from jaxnav.learn.run import TrainResult
     fake = TrainResult(cfg=base, params=run.params, cf_params=None, metrics=[], run_dir="")
     with pytest.raises(ValueError, match="inferred"):
         E.evaluate(fake, episodes=4, manipulate="cons2aggr")
     with pytest.raises(ValueError, match="reads internal states"):      # Base reads none to hide
         E.evaluate(fake, episodes=4, manipulate="hide_intention")
-    gt = TrainResult(cfg=base.replace(isi="gt"), params=run.params, cf_params=None, metrics=[], run_dir="")
+    gt = TrainResult(cfg=base.override({"method.isi": "gt"}), params=run.params, cf_params=None, metrics=[], run_dir="")
     with pytest.raises(ValueError, match="inferred"):                   # no trait flips of true states
         E.evaluate(gt, episodes=4, manipulate="aggr2cons")
     with pytest.raises(ValueError, match="inferred"):                   # ISI(GT) reads the truth already
@@ -485,12 +482,14 @@ def test_cli_bad_input_exits_2(run, cli, tmp_path, capsys, no_compile):
 
 
 @pytest.mark.slow
-def test_package_level_evaluate_is_callable(sweep):
+def test_package_level_evaluate_is_callable(run, sweep):
     import jaxnav.evaluate.table  # noqa: F401  (importing a submodule later must not rebind it)
 
-    assert jaxnav.evaluate is E.evaluate and E.__name__ == "jaxnav.evaluate" and E.__path__
-    assert not isinstance(jaxnav.evaluate, type(E))
+    # the package is callable: jaxnav.evaluate(result) is jaxnav.evaluate.evaluate(result)
+    assert jaxnav.evaluate is E and E.__name__ == "jaxnav.evaluate" and E.__path__ and callable(jaxnav.evaluate)
     assert "evaluate" in jaxnav.__all__
+    again = jaxnav.evaluate(run, episodes=32, p_aggressive=PS)        # the sweep fixture's compiled shape
+    assert [r["completion_rate_mean"] for r in again.rows] == [r["completion_rate_mean"] for r in sweep.rows]
 
 
 @pytest.mark.research

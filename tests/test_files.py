@@ -45,7 +45,7 @@ def test_run_files_are_written_through_atomic_write(tmp_path, monkeypatch):
     from jaxnav.evaluate import table as T
     from jaxnav.learn import run as R
 
-    R._write_metrics(str(tmp_path / "metrics.csv"), [{"update": 1}])
+    R.write_metrics(str(tmp_path / "metrics.csv"), [{"update": 1}])
     before = (tmp_path / "metrics.csv").read_text()
 
     class Broken(csv.DictWriter):

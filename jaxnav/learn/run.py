@@ -8,6 +8,7 @@ from an older one: ``train(cfg, from_step=N)``).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -253,6 +254,13 @@ def train_sweep(cfg: TrainConfig, p_aggressive, resume: bool = True, quiet: bool
     return _train_groups(sweep_configs(cfg, p_aggressive), resume, quiet, on_chunk, from_step)
 
 
+def _without_env(cfg: TrainConfig) -> dict:
+    """``cfg`` as a mapping without its ``world.env`` (what the groups of a sweep may differ in)."""
+    d = cfg.to_dict()
+    d["world"] = {k: v for k, v in d["world"].items() if k != "env"}
+    return d
+
+
 def _stack(trees):
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *trees)
 
@@ -285,7 +293,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     cfg0 = cfgs[0]
     S, G = cfg0.run.num_seeds, len(cfgs)
     for c in cfgs[1:]:
-        if compiled_config(c).override({"world.env": {}}) != compiled_config(cfg0).override({"world.env": {}}) \
+        if _without_env(compiled_config(c)) != _without_env(compiled_config(cfg0)) \
                 or c.run.seed != cfg0.run.seed \
                 or c.run.num_seeds != S or c.ppo.total_env_steps != cfg0.ppo.total_env_steps \
                 or c.inference_pretrain != cfg0.inference_pretrain:

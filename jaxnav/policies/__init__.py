@@ -46,7 +46,8 @@ import dataclasses
 import jax.numpy as jnp
 
 from jaxnav.policies import belief  # noqa: F401 (the motion filter)
-from jaxnav.policies.planners import motion_planner_policy, planner_policy, redraw_internal_states  # noqa: F401
+from jaxnav.policies.planners import (motion_planner_policy, plan_choice, plan_outcome, planner_policy,  # noqa: F401
+                                      redraw_internal_states)
 from jaxnav.policies.scripted import (CREEP, GO, STOP, approach_action, constant_policy, gap_policy,  # noqa: F401
                                       hold_action, mixed_policy)
 

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 import jaxnav
+from jaxnav.learn import rundir
 from jaxnav import checkpoint
 from jaxnav.checkpoint import CheckpointError
 from jaxnav.learn import run as run_mod
@@ -69,7 +70,7 @@ def trained(tmp_path_factory):
 
 def test_resume_keeps_the_earlier_metrics_rows_byte_identical(trained):
     first, final = trained["first_csv"].splitlines(), trained["final_csv"].splitlines()
-    k = trained["cfg"].updates_per_chunk
+    k = trained["cfg"].run.updates_per_chunk
     assert len(first) == 1 + k and len(final) == 1 + 2 * k
     assert final[:1 + k] == first                      # header and the first chunk's rows, as written
     rows = list(csv.DictReader(trained["final_csv"].splitlines()))
@@ -87,7 +88,7 @@ def test_read_and_write_metrics_round_trip_the_text(tmp_path):
     path.write_text(text)
     rows = run_mod.read_metrics(str(path))
     assert rows[0]["update"] == 1 and type(rows[0]["update"]) is int and type(rows[0]["loss"]) is float
-    run_mod._write_metrics(str(path), rows)
+    run_mod.write_metrics(str(path), rows)
     assert path.read_text().replace("\r\n", "\n") == text
 
 
@@ -97,11 +98,12 @@ def test_read_and_write_metrics_round_trip_the_text(tmp_path):
 
 def test_compiled_config_normalises_only_what_does_not_change_compiled_code():
     base = tiny(**FAST)
-    other = base.replace(name="other", run_dir="elsewhere", total_env_steps=10 ** 6, eval_episodes=7, seed=3,
-                         num_seeds=4, isi_pretrain_epochs=3, isi_pretrain_lr=1e-2)
+    other = base.override({"run.name": "other", "run.run_dir": "elsewhere", "ppo.total_env_steps": 10 ** 6,
+                           "run.eval_episodes": 7, "run.seed": 3, "run.num_seeds": 4, "inference_pretrain.epochs": 3,
+                           "inference_pretrain.lr": 1e-2})
     assert run_mod.compiled_config(base) == run_mod.compiled_config(other)
-    assert run_mod.compiled_config(base) != run_mod.compiled_config(base.replace(hidden=16))
-    assert run_mod.compiled_config(base) == base.replace(**run_mod._NOT_COMPILED)     # the alias still works
+    assert run_mod.compiled_config(base) != run_mod.compiled_config(base.override({"encoder.hidden": 16}))
+    assert run_mod.compiled_config(base) == base.override(rundir._NOT_COMPILED)
     assert run_mod.get_trainer(base) is run_mod.get_trainer(other)
 
 

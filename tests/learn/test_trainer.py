@@ -53,8 +53,6 @@ def test_full_method_update_is_finite_and_changes_params(full):
 def test_tp_loss_weight_scales_only_the_tp_term(full):
     """The separate supervised loss is ISI cross-entropy + tp_loss_weight x TP loss, both
     reported unweighted; the weight is read from the trainer's config."""
-    import dataclasses
-
     from jaxnav.learn.trainer import Trainer
 
     cfg, tr, runner, _, _ = full
@@ -66,7 +64,7 @@ def test_tp_loss_weight_scales_only_the_tp_term(full):
         return tr._aux_sequence(r.params["aux"], r.env["carry"]["aux"], traj), traj, tgt, tmask
 
     out, traj, tgt, tmask = outputs(runner)
-    quarter = Trainer(dataclasses.replace(cfg, tp_loss_weight=0.25))
+    quarter = Trainer(cfg.override({"auxiliary.tp_loss_weight": 0.25}))
     t1, i1 = tr._aux_loss(out, traj, tgt, tmask)
     tq, iq = quarter._aux_loss(out, traj, tgt, tmask)
     for k in ("isi_loss", "tp_loss"):
@@ -332,7 +330,7 @@ def test_resume_equals_uninterrupted(tmp_path):
         assert (run / f).exists(), f
     # a changed computation cannot silently resume into the same directory
     with pytest.raises(jaxnav.ConfigError, match="hidden"):
-        jaxnav.train(cfg2.replace(hidden=16), quiet=True)
+        jaxnav.train(cfg2.override({"encoder.hidden": 16}), quiet=True)
 
 
 def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):

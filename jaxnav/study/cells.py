@@ -1,0 +1,191 @@
+"""Running a study's cells: train (resuming), evaluate every test condition, write the cell's
+summary under ``results/<tier>/cells/`` (atomically); the scripted baselines likewise.
+
+A summary is a small JSON file that survives the machine (``runs/`` does not): the cell's
+config, the git commit, the evaluation rows per seed, points of the learning curve, wall time,
+peak memory (resident set, sampled) and the hardware. The report is generated from these files
+alone (:mod:`jaxnav.study.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import threading
+import time
+
+import jax
+import numpy as np
+
+from jaxnav.evaluate import evaluate
+from jaxnav.evaluate.baselines import evaluate_policy
+from jaxnav.evaluate.metrics import METRICS
+from jaxnav.files import atomic_write
+from jaxnav.learn.run import train
+from jaxnav.study.spec import Cell, Plan
+
+SCHEMA = 1
+CURVE_POINTS = 200
+ROW_FIELDS = ("method", "p_aggressive", "layout", "pedestrians", "manipulate", "episodes", "seeds", "checkpoint_step")
+
+
+def cell_path(results_dir: str, name: str) -> str:
+    return os.path.join(results_dir, "cells", f"{name}.json")
+
+
+def read_summary(results_dir: str, name: str) -> dict | None:
+    path = cell_path(results_dir, name)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def is_finished(results_dir: str, name: str) -> bool:
+    """A cell whose summary says ``done`` (a failed one is tried again)."""
+    s = read_summary(results_dir, name)
+    return s is not None and s.get("status") == "done"
+
+
+def git_commit() -> str:
+    """``HEAD``'s commit, with ``+dirty`` when the work tree has uncommitted changes; ``unknown``
+    outside a git checkout."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return head + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def hardware() -> dict:
+    """The machine a summary was measured on."""
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(), "devices": sorted({d.device_kind for d in jax.devices()}),
+            "device_count": jax.device_count(), "jax": jax.__version__}
+
+
+class PeakMemory:
+    """The process's peak resident set size (MiB) while the block runs, sampled every 0.2 s
+    from ``/proc/self/status`` (``VmRSS``); ``None`` where that file does not exist."""
+
+    def __enter__(self):
+        self.peak, self._stop = None, threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _read(self):
+        try:
+            with open("/proc/self/status") as f:
+                for line in f:
+                    if line.startswith("VmRSS:"):
+                        return int(line.split()[1]) / 1024.0
+        except OSError:
+            return None
+
+    def _sample(self):
+        while not self._stop.is_set():
+            v = self._read()
+            if v is not None:
+                self.peak = v if self.peak is None else max(self.peak, v)
+            self._stop.wait(0.2)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        return False
+
+
+def _row(r: dict) -> dict:
+    """An :class:`~jaxnav.evaluate.table.EvalTable` row as stored: its setting, each metric's
+    mean and std over seeds, and the per-seed values."""
+    out = {k: r.get(k) for k in ROW_FIELDS}
+    for m in METRICS:
+        for s in ("mean", "std"):
+            v = r.get(f"{m}_{s}")
+            out[f"{m}_{s}"] = None if v is None or not np.isfinite(v) else float(v)
+    out["per_seed"] = {m: [None if not np.isfinite(v) else float(v) for v in vals]
+                       for m, vals in (r.get("per_seed") or {}).items()}
+    return out
+
+
+def _curve(rows: list[dict], seeds: int) -> dict:
+    """Up to :data:`CURVE_POINTS` evenly spaced points of the training curve (the last included)."""
+    if not rows:
+        return {"env_steps": [], "completion_rate": [], "timeout_rate": [], "collision_rate": [], "per_seed": []}
+    idx = sorted(set(np.linspace(0, len(rows) - 1, min(CURVE_POINTS, len(rows))).round().astype(int).tolist()))
+    pick = [rows[i] for i in idx]
+    return {"env_steps": [int(r["env_steps"]) for r in pick],
+            **{k: [float(r[k]) for r in pick] for k in ("completion_rate", "timeout_rate", "collision_rate")},
+            "per_seed": [[float(r[f"completion_rate_seed{s}"]) for r in pick] for s in range(seeds)]}
+
+
+def _write(results_dir: str, name: str, summary: dict) -> str:
+    path = cell_path(results_dir, name)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with atomic_write(path) as f:
+        json.dump(summary, f, indent=1, sort_keys=True)
+        f.write("\n")
+    return path
+
+
+def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_chunk=None) -> dict:
+    """Train ``cell`` (resuming its run directory), evaluate it on each of its test conditions,
+    and write its summary. Training that goes non-finite (``FloatingPointError``, naming the
+    updates) is recorded as a failed summary and returned, not raised; an interrupt
+    (``KeyboardInterrupt``) propagates, and running the cell again resumes from its newest
+    checkpoint."""
+    cfg = cell.cfg
+    base = {"schema": SCHEMA, "cell": cell.name, "tier": plan.tier, "method": cfg.label,
+            "config_path": cell.config_path, "config": cfg.to_dict(), "git_commit": git_commit(),
+            "hardware": hardware(), "env_steps": cell.env_steps}
+    t0 = time.perf_counter()
+    with PeakMemory() as mem:
+        try:
+            result = train(cfg, resume=True, quiet=quiet, on_chunk=on_chunk)
+        except FloatingPointError as e:
+            summary = {**base, "status": "failed", "error": str(e), "wall_seconds": time.perf_counter() - t0,
+                       "peak_rss_mib": mem.peak}
+            _write(results_dir, cell.name, summary)
+            return summary
+        t_train = time.perf_counter() - t0
+        evals = {}
+        for test in cell.tests:
+            table = evaluate(result, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
+                             layout=test.layout, pedestrians=test.pedestrians, manipulate=test.manipulate)
+            evals[test.name] = [_row(r) for r in table.rows]
+    summary = {**base, "status": "done", "error": None, "train_seconds": t_train,
+               "eval_seconds": time.perf_counter() - t0 - t_train, "wall_seconds": time.perf_counter() - t0,
+               "peak_rss_mib": mem.peak, "curve": _curve(result.metrics, cfg.run.num_seeds), "eval": evals}
+    _write(results_dir, cell.name, summary)
+    return summary
+
+
+BASELINES = "baselines"
+
+
+def run_baselines(plan: Plan, results_dir: str) -> dict:
+    """The plan's scripted policies and planners on the test conditions that apply to a
+    scripted ego (no manipulation), on the fixed scenarios; written as the ``baselines`` summary."""
+    t0 = time.perf_counter()
+    evals: dict = {}
+    with PeakMemory() as mem:
+        for name in plan.baselines:
+            evals[name] = {}
+            for test in plan.tests:
+                if test.manipulate != "none":
+                    continue
+                table = evaluate_policy(name, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
+                                        layout=test.layout or "four_way", pedestrians=test.pedestrians)
+                evals[name][test.name] = [_row(r) for r in table.rows]
+    summary = {"schema": SCHEMA, "cell": BASELINES, "tier": plan.tier, "status": "done", "error": None,
+               "git_commit": git_commit(), "hardware": hardware(), "episodes": plan.episodes,
+               "wall_seconds": time.perf_counter() - t0, "peak_rss_mib": mem.peak, "eval": evals}
+    _write(results_dir, BASELINES, summary)
+    return summary

@@ -1,0 +1,170 @@
+"""Study specs: cells (method x world x budget x seeds) and test conditions, per tier.
+
+A spec (``studies/paper.yaml``) names ``tiers`` (budget, seeds, scenarios, which cells),
+``cells`` (a config file plus overrides), ``tests`` (evaluation conditions) and ``baselines``
+(scripted policies and planners). :func:`load_spec` checks it and :func:`plan` resolves one
+tier into :class:`Cell` objects with their validated training configs, before any work.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import yaml
+
+from jaxnav.config import ConfigError, TrainConfig, load_config
+from jaxnav.policies import POLICIES
+from jaxnav.sim.scenarios import DEFAULT_EVAL_KEY
+
+TEST_KEYS = {"p_aggressive", "manipulate", "pedestrians", "layout"}
+TIER_KEYS = {"base", "overrides", "total_env_steps", "seeds", "episodes", "cells", "exclude", "tests", "baselines"}
+
+
+class SpecError(ValueError):
+    """A study spec is malformed: the message names the entry."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TestCondition:
+    """One evaluation condition: a p(Aggressive) sweep, optionally manipulated, without
+    pedestrians or on another layout (``None``: the cell's training world's)."""
+
+    name: str
+    p_aggressive: tuple[float, ...]
+    manipulate: str = "none"
+    pedestrians: bool | None = None
+    layout: str | None = None
+
+    def applies_to(self, cfg: TrainConfig) -> bool:
+        """Whether the condition tests ``cfg``'s method: a trait flip needs inferred test states;
+        a T-junction-trained cell is tested on its own layout only (its transfer is the four-way
+        cell's test on the T-junction)."""
+        if self.manipulate != "none" and cfg.spec.states("test") != "inferred":
+            return False
+        if cfg.world.layout != "four_way" and (self.layout is not None or self.pedestrians is False):
+            return False
+        return True
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One trained configuration of a tier: ``name``, its config and the expected throughput."""
+
+    name: str
+    config_path: str
+    cfg: TrainConfig
+    tests: tuple[TestCondition, ...]
+    steps_per_s: float
+
+    @property
+    def env_steps(self) -> int:
+        """Simulator steps the cell trains, all seeds together."""
+        return self.cfg.num_updates * self.cfg.steps_per_update * self.cfg.run.num_seeds
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A tier resolved: its cells, the baselines' names, episodes per test condition."""
+
+    spec_path: str
+    tier: str
+    cells: tuple[Cell, ...]
+    baselines: tuple[str, ...]
+    tests: tuple[TestCondition, ...]
+    episodes: int
+    eval_key: int = DEFAULT_EVAL_KEY
+
+    @property
+    def expected_seconds(self) -> float:
+        """Training time the plan expects from the spec's measured throughputs."""
+        return sum(c.env_steps / c.steps_per_s for c in self.cells)
+
+
+def load_spec(path: str) -> dict:
+    """The spec at ``path`` as a mapping, its structure checked (``SpecError`` names the entry)."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"study spec not found: {path}")
+    with open(path) as f:
+        spec = yaml.safe_load(f) or {}
+    for key in ("tiers", "cells", "tests"):
+        if not isinstance(spec.get(key), dict) or not spec[key]:
+            raise SpecError(f"{path}: '{key}' must be a non-empty mapping")
+    unknown = set(spec) - {"tiers", "cells", "tests", "baselines", "throughput"}
+    if unknown:
+        raise SpecError(f"{path}: unknown top-level key(s) {sorted(unknown)}")
+    for name, tier in spec["tiers"].items():
+        bad = set(tier or {}) - TIER_KEYS
+        if bad:
+            raise SpecError(f"{path}: tier {name!r} has unknown key(s) {sorted(bad)}; allowed {sorted(TIER_KEYS)}")
+        for ref in ("cells", "exclude"):
+            missing = [c for c in (tier or {}).get(ref, []) if c not in spec["cells"]]
+            if missing:
+                raise SpecError(f"{path}: tier {name!r} {ref} names unknown cell(s) {missing}")
+        missing = [t for t in (tier or {}).get("tests", []) if t not in spec["tests"]]
+        if missing:
+            raise SpecError(f"{path}: tier {name!r} tests names unknown test(s) {missing}")
+    for name, test in spec["tests"].items():
+        bad = set(test or {}) - TEST_KEYS
+        if bad or "p_aggressive" not in (test or {}):
+            raise SpecError(f"{path}: test {name!r} needs p_aggressive and only {sorted(TEST_KEYS)}")
+    for name, cell in spec["cells"].items():
+        if not isinstance(cell, dict) or "config" not in cell or set(cell) - {"config", "overrides", "throughput"}:
+            raise SpecError(f"{path}: cell {name!r} needs 'config' (and optionally 'overrides', 'throughput')")
+    bad = [b for b in spec.get("baselines", []) if b not in POLICIES]
+    if bad:
+        raise SpecError(f"{path}: unknown baseline(s) {bad}; choose from {list(POLICIES)}")
+    return spec
+
+
+def _root(spec_path: str) -> str:
+    """The repository root a spec's relative config paths start from (the spec's folder's parent)."""
+    return os.path.dirname(os.path.dirname(os.path.abspath(spec_path)))
+
+
+def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str = "runs/study") -> Plan:
+    """Resolve ``tier`` of the spec at ``spec_path`` (optionally ``only`` some cells) into a
+    :class:`Plan`; every cell's config is loaded and validated here, before any training."""
+    spec = load_spec(spec_path)
+    if tier not in spec["tiers"]:
+        raise SpecError(f"{spec_path}: no tier {tier!r}; tiers are {list(spec['tiers'])}")
+    t = spec["tiers"][tier] or {}
+    names = list(t.get("cells", spec["cells"]))
+    names = [n for n in names if n not in set(t.get("exclude", []))]
+    if only:
+        unknown = [n for n in only if n not in names]
+        if unknown:
+            raise SpecError(f"--only names cell(s) {unknown} not in tier {tier!r} (its cells: {names})")
+        names = [n for n in names if n in only]
+    tests = tuple(TestCondition(name=k, p_aggressive=tuple(float(p) for p in v["p_aggressive"]),
+                                manipulate=v.get("manipulate", "none"), pedestrians=v.get("pedestrians"),
+                                layout=v.get("layout"))
+                  for k, v in spec["tests"].items() if k in t.get("tests", spec["tests"]))
+    root = _root(spec_path)
+    throughput = spec.get("throughput", {})
+    cells = []
+    for name in names:
+        c = spec["cells"][name]
+        over = {**(t.get("overrides") or {}), **(c.get("overrides") or {}),
+                "run.name": f"{tier}_{name}", "run.run_dir": os.path.join(run_dir, tier),
+                "run.eval_episodes": 0}
+        for key, value in (("ppo.total_env_steps", t.get("total_env_steps")), ("run.num_seeds", t.get("seeds"))):
+            if value is not None:
+                over[key] = value
+        path = c["config"] if os.path.isabs(c["config"]) else os.path.join(root, c["config"])
+        try:
+            base = t.get("base")
+            cfg = load_config(path, overrides=over)
+            if base is not None:           # the tier's base sizes under the cell's method choices
+                method = {f"method.{k}": v for k, v in cfg.to_dict()["method"].items()}
+                enc = {"encoder.kind": cfg.encoder.kind}
+                cfg = load_config(os.path.join(root, base), overrides={**over, **method, **enc,
+                                                                       **(c.get("overrides") or {})})
+        except (ConfigError, FileNotFoundError) as e:
+            raise SpecError(f"{spec_path}: cell {name!r}: {e}") from None
+        sps = throughput.get(c.get("throughput", name), throughput.get("default", 5000.0))
+        cells.append(Cell(name=name, config_path=c["config"], cfg=cfg,
+                          tests=tuple(x for x in tests if x.applies_to(cfg)), steps_per_s=float(sps)))
+    baselines = tuple(t.get("baselines", spec.get("baselines", [])))
+    return Plan(spec_path=spec_path, tier=tier, cells=tuple(cells), baselines=baselines, tests=tests,
+                episodes=int(t.get("episodes", 1000)))

@@ -1,0 +1,107 @@
+#!/usr/bin/env python
+"""Run the paper's study: ``python study.py --spec studies/paper.yaml [--tier smoke|default|paper]``.
+
+Prints the plan first (cells, simulator steps, the wall time it expects from the spec's measured
+throughputs), then trains each cell that has no finished summary (an interrupted one resumes from
+its checkpoint under ``runs/study/<tier>/``), evaluates it on its test conditions, writes
+``results/<tier>/cells/<cell>.json`` and regenerates ``results/<tier>/RESULTS.md``. The scripted
+policies and planners are the ``baselines`` cell. A cell whose training goes non-finite is
+recorded as failed (the error names the updates) and the study goes on.
+
+  --only CELL ...   run (or retrain, with --fresh) just these cells (``baselines`` included)
+  --dry-run         print the plan and stop
+  --report          regenerate the report from the summaries and stop
+  --fresh           retrain the --only cells even if they have finished summaries
+
+Exit status 2 on bad input (a spec, tier or cell that does not exist), 1 when a cell failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="study.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--spec", default="studies/paper.yaml")
+    ap.add_argument("--tier", default="default")
+    ap.add_argument("--only", nargs="+", default=None, metavar="CELL")
+    ap.add_argument("--dry-run", action="store_true")
+    ap.add_argument("--report", action="store_true")
+    ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--results", default=None, help="summaries and report (default: results/<tier>)")
+    ap.add_argument("--runs", default="runs/study", help="run directories (default: runs/study)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = ap.parse_args(argv)
+    if args.fresh and not args.only:
+        ap.error("--fresh retrains the cells named by --only")
+    return args
+
+
+def print_plan(p, results_dir: str) -> None:
+    from jaxnav.study.cells import BASELINES, is_finished
+
+    print(f"study {p.spec_path}, tier {p.tier}: {len(p.cells)} cell(s), {p.episodes} scenarios per test condition")
+    print(f"{'cell':18s} {'method':24s} {'seeds':>5s} {'env-steps':>10s} {'expected h':>10s}  tests  state")
+    for c in p.cells:
+        state = "done" if is_finished(results_dir, c.name) else "to run"
+        print(f"{c.name:18s} {c.cfg.label:24s} {c.cfg.run.num_seeds:5d} {c.env_steps:10.3g} "
+              f"{c.env_steps / c.steps_per_s / 3600:10.2f}  {','.join(t.name for t in c.tests)}  {state}")
+    if p.baselines:
+        state = "done" if is_finished(results_dir, BASELINES) else "to run"
+        print(f"{BASELINES:18s} {', '.join(p.baselines)}  {state}")
+    todo = sum(c.env_steps / c.steps_per_s for c in p.cells if not is_finished(results_dir, c.name))
+    print(f"expected training time: {p.expected_seconds / 3600:.1f} h in all, {todo / 3600:.1f} h still to run "
+          f"(evaluation extra)")
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    from jaxnav.study import SpecError, plan
+    from jaxnav.study.cells import BASELINES, cell_path, is_finished, run_baselines, run_cell
+    from jaxnav.study.report import write_report
+
+    results_dir = args.results or os.path.join("results", args.tier)
+    only = [c for c in (args.only or []) if c != BASELINES] or None
+    try:
+        p = plan(args.spec, args.tier, only=only, run_dir=args.runs)
+    except (SpecError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.report:
+        print(f"-> {write_report(results_dir, args.spec, args.tier)}")
+        return 0
+    print_plan(p, results_dir)
+    if args.dry_run:
+        return 0
+    failed = []
+    try:
+        want_baselines = p.baselines and (args.only is None or BASELINES in args.only)
+        if want_baselines and (args.fresh or not is_finished(results_dir, BASELINES)):
+            print(f"\n== {BASELINES}: {', '.join(p.baselines)}", flush=True)
+            run_baselines(p, results_dir)
+            write_report(results_dir, args.spec, args.tier)
+        for c in p.cells:
+            if is_finished(results_dir, c.name) and not args.fresh:
+                continue
+            if args.fresh:
+                shutil.rmtree(os.path.join(c.cfg.run.run_dir, c.cfg.run.name), ignore_errors=True)
+            print(f"\n== {c.name}: {c.cfg.label}, {c.cfg.run.num_seeds} seed(s) x {c.cfg.ppo.total_env_steps:.3g} "
+                  f"steps", flush=True)
+            s = run_cell(c, p, results_dir, quiet=args.quiet)
+            if s["status"] != "done":
+                failed.append(c.name)
+                print(f"cell {c.name} failed: {s['error']}", file=sys.stderr)
+            print(f"-> {cell_path(results_dir, c.name)}; report {write_report(results_dir, args.spec, args.tier)}",
+                  flush=True)
+    except KeyboardInterrupt:
+        print("interrupted: run the same command again to resume", file=sys.stderr)
+        return 130
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
