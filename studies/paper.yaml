@@ -14,8 +14,8 @@ tiers:
     seeds: 1
     episodes: 8
     cells: [base, isi_gt]
-    tests: [p_sweep, no_pedestrians]
-    baselines: [always_go, gap]
+    tests: [p_sweep]
+    baselines: [always_go]
   default:                    # every method of the paper at 5e6 steps, 3 seeds, 1000 scenarios
     total_env_steps: 5000000
     seeds: 3

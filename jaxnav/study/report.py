@@ -566,7 +566,7 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
                   "|---|---|---|---|---|---|---|"]
         for n, s in sec:
             cfg = s["config"]
-            lines.append(f"| `{n}` | {s['method']} | {cfg['run']['num_seeds']} | {cfg['ppo']['total_env_steps']:.2g} | "
+            lines.append(f"| `{n}` | {s['method']} | {cfg['run']['num_seeds']} | {cfg['ppo']['total_env_steps']:,} | "
                          f"{s['wall_seconds'] / 3600:.2f} | {(s.get('peak_rss_mib') or 0) / 1024:.2f} | "
                          f"{s['git_commit'][:10]} |")
     sections = [

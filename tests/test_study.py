@@ -1,0 +1,179 @@
+"""The study command on its smoke tier: plan, cells, summaries, the generated report, resume
+after a kill inside and between cells, a non-finite cell recorded as failed; the verdict logic
+on hand-made summaries."""
+
+import json
+import math
+import os
+import re
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import study as study_cli
+from jaxnav.study import SpecError, plan
+from jaxnav.study import cells as C
+from jaxnav.study import report as R
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SPEC = os.path.join(ROOT, "studies", "paper.yaml")
+
+pytestmark = pytest.mark.slow    # trains two tiny cells
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    d = tmp_path_factory.mktemp("study")
+    results, runs = str(d / "results"), str(d / "runs")
+    assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", results, "--runs", runs, "--quiet"]) == 0
+    return results, runs
+
+
+def test_smoke_tier_writes_a_summary_per_cell_and_the_report(smoke):
+    results, _ = smoke
+    names = sorted(os.listdir(os.path.join(results, "cells")))
+    assert names == ["base.json", "baselines.json", "isi_gt.json"]
+    s = C.read_summary(results, "base")
+    assert s["status"] == "done" and s["method"] == "Base" and s["config"]["ppo"]["total_env_steps"] == 128
+    assert s["git_commit"] and s["hardware"]["cpu_count"] >= 1 and s["peak_rss_mib"] > 0 and s["wall_seconds"] > 0
+    assert [r["p_aggressive"] for r in s["eval"]["p_sweep"]] == [0.5, 0.7, 0.9]
+    assert s["curve"]["env_steps"][-1] == 128 and len(s["curve"]["per_seed"]) == 1
+    text = open(os.path.join(results, "RESULTS.md")).read()
+    for section in ("## Completion at p(Aggressive)", "## Every metric at p(Aggressive) 0.5",
+                    "## Learning speed and stability", "## Internal-state manipulation", "## The T-junction",
+                    "## Verdicts on the paper's claims"):
+        assert section in text
+    # every completion in the headline is the cell file's number
+    for cell in ("base", "isi_gt"):
+        row = C.read_summary(results, cell)["eval"]["p_sweep"]
+        cells = [f"{r['completion_rate_mean']:.3f}" for r in row]
+        line = next(ln for ln in text.splitlines() if f"(`{cell}`)" in ln)
+        assert re.findall(r"\d\.\d{3}", line)[:3] == cells
+    always_go = C.read_summary(results, "baselines")["eval"]["always_go"]["p_sweep"][0]["completion_rate_mean"]
+    assert f"| *always_go* | {always_go:.3f} |" in text
+    # claims the tier has no cells for are named as such
+    assert "**not measurable here**" in text and "ISI(a) +76.9 % over Base" in text
+    assert os.path.exists(os.path.join(results, "learning_curves.png"))
+
+
+def test_report_regenerates_byte_for_byte_from_the_cell_files(smoke, tmp_path):
+    results, _ = smoke
+    copy = tmp_path / "results"
+    os.makedirs(copy / "cells")
+    for f in os.listdir(os.path.join(results, "cells")):
+        (copy / "cells" / f).write_bytes(open(os.path.join(results, "cells", f), "rb").read())
+    assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", str(copy), "--report"]) == 0
+    assert (copy / "RESULTS.md").read_bytes() == open(os.path.join(results, "RESULTS.md"), "rb").read()
+
+
+def test_finished_cells_are_skipped_and_the_plan_says_so(smoke, capsys):
+    results, runs = smoke
+    before = {c: os.path.getmtime(C.cell_path(results, c)) for c in ("base", "isi_gt", "baselines")}
+    assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", results, "--runs", runs, "--quiet"]) == 0
+    assert {c: os.path.getmtime(C.cell_path(results, c)) for c in before} == before
+    out = capsys.readouterr().out
+    assert out.count(" done") >= 3 and "0.0 h still to run" in out
+
+
+def test_kill_inside_and_between_cells_resumes(smoke, tmp_path, monkeypatch):
+    results, _ = smoke
+    p = plan(SPEC, "smoke", only=["base"], run_dir=str(tmp_path / "runs"))
+    out = str(tmp_path / "results")
+
+    def kill(done, rows):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):                      # killed after the first chunk of the cell
+        C.run_cell(p.cells[0], p, out, on_chunk=kill)
+    assert C.read_summary(out, "base") is None
+    ckpt = os.path.join(p.cells[0].cfg.run.run_dir, p.cells[0].cfg.run.name, "checkpoints")
+    assert os.listdir(ckpt)                                     # the interrupted cell left a checkpoint
+    resumed = C.run_cell(p.cells[0], p, out)                    # resumes from it
+    whole = C.read_summary(results, "base")                     # the uninterrupted smoke cell
+    assert resumed["curve"] == whole["curve"] and resumed["eval"] == whole["eval"]
+    # killed between cells: the finished one is kept, the next runs on the second call
+    calls = []
+
+    def interrupted(cell, plan_, results_dir, quiet=True, on_chunk=None):
+        calls.append(cell.name)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(C, "run_cell", interrupted)
+    args = ["--spec", SPEC, "--tier", "smoke", "--results", out, "--runs", str(tmp_path / "runs"), "--quiet",
+            "--only", "base", "isi_gt"]
+    assert study_cli.main(args) == 130 and calls == ["isi_gt"]   # base was done: skipped
+    assert C.is_finished(out, "base") and not C.is_finished(out, "isi_gt")
+
+
+def test_a_non_finite_cell_is_recorded_as_failed_and_the_study_goes_on(tmp_path, monkeypatch, capsys):
+    def diverge(cfg, **kw):
+        raise FloatingPointError("non-finite training metrics ['v_loss'] in updates 3..4; nothing of this chunk saved")
+
+    monkeypatch.setattr(C, "train", diverge)
+    out = str(tmp_path / "results")
+    args = ["--spec", SPEC, "--tier", "smoke", "--results", out, "--runs", str(tmp_path / "runs"), "--quiet",
+            "--only", "base", "isi_gt"]
+    assert study_cli.main(args) == 1
+    for cell in ("base", "isi_gt"):                              # both tried: the first failure did not stop it
+        s = C.read_summary(out, cell)
+        assert s["status"] == "failed" and "updates 3..4" in s["error"]
+    text = open(os.path.join(out, "RESULTS.md")).read()
+    assert "failed: `base` (non-finite training metrics" in text
+    assert "updates 3..4" in capsys.readouterr().err
+
+
+def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys):
+    assert study_cli.main(["--spec", SPEC, "--tier", "default", "--dry-run", "--results", "/nonexistent"]) == 0
+    out = capsys.readouterr().out
+    assert "tier default: 18 cell(s), 1000 scenarios" in out and "full_t_junction" in out and "paper_full" not in out
+    hours = float(re.search(r"expected training time: ([0-9.]+) h", out).group(1))
+    assert 5 < hours < 30
+    assert study_cli.main(["--spec", SPEC, "--tier", "nope", "--dry-run"]) == 2
+    assert "no tier 'nope'" in capsys.readouterr().err
+    with pytest.raises(SpecError, match=r"--only names cell\(s\) \['zzz'\]"):
+        plan(SPEC, "smoke", only=["zzz"])
+    p = plan(SPEC, "paper")
+    assert {c.name for c in p.cells} >= {"base", "isi_gt", "isi_a", "full"}
+    assert all(c.cfg.ppo.total_env_steps == 10_000_000 and c.cfg.run.num_seeds == 3 for c in p.cells)
+    assert next(c for c in p.cells if c.name == "paper_full").cfg.policy.input == "flat"
+
+
+# ------------------------------------------------------------------------------------------------
+# the verdict logic on hand-made summaries (no training)
+# ------------------------------------------------------------------------------------------------
+
+def _cell(name, completion, trait=None, layout="four_way", timeout=None, collision=None):
+    rows = []
+    for p in (0.5, 0.7, 0.9):
+        per = {"completion_rate": list(completion)}
+        if trait is not None:
+            per["trait_acc"] = list(trait)
+        if timeout is not None:
+            per["timeout_rate"], per["collision_rate"] = list(timeout), list(collision)
+        rows.append({"p_aggressive": p, "per_seed": per,
+                     **{f"{m}_mean": float(np.mean(v)) for m, v in per.items()}})
+    return {"cell": name, "status": "done", "method": name, "config": {"world": {"layout": layout}},
+            "eval": {"p_sweep": rows}}
+
+
+def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
+    a, b = [0.90, 0.92, 0.91], [0.50, 0.55, 0.52]
+    d, p = R.welch(a, b)
+    assert math.isclose(d, np.mean(a) - np.mean(b)) and math.isclose(p, stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert math.isnan(R.welch([1.0], [0.5])[1])
+    res = R.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", a),
+                     "isi_a_lstm": _cell("isi_a_lstm", [0.90, 0.91, 0.93], trait=[0.7, 0.71, 0.69]),
+                     "isi_a_tp": _cell("isi_a_tp", [0.88, 0.93, 0.90])})
+    res.trained["isi_a"]["eval"]["p_sweep"][0]["per_seed"]["trait_acc"] = [0.8, 0.81, 0.79]
+    verdicts = {c["claim"]: c["verdict"] for c in R.claims(res)}
+    assert verdicts["ISI(a) +76.9 % over Base"] == R.HOLDS                  # +75 %, significant
+    assert verdicts["ISI(a) beats ISI(a)-LSTM"] == R.NOT                     # inside the noise
+    assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == R.HOLDS
+    assert verdicts["TP adds to ISI(a)"] == R.NOT
+    assert verdicts["GAT beats GCN / SAGE"] == R.UNMEASURED
+    small = R.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", [0.62, 0.63, 0.64])})
+    assert {c["claim"]: c["verdict"] for c in R.claims(small)}["ISI(a) +76.9 % over Base"] == R.PARTLY
+    # the learning-speed measure: first crossing of the smoothed curve, never = None; stuck seeds
+    curve = {"env_steps": [1, 2, 3, 4, 5, 6], "per_seed": [[0, 0.9, 0.9, 0.9, 0.9, 0.9], [0, 0, 0, 0, 0.1, 0.2]]}
+    assert R.steps_to(curve, 0.8, smooth=2) == [3.0, None] and R.stuck(curve) == [False, True]
