@@ -1,6 +1,6 @@
 # The full method, Base+ISI(a)+TP+IS, sized for a 2-core CPU (one seed, 5e6 simulator steps).
-# Where a value differs from the paper the comment says so; docs/training.md has the
-# measurements behind each choice, docs/results.md the outcome.
+# Where a value differs from the paper the comment says so; docs/results.md has the
+# measurements behind each choice.
 run:
   name: default
   updates_per_chunk: 5

@@ -417,36 +417,6 @@ def coerce_value(key: str, value: Any, hint) -> Any:
 
 
 def _coerce_devices(value) -> str:
-    """``devices``: ``"all"`` or a positive integer (kept as its string)."""
-    if isinstance(value, str) and value == "all":
-        return value
-    if not isinstance(value, bool):
-        try:
-            n = int(value)
-            if n >= 1 and float(value) == n:
-                return str(n)
-        except (TypeError, ValueError):
-            pass
-    raise ConfigError(f"config key 'devices' must be 'all' or a positive integer, got {value!r}")
-
-
-def _coerce_env(env: dict) -> dict:
-    out = {}
-    defaults = EnvParams()
-    for k, v in env.items():
-        if k not in _ENV_FIELDS:
-            raise ConfigError(f"unknown config key 'env.{k}'; EnvParams fields are {sorted(_ENV_FIELDS)}")
-        default = getattr(defaults, k)
-        hint = bool if isinstance(default, bool) else int if isinstance(default, int) else float
-        out[k] = coerce_value(f"env.{k}", v, hint)
-    try:
-        validate_params(defaults.replace(**out))
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-    return out
-
-
-def _coerce_devices(value) -> str:
     """``run.devices``: ``"all"`` or a positive integer (kept as its string)."""
     if isinstance(value, str) and value == "all":
         return value
@@ -642,7 +612,10 @@ def _read_yaml(path) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a config file must hold a mapping")
     base = data.pop("base", None)
+    dotted = {k: data.pop(k) for k in [k for k in data if "." in k]}
     data = compat.sectioned(data, where=path)
+    for k, v in dotted.items():                      # "ppo.lr_policy: 1e-3" in a file reads as its section
+        _set(data, tuple(k.split(".")), v)
     if base is not None:
         data = _merge(_read_yaml(os.path.join(os.path.dirname(path), base)), data)
     return data

@@ -1,7 +1,7 @@
 """The one place that reads configurations written in older forms.
 
-* **Flat keys.** Configs used to be one flat mapping (``lr_policy: 1e-3``, ``env: {...}``,
-  ``encoder: st_gat``); today's are sections (``ppo: {lr_policy: 1e-3}``, ``world: {env:
+* **Flat keys.** A flat config is one mapping (``lr_policy: 1e-3``, ``env: {...}``,
+  ``encoder: st_gat``); the current form is sections (``ppo: {lr_policy: 1e-3}``, ``world: {env:
   {...}}``, ``encoder: {kind: st_gat}``). :data:`FLAT_KEYS` maps every old name to its section
   and key. A YAML file or ``key=value`` override that uses one still loads, with a
   :class:`FlatKeyWarning` naming the new spelling; a run directory's saved ``config.yaml`` loads

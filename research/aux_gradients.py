@@ -13,11 +13,10 @@ see what another weight would do to the same parameters: the loss is linear in t
 its gradient is the unweighted one times it). Separate-encoder methods with both
 heads only (``isi: a`` / ``c`` / ``d`` with ``tp``).
 
-Session 17 (runs/full_isipre, the default full method, ``--envs 32``): the TP gradient on the
-encoder is 43x the ISI gradient and points slightly against it (cosine -0.24; -0.18 and 40x
-over all 64 environments) — the encoder learns to predict
-trajectories, and the inference head reads what that leaves (docs/training.md,
-"Who trains the inference encoder").
+Measured on a trained default full method (``--envs 32``): the TP gradient on the encoder is 43x
+the ISI gradient and points slightly against it (cosine -0.24; -0.18 and 40x over all 64
+environments) — the encoder learns to predict trajectories, and the inference head reads what
+that leaves (docs/results.md).
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
 # late. Seconds on one worker, as measured (`docs/performance.md#tests`); a file not named here
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
-    "tests/learn/test_trainer.py": 514, "tests/learn/test_distribute.py": 155, "tests/test_policies.py": 128,
+    "tests/learn/test_trainer.py": 300, "tests/learn/test_variants.py": 220, "tests/test_study.py": 70, "tests/learn/test_distribute.py": 155, "tests/test_policies.py": 128,
     "tests/test_evaluate.py": 102, "tests/learn/test_multihost.py": 90, "tests/test_golden.py": 69,
     "tests/test_notebook.py": 66, "tests/learn/test_identify.py": 65, "tests/test_belief.py": 43,
     "tests/learn/test_run_cli.py": 41, "tests/learn/test_sweep.py": 35, "tests/sim/test_driver.py": 35,

@@ -43,7 +43,7 @@ def test_run_files_are_written_through_atomic_write(tmp_path, monkeypatch):
     """eval.json and metrics.csv (beside config.yaml, tested in test_config) keep their old
     contents when a write fails part-way."""
     from jaxnav.evaluate import table as T
-    from jaxnav.learn import run as R
+    from jaxnav.learn import rundir as R
 
     R.write_metrics(str(tmp_path / "metrics.csv"), [{"update": 1}])
     before = (tmp_path / "metrics.csv").read_text()
@@ -54,7 +54,7 @@ def test_run_files_are_written_through_atomic_write(tmp_path, monkeypatch):
 
     monkeypatch.setattr(R.csv, "DictWriter", Broken)
     with pytest.raises(OSError, match="disk full"):
-        R._write_metrics(str(tmp_path / "metrics.csv"), [{"update": 1}, {"update": 2}])
+        R.write_metrics(str(tmp_path / "metrics.csv"), [{"update": 1}, {"update": 2}])
     monkeypatch.undo()
     assert (tmp_path / "metrics.csv").read_text() == before
 

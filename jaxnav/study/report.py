@@ -22,6 +22,9 @@ import os
 import numpy as np
 from scipy import stats
 
+from jaxnav.files import atomic_write
+from jaxnav.plots import learning_curves
+
 ALPHA = 0.05
 P_LEVELS = (0.5, 0.7, 0.9)
 LEARN_LEVEL = 0.80        # the completion rate whose first crossing measures learning speed
@@ -142,8 +145,6 @@ def stuck(curve: dict) -> list[bool]:
 
 def learning_figure(res: Results, path: str) -> str | None:
     """One band (seed mean ± std of the training completion) per trained four-way cell."""
-    from jaxnav.plots import learning_curves
-
     runs = {}
     for name, s in res.trained.items():
         c = s.get("curve")
@@ -601,8 +602,6 @@ def write_report(results_dir: str, spec_path: str, tier: str, figures: bool = Tr
     returns the report's path."""
     os.makedirs(results_dir, exist_ok=True)
     text = report_text(results_dir, spec_path, tier)
-    from jaxnav.files import atomic_write
-
     path = os.path.join(results_dir, "RESULTS.md")
     with atomic_write(path) as f:
         f.write(text)

@@ -1,8 +1,10 @@
 """Tiny training configs shared by the learner tests (each compile costs seconds)."""
 
+import dataclasses
+
 import pytest
 
-from jaxnav.config import load_config
+from jaxnav.config import SECTION_TYPES, load_config
 from jaxnav.config_compat import FLAT_KEYS
 
 TINY = {"run.name": "tiny", "world.n_vehicles": 4, "world.n_pedestrians": 2, "encoder.hidden": 8,
@@ -17,8 +19,17 @@ def tiny(**kw):
     ``lr_policy=...``: the name it has in its section or had in the flat configs)."""
     over = dict(TINY)
     for k, v in kw.items():
-        over[k if "." in k else ".".join(FLAT_KEYS[k])] = v
+        over[k if "." in k else _section_key(k)] = v
     return load_config(overrides=over)
+
+
+def _section_key(name: str) -> str:
+    """``name``'s dotted key: its flat name's section, else the one section with such a field."""
+    if name in FLAT_KEYS:
+        return ".".join(FLAT_KEYS[name])
+    found = [f"{s}.{name}" for s, t in SECTION_TYPES.items() if name in {f.name for f in dataclasses.fields(t)}]
+    assert len(found) == 1, f"{name!r} names no single config field ({found})"
+    return found[0]
 
 
 @pytest.fixture(scope="session")

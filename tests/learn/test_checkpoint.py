@@ -54,9 +54,9 @@ def test_damaged_newest_names_the_older_intact_one_which_restores(tmp_path):
 
 
 def test_failed_restore_leaves_no_orphaned_reads(tmp_path, monkeypatch):
-    """Orbax closes its event loop when the first read fails; the reads still in flight used to
+    """Orbax closes its event loop when the first read fails; the reads still in flight must not
     call back into the closed loop ('RuntimeError: Event loop is closed' tracebacks on stderr)
-    and their tasks died with exceptions nobody retrieved ('Task exception was never retrieved')."""
+    nor leave tasks with exceptions nobody retrieved ('Task exception was never retrieved')."""
     checkpoint.save(str(tmp_path), 1, _tree())
     _truncate_largest_data_file(tmp_path / "1")
     unraisable, logged = [], []

@@ -177,7 +177,7 @@ def test_discount_is_stated_per_second_and_old_keys_are_named():
 
 def test_rollout_shorter_than_the_prediction_horizon_is_a_config_error():
     """The targets look ``horizon`` decisions ahead inside a segment: a shorter segment is named
-    at load time (it used to fail deep in the targets with a broadcasting error)."""
+    at load time, not deep in the targets as a broadcasting error."""
     with pytest.raises(ConfigError, match="'ppo.rollout_len' \\(8\\) must exceed 'auxiliary.horizon' \\(10\\)"):
         load_config(None, ["ppo.rollout_len=8"])
     with pytest.raises(ConfigError, match="rollout_len"):
@@ -199,7 +199,8 @@ def test_isi_pretrain_config_follows_the_run():
     # 32 environments x 33 decisions of 3 steps = 3,168 steps per iteration -> 189 whole iterations
     assert (ic.num_envs, ic.rollout_len, ic.observe_every, ic.iterations) == (32, 99, 3, 189)
     assert (ic.epochs, ic.lr, ic.lr_schedule, ic.seed, ic.ego_policy) == (8, 2e-3, "cosine", 5, "mixed")
-    assert (ic.hidden, ic.encoder, ic.motion_inputs, ic.relative_edges) == (64, "st_gat", True, False)
+    e = ic.encoder
+    assert (e.hidden, e.kind, e.motion_inputs, e.relative_edges) == (64, "st_gat", True, False)
 
 
 def test_save_config_is_atomic(tmp_path, monkeypatch):

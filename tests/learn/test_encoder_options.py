@@ -1,4 +1,4 @@
-"""The encoder extensions in the learner (``encoder_motion_inputs``, ``encoder_relative_edges``):
+"""The encoder extensions in the learner (``encoder.motion_inputs``, ``encoder.relative_edges``):
 the config reaches both encoders and the carries, and bad values are refused. (No compile: the
 extensions themselves are tested in ``tests/nets``, trained in ``tests/learn/test_identify.py``.)"""
 
@@ -13,7 +13,7 @@ from tests.learn.conftest import tiny
 
 def test_both_encoders_and_their_carries_follow_the_config():
     for on in (True, False):
-        cfg = tiny(encoder_motion_inputs=on, encoder_relative_edges=on)      # the full method: both encoders
+        cfg = tiny(motion_inputs=on, relative_edges=on)      # the full method: both encoders
         nw = build_networks(cfg)
         for enc in (nw.aux_encoder, nw.cf_encoder, Pretrainer(cfg).encoder):
             assert (enc.motion_inputs, enc.relative_edges) == (on, on)
@@ -24,7 +24,7 @@ def test_both_encoders_and_their_carries_follow_the_config():
 
 
 def test_encoder_options_are_checked():
-    with pytest.raises(ConfigError, match="encoder_relative_edges"):
-        tiny(encoder="lstm", encoder_relative_edges=True)
-    with pytest.raises(ConfigError, match="encoder_motion_inputs"):
+    with pytest.raises(ConfigError, match="encoder.relative_edges"):
+        tiny(**{"encoder.kind": "lstm", "encoder.relative_edges": True})
+    with pytest.raises(ConfigError, match="encoder.motion_inputs"):
         tiny(encoder_motion_inputs="sometimes")

@@ -28,7 +28,7 @@ import train as train_cli  # noqa: E402
 
 pytestmark = pytest.mark.slow   # trains or compiles whole runs (see pyproject markers)
 
-FAST = dict(isi="none", tp="none", interactivity=False)
+FAST = {"method.isi": "none", "method.tp": "none", "method.interactivity": False}
 NAME = "tiny"   # run_dir is the default "runs", relative to the working directory
 
 
@@ -115,8 +115,8 @@ def test_overrides_may_stand_anywhere_among_the_options():
     args = train_cli.parse_args(["--config", "c.yaml", "--quiet", "lr_policy=3e-4", "--fresh", "total_env_steps=1e5"])
     assert args.config == "c.yaml" and args.quiet and args.fresh and not args.no_eval
     assert args.overrides == ["lr_policy=3e-4", "total_env_steps=1e5"]
-    args = train_cli.parse_args(["hidden=16", "--from-step", "4", "env.p_aggressive=0.7", "--no-eval"])
-    assert args.from_step == 4 and args.no_eval and args.overrides == ["hidden=16", "env.p_aggressive=0.7"]
+    args = train_cli.parse_args(["encoder.hidden=16", "--from-step", "4", "world.env.p_aggressive=0.7", "--no-eval"])
+    assert args.from_step == 4 and args.no_eval and args.overrides == ["encoder.hidden=16", "world.env.p_aggressive=0.7"]
     assert train_cli.parse_args([]).overrides == []
 
 
@@ -133,7 +133,7 @@ def test_unknown_config_key_exits_2_with_a_clear_message(tmp_path, capsys, monke
     monkeypatch.chdir(tmp_path)
     config = tmp_path / "c.yaml"
     config.write_text(yaml.safe_dump({**TINY, **FAST}))
-    code = train_cli.main(["--config", str(config), "--quiet", "no_such_key=1", "--fresh", "hidden=8"])
+    code = train_cli.main(["--config", str(config), "--quiet", "no_such_key=1", "--fresh", "encoder.hidden=8"])
     err = capsys.readouterr().err
     assert code == 2
     assert "unknown config key 'no_such_key'" in err and "Traceback" not in err

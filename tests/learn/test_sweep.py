@@ -44,7 +44,7 @@ def test_sweep_writes_one_ordinary_run_directory_per_value(swept):
     for r, p in zip(results, PS):
         assert r.run_dir == os.path.join(cfg.run.run_dir, f"tiny_p{p:g}")
         with open(os.path.join(r.run_dir, "config.yaml")) as f:
-            assert yaml.safe_load(f)["env"]["p_aggressive"] == p
+            assert yaml.safe_load(f)["world"]["env"]["p_aggressive"] == p
         assert [row["update"] for row in r.metrics] == list(range(1, cfg.num_updates + 1))
         assert {"completion_rate_seed0", "completion_rate_seed1"} <= set(r.metrics[0])
         assert checkpoint.all_steps(os.path.join(r.run_dir, "checkpoints")) == [2, 4]

@@ -256,12 +256,12 @@ def test_act_true_states_gives_an_inferring_policy_the_truth(full, cf_params):
 
 
 def test_train_p_aggressive_spread_gives_each_env_its_world():
-    """``train_p_aggressive_spread``: environment i trains at p + spread * i / (num_envs - 1), in
+    """``world.p_aggressive_spread``: environment i trains at p + spread * i / (num_envs - 1), in
     the reset and in the rollouts (p 0 -> 1 over two envs: every driver of env 0 conservative,
     every one of env 1 aggressive, spawns included), and in the counterfactual pre-training's
     environments; the other world numbers are shared."""
     # 40 decisions of 1 s: past the 25 s time limit, so env resets and fresh spawns are read too
-    cfg = tiny(isi="none", tp="none", interactivity=False, num_envs=2, num_minibatches=1, train_p_aggressive_spread=1.0,
+    cfg = tiny(isi="none", tp="none", interactivity=False, num_envs=2, num_minibatches=1, p_aggressive_spread=1.0,
                env={"p_aggressive": 0.0}, rollout_len=40, decision_interval=10)
     worlds = R.training_worlds(cfg, cfg.env_params())
     np.testing.assert_allclose(np.asarray(worlds.p_aggressive), [0.0, 1.0])
@@ -405,7 +405,7 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
     with pytest.warns(UserWarning, match=rf"another world.*p_aggressive: saved {p!r}, now 0\.25\b"):
         other_world, _ = _isi_from(cfg.override({"inference_pretrain.from_run": d, "world.env": {**cfg.world.env, "p_aggressive": 0.25}}), env)
     assert _tree_equal(other_world, saved)
-    with pytest.warns(UserWarning, match=r"trains over p_aggressive .*train_p_aggressive_spread"):
+    with pytest.warns(UserWarning, match=r"trains over p_aggressive .*world\.p_aggressive_spread"):
         _isi_from(cfg.override({"inference_pretrain.from_run": d, "world.p_aggressive_spread": 0.2}), env)
 
     run = jaxnav.train(cfg.override({"inference_pretrain.from_run": d}), quiet=True)

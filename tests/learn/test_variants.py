@@ -75,14 +75,14 @@ def test_variant_wiring(variant):
 
     # the whole update (a compile of ~30 s each): for every distinct update structure — no aux
     # (none; gt differs from it only in the states the rollout feeds, checked above), separate
-    # encoder (a: true states, c: inferred), shared (d), joint optimiser (e; b is e with two
-    # optimisers, whose grouping is checked above). The default full method's update is in the
-    # other tests of this file.
-    if variant in ("b", "gt"):
+    # encoder (a; c differs from it only in the states the rollout feeds, checked above), shared
+    # (d), joint optimiser (e; b is e with two optimisers, whose grouping is checked above). The
+    # default full method's update is in test_trainer.py.
+    if variant in ("b", "c", "gt"):
         return
     new_runner, metrics = tr.update_fn()(runner)
     assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
-    if variant in ("a", "c"):
+    if variant == "a":
         # the supervised update moved the encoder; the policy loss did not contribute to it
         assert not _tree_equal(runner.params["aux"], new_runner.params["aux"])
 
@@ -93,9 +93,12 @@ def optax_global_norm(tree):
     return optax.tree.norm(tree)
 
 
+# the other encoders train inside the smallest method that has a graph encoder (ISI(a): the ISI
+# head's encoder); the full method's extra parts are encoder-independent and trained above
 @pytest.mark.parametrize("over", [dict(algo="a2c", isi="none", tp="none", interactivity=False),
                                   dict(encoder="lstm", isi="a", tp="equal", interactivity=False),
-                                  dict(encoder="st_gcn"), dict(encoder="st_sage")])
+                                  dict(encoder="st_gcn", isi="a", tp="none", interactivity=False),
+                                  dict(encoder="st_sage", isi="a", tp="none", interactivity=False)])
 def test_other_algorithms_and_encoders_update(over, cf_params):
     cfg = tiny(**over)
     tr = get_trainer(cfg)
