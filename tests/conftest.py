@@ -27,12 +27,13 @@ if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
 # late. Seconds on one worker, as measured (`docs/performance.md#tests`); a file not named here
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
-    "tests/learn/test_trainer.py": 300, "tests/learn/test_variants.py": 220, "tests/test_study.py": 70, "tests/learn/test_distribute.py": 155, "tests/test_policies.py": 128,
-    "tests/test_evaluate.py": 102, "tests/learn/test_multihost.py": 90, "tests/test_golden.py": 69,
-    "tests/test_notebook.py": 66, "tests/learn/test_identify.py": 65, "tests/test_belief.py": 43,
-    "tests/learn/test_run_cli.py": 41, "tests/learn/test_sweep.py": 35, "tests/sim/test_driver.py": 35,
-    "tests/learn/test_pretrain.py": 25, "tests/nets/test_graph.py": 24, "tests/nets/test_encoder.py": 20,
-    "tests/sim/test_env.py": 19, "tests/nets/test_policy.py": 16, "tests/sim/test_interactions.py": 14,
+    "tests/learn/test_trainer.py": 325, "tests/learn/test_variants.py": 260, "tests/learn/test_distribute.py": 175,
+    "tests/test_policies.py": 165, "tests/test_evaluate.py": 140, "tests/test_notebook.py": 112,
+    "tests/learn/test_multihost.py": 97, "tests/test_golden.py": 97, "tests/test_study.py": 75,
+    "tests/learn/test_identify.py": 65, "tests/learn/test_run_cli.py": 41, "tests/test_belief.py": 39,
+    "tests/learn/test_sweep.py": 38, "tests/nets/test_graph.py": 35, "tests/sim/test_driver.py": 33,
+    "tests/nets/test_encoder.py": 25, "tests/nets/test_policy.py": 23, "tests/learn/test_pretrain.py": 22,
+    "tests/sim/test_env.py": 22, "tests/nets/test_heads.py": 14, "tests/sim/test_interactions.py": 13,
 }
 
 

@@ -60,6 +60,7 @@ def _as_particle(st, slot, j):
                                            v_des=veh.v_des.at[slot].set(hyp[2]), s0=veh.s0.at[slot].set(hyp[3])))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("intention", [0, 1])
 def test_an_exact_hypothesis_never_loses_weight_and_the_intention_shows(update, intention):
     # an east-lane driver 30 m out at 8.5 m/s, the ego approaching its stop line: a yielder slows
@@ -89,6 +90,7 @@ def test_an_exact_hypothesis_never_loses_weight_and_the_intention_shows(update, 
                                atol=1e-5)
 
 
+@pytest.mark.slow
 def test_a_new_vehicle_restarts_from_the_prior(update):
     st = _scene({0: (20.0, 8.5, 0, 0, False), 3: (20.0, 8.5, 1, 1, False)}, ego_s=-12.0)
     nxt = ENV.simulate(jax.random.key(1), st, jnp.int32(0), NO_SPAWN)[0]
@@ -100,6 +102,7 @@ def test_a_new_vehicle_restarts_from_the_prior(update):
     assert out[0, 0] > prior[0, 0] + 1.0                            # slot 0 kept its evidence
 
 
+@pytest.mark.slow
 def test_the_filter_reads_no_true_internal_state(update):
     # a crossing driver and a stopped stop-sign driver whose start reads its trait: scrambling
     # every true trait, intention, desired speed and gap of the state before the step leaves the

@@ -57,6 +57,7 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
     assert go[0]["collision_non_yielder_rate_mean"] > go[0]["collision_yielder_rate_mean"]
 
 
+@pytest.mark.slow
 def test_same_scenarios_as_the_driver_loop_and_batch_independent():
     opts = Pol.PolicyOptions()
     a = evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
@@ -127,6 +128,7 @@ def test_partly_informed_redraws_keep_what_the_planner_knows():
         Pol.redraw_internal_states(veh, keys[0], params, "speed")
 
 
+@pytest.mark.slow
 def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder():
     # the ego stopped at its line; an east-lane driver arriving in ~2 s, nothing else
     ego_s = L.EGO_STOP_S - 2.25 - 0.3

@@ -28,6 +28,7 @@ def trained():
     return env, params, hist
 
 
+@pytest.mark.slow
 def test_training_history_and_params_are_finite(trained):
     env, params, (loss, trait_acc, intention_acc) = trained
     assert loss.shape == trait_acc.shape == intention_acc.shape == (TINY.iterations,)
@@ -37,6 +38,7 @@ def test_training_history_and_params_are_finite(trained):
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params))
 
 
+@pytest.mark.slow
 def test_heldout_counts_split_into_crossing_and_stop_sign_lanes(trained):
     env, params, _ = trained
     acc = heldout_accuracy(env, env.default_params, params, scenario_keys(6), TINY, max_steps=40)
@@ -66,6 +68,7 @@ def test_heldout_counts_split_into_crossing_and_stop_sign_lanes(trained):
     assert acc_tj["vehicle_steps_near_horizontal"] == acc_tj["vehicle_steps_near"] > 0
 
 
+@pytest.mark.slow
 def test_chunked_checkpointed_run_resumes_to_the_same_figures(trained, tmp_path):
     from jaxnav import checkpoint
 
@@ -93,6 +96,7 @@ def test_chunked_checkpointed_run_resumes_to_the_same_figures(trained, tmp_path)
         train_isi(other, other.default_params, TINY, checkpoint_dir=d)
 
 
+@pytest.mark.slow
 def test_encoder_view_by_hand_and_the_heldout_measure_looks_every_k_steps(trained):
     import jax.numpy as jnp
 
@@ -175,6 +179,7 @@ def test_loss_weights_and_learning_rate_by_hand():
                                [2e-3, 2e-3 * 0.5 * (1 + math.cos(math.pi * 0.5)), 0.0], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_modules_follow_the_config(trained):
     from jaxnav.learn.identify import _modules
 

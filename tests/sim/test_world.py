@@ -9,6 +9,8 @@ import jaxnav
 from jaxnav.sim import layout as L
 from jaxnav.sim import params as P
 
+pytestmark = pytest.mark.slow   # 1000 worlds x 250 steps
+
 B, T = 1000, 250
 
 
