@@ -33,8 +33,8 @@ def _child(args):
     from jaxnav.learn.trainer import Trainer
 
     name, d = args.child[0], int(args.child[1])
-    cfg = load_config(args.config, overrides=args.overrides).replace(**METHODS[name], devices=str(d),
-                                                                     updates_per_chunk=1)
+    cfg = load_config(args.config, overrides=args.overrides).replace(
+        method=METHODS[name], run={"devices": str(d), "updates_per_chunk": 1})
     tr = Trainer(cfg)
     cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(1)).params if cfg.spec.counterfactual else None
     keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)

@@ -111,9 +111,8 @@ def breakdown(cfg, repeats):
 
 def _child(args):
     """One (method, interval) measurement; prints one machine-readable line."""
-    cfg = load_config(args.config, overrides=args.overrides).replace(**METHODS[args.child[0]],
-                                                                     decision_interval=int(args.child[1]),
-                                                                     policy_input=args.child[2])
+    cfg = load_config(args.config, overrides=args.overrides).replace(
+        method=METHODS[args.child[0]], policy={"decision_interval": int(args.child[1]), "input": args.child[2]})
     if args.breakdown:
         parts = breakdown(cfg, args.updates)
         print("PHASES " + " ".join(f"{k.replace(' ', '_')}={v}" for k, v in parts.items()), flush=True)

@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         print(f"  {args.run:34s} {'(saved)':>13s} {'-':>9s} " + " ".join(f"{a:8.3f}" for a in row))
         return 0
     try:
-        cfgs = [load_config(args.config, overrides=list(args.overrides) + [f"train_p_aggressive_spread={s}"])
+        cfgs = [load_config(args.config, overrides=list(args.overrides) + [f"world.p_aggressive_spread={s}"])
                 for s in args.spread]
     except (ConfigError, FileNotFoundError) as e:
         ap.error(str(e))
