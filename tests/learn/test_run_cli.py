@@ -243,3 +243,39 @@ def test_train_from_step_drops_the_later_checkpoints_and_rows_at_once(trained, t
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["2"]
     k = cfg.run.updates_per_chunk
     assert (run_dir / "metrics.csv").read_text().splitlines() == trained["final_csv"].splitlines()[:1 + k]
+
+
+# ---------------------------------------------------------------------------------------------
+# the supervised inference reader: train.py --reader
+# ---------------------------------------------------------------------------------------------
+
+def test_reader_command_trains_resumes_and_starts_a_run(tmp_path, capsys):
+    """``train.py --reader`` trains the inference network alone into runs/<name>_reader (whole
+    segments: 96 steps of 4 x 4 decisions are 6 iterations, checkpointed), a second call resumes it (nothing left to train: the same
+    network), and ``inference_pretrain.from_run`` starts an RL run's inference network from it."""
+    config = tmp_path / "reader.yaml"
+    config.write_text(yaml.safe_dump({**TINY, "method.isi": "a", "method.tp": "none", "method.interactivity": False,
+                                      "run.run_dir": str(tmp_path), "run.eval_episodes": 4,
+                                      "inference_pretrain.env_steps": 2 * 4 * 4 * 3,
+                                      "inference_pretrain.num_envs": 4, "inference_pretrain.rollout_len": 4,
+                                      "inference_pretrain.epochs": 1}))
+    assert train_cli.main(["--config", str(config), "--reader", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    reader = tmp_path / "tiny_reader"
+    assert "finished reader" in out and "6 iterations" in out and "held-out (4 fixed scenarios): trait" in out
+    assert f"inference_pretrain.from_run={reader}" in out and checkpoint.latest_step(str(reader)) == 6
+    cfg = jaxnav.load_config(str(config))
+    first, hist, _ = run_mod.train_reader(cfg, quiet=True)          # resumes: already finished
+    again, hist2, _ = run_mod.train_reader(cfg, quiet=True)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(again)))
+    assert all(np.array_equal(a, b) for a, b in zip(hist, hist2))
+    # an RL run started from it reads the reader's encoder and head (4 slots x width 8)
+    rl = cfg.override({"inference_pretrain.env_steps": 0, "inference_pretrain.from_run": str(reader)})
+    params, _ = run_mod._isi_from(rl, run_mod.get_trainer(rl).env)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(first)))
+    # what cannot be a reader is refused before any work, with exit status 2
+    assert train_cli.main(["--config", str(config), "--reader", "--quiet", "inference_pretrain.env_steps=0"]) == 2
+    assert "inference_pretrain.env_steps' is 0" in capsys.readouterr().err
+    assert train_cli.main(["--config", str(config), "--reader", "--quiet", "method.isi=gt",
+                           "inference_pretrain.env_steps=0"]) == 2
+    assert "method.isi 'gt' has none" in capsys.readouterr().err
