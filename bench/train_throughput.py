@@ -136,7 +136,7 @@ def main():
                     help="decision intervals to measure (default: the config's)")
     ap.add_argument("--peak-gflops", type=float, default=170.0, help="CPU matmul ceiling for the ratio")
     ap.add_argument("--inputs", nargs="+", default=None, choices=["flat", "ego_attention"],
-                    help="policy inputs to measure (default: the config's policy_input)")
+                    help="policy inputs to measure (default: the config's policy.input)")
     ap.add_argument("--breakdown", action="store_true",
                     help="instead: seconds per update of the rollout, the auxiliary and the PPO update, each alone")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)

@@ -23,7 +23,7 @@ gt      GT states         GT states        --        actor | critic (| aux for T
 "Shared" means the policy's input includes the ego row's embedding from the auxiliary graph
 encoder, so policy gradients reach that encoder; "separate" means the encoder serves only the
 auxiliary heads and the policy keeps its own LSTM. Inferred states enter the policy as
-probabilities with ``stop_gradient``. ``w`` is the config's ``coupled_aux_weight`` (0.1).
+probabilities with ``stop_gradient``. ``w`` is the config's ``auxiliary.coupled_weight`` (0.1).
 
 Adding a method: one row here and one YAML in ``configs/variants/``.
 """
@@ -81,7 +81,7 @@ class MethodSpec:
       tp: ``"none"``, ``"weighted"`` (TP loss weighted by interactivity) or ``"equal"``.
       counterfactual: the frozen w/o-ego predictor exists and the policy reads interactivity.
       aux_weight: weight of the supervised losses where they join the policy loss (1.0, or the
-        config's ``coupled_aux_weight`` for a joint optimiser).
+        config's ``auxiliary.coupled_weight`` for a joint optimiser).
     """
 
     isi: IsiVariant

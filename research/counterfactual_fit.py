@@ -7,7 +7,7 @@ at each p.
     python bench/counterfactual_fit.py --run runs/NAME [--p-aggressive ...]
 
 For each ``--spread`` S the config's counterfactual pre-training runs with
-``train_p_aggressive_spread=S`` (its ``pretrain_num_envs`` environments spread over p .. p + S,
+``world.p_aggressive_spread=S`` (its ``counterfactual.num_envs`` environments spread over p .. p + S,
 as the RL environments are; S = 0 is the one world), and the predictor is then measured, with
 no update, on ``--segments`` consecutive segments of fresh environments at each
 ``--p-aggressive`` (``Pretrainer.heldout_ade``: the encoder's memory carried over, as in
@@ -48,9 +48,9 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default="configs/default.yaml", help="training config (its pre-training sizes)")
     ap.add_argument("--run", default=None, help="measure this run's saved predictor instead of pre-training")
     ap.add_argument("--spread", type=float, nargs="+", default=[0.0, 0.2],
-                    help="train_p_aggressive_spread values to pre-train with")
+                    help="world.p_aggressive_spread values to pre-train with")
     ap.add_argument("--p-aggressive", type=float, nargs="+", default=[0.5, 0.7, 0.9])
-    ap.add_argument("--segments", type=int, default=8, help="held-out segments per p (pretrain_rollout_len each)")
+    ap.add_argument("--segments", type=int, default=8, help="held-out segments per p (counterfactual.rollout_len each)")
     ap.add_argument("--seed", type=int, default=0, help="PRNG seed of the pre-training")
     ap.add_argument("--key", type=int, default=11, help="PRNG seed of the held-out rollouts")
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     sizes = cfgs[0]                                   # the spread changes neither p nor the sizes
     p0 = float(sizes.env_params().p_aggressive)
     print(f"held-out ADE (m) of the counterfactual predictor ({args.config}, pre-trained at p {p0:g} + spread; "
-          f"{sizes.pretrain_env_steps:,} steps, {sizes.pretrain_num_envs} envs), {args.segments} segments per p")
+          f"{sizes.counterfactual.env_steps:,} steps, {sizes.counterfactual.num_envs} envs), {args.segments} segments per p")
     print(header)
     for s, cfg in zip(args.spread, cfgs):
         pt = RUN.get_pretrainer(cfg)

@@ -2,7 +2,6 @@
 after a kill inside and between cells, a non-finite cell recorded as failed; the verdict logic
 on hand-made summaries."""
 
-import json
 import math
 import os
 import re

@@ -49,7 +49,7 @@ class Pretrainer:
         self.head = nets.TrajectoryHead(horizon=cfg.auxiliary.horizon, hidden=cfg.encoder.hidden)
         self.tx = optax.chain(optax.clip_by_global_norm(cfg.ppo.max_grad_norm), optax.adam(cfg.auxiliary.lr, eps=1e-5))
         self.iterations_per_chunk = iterations_per_chunk
-        # pretrain_rollout_len counts observations at the decision interval, as the learner sees them
+        # counterfactual.rollout_len counts observations at the decision interval, as the learner sees them
         steps_per_iteration = cfg.counterfactual.num_envs * cfg.counterfactual.rollout_len * cfg.policy.decision_interval
         self.num_iterations = max(1, cfg.counterfactual.env_steps // steps_per_iteration)
         self.chunk = jax.jit(self._chunk)
@@ -81,7 +81,7 @@ class Pretrainer:
         return jax.lax.scan(body, carry0, (obs, reset))      # (final carry, mu [T, b, A, T_f, 2])
 
     def _collect(self, env_params, env_state, ob, key):
-        """One segment of ``pretrain_rollout_len`` observations (at the decision interval) of the
+        """One segment of ``counterfactual.rollout_len`` observations (at the decision interval) of the
         batch in ``env_params`` without the ego: (env_state, ob, obs ``[T, B, A, 7]``, reset
         ``[T, B, A]``, targets ``[T, B, A, horizon, 2]`` m, target mask ``[T, B, A, horizon]``;
         the ego's slot masked out)."""
@@ -142,7 +142,7 @@ class Pretrainer:
     @functools.partial(jax.jit, static_argnums=(0, 4))
     def heldout_ade(self, params, env_params, key, segments: int):
         """How well the predictor ``params`` (``{"encoder", "head"}``) fits worlds it did not
-        train on: ADE (m) over ``segments`` consecutive segments of ``pretrain_num_envs`` fresh
+        train on: ADE (m) over ``segments`` consecutive segments of ``counterfactual.num_envs`` fresh
         environments of ``env_params`` (the ego removed; shared or batched ``[B]``), the
         encoder's memory carried from segment to segment as in training, no update. Returns
         (ADE over every masked future point of every segment, float; per-segment ADEs

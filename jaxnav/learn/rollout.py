@@ -234,7 +234,7 @@ def training_worlds(cfg, env_params, num_envs: int | None = None):
     then every leaf broadcast to ``[num_envs]`` with environment ``i`` at p(Aggressive)
     ``p + spread · i / (num_envs − 1)`` (``p`` the world's; a fixed world per environment slot
     for the whole run). Works on a shared world and, under ``vmap``, on one lane of a
-    p(Aggressive) sweep. The counterfactual pre-training draws its ``pretrain_num_envs``
+    p(Aggressive) sweep. The counterfactual pre-training draws its ``counterfactual.num_envs``
     environments from the same range."""
 
     spread = cfg.world.p_aggressive_spread

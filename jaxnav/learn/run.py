@@ -69,9 +69,9 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
 def isi_pretrain_config(cfg: TrainConfig):
     """The :class:`jaxnav.learn.identify.IdentifyConfig` of ``cfg``'s supervised pre-training of
     the inference network: the method's encoder (kind, width, extensions), looking once per
-    decision (``observe_every = decision_interval``), ``isi_pretrain_num_envs`` environments x
-    ``isi_pretrain_rollout_len`` decisions per segment, ``isi_pretrain_epochs`` Adam steps per
-    segment at ``isi_pretrain_lr`` cosine-annealed to 0, for ``isi_pretrain_env_steps`` simulator
+    decision (``observe_every = decision_interval``), ``inference_pretrain.num_envs`` environments x
+    ``inference_pretrain.rollout_len`` decisions per segment, ``inference_pretrain.epochs`` Adam steps per
+    segment at ``inference_pretrain.lr`` cosine-annealed to 0, for ``inference_pretrain.env_steps`` simulator
     steps (whole segments, at least one), the mixed scripted ego, the run's seed."""
     k = cfg.policy.decision_interval
     rollout = cfg.inference_pretrain.rollout_len * k
@@ -136,7 +136,7 @@ def _isi_from(cfg: TrainConfig, env):
     the run (no finished run there, another layout, encoder, width, extension or view than the
     method's encoder at one observation per decision). A reader trained on another world than
     the run's (another ``p_aggressive``, yielding probabilities, ...; or any world when the run
-    trains over a range, ``train_p_aggressive_spread`` > 0) is allowed — starting from it is a
+    trains over a range, ``world.p_aggressive_spread`` > 0) is allowed — starting from it is a
     transfer the user may want — but named in a ``UserWarning``."""
     import warnings
 
@@ -327,7 +327,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     start = _start_step(ckpt_dirs, from_step) if resume else None
     # a resumed run restores its inference network with the rest (the source is not read again);
     # a fresh one reads it here, refused before the counterfactual pre-training if it does not fit
-    # (the groups of a sweep share isi_pretrain_from, so one restore serves them all)
+    # (the groups of a sweep share inference_pretrain.from_run, so one restore serves them all)
     saved_isi = _isi_from(cfg0, trainer.env)[0] if cfg0.inference_pretrain.from_run and start is None else None
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):

@@ -27,4 +27,4 @@ def test_encoder_options_are_checked():
     with pytest.raises(ConfigError, match="encoder.relative_edges"):
         tiny(**{"encoder.kind": "lstm", "encoder.relative_edges": True})
     with pytest.raises(ConfigError, match="encoder.motion_inputs"):
-        tiny(encoder_motion_inputs="sometimes")
+        tiny(motion_inputs="sometimes")

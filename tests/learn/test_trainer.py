@@ -255,7 +255,7 @@ def test_act_true_states_gives_an_inferring_policy_the_truth(full, cf_params):
         np.testing.assert_array_equal(np.asarray(oracle[k]), np.asarray(inferred[k]))
 
 
-def test_train_p_aggressive_spread_gives_each_env_its_world():
+def test_p_aggressive_spread_gives_each_env_its_world():
     """``world.p_aggressive_spread``: environment i trains at p + spread * i / (num_envs - 1), in
     the reset and in the rollouts (p 0 -> 1 over two envs: every driver of env 0 conservative,
     every one of env 1 aggressive, spawns included), and in the counterfactual pre-training's
@@ -308,8 +308,8 @@ def test_resume_equals_uninterrupted(tmp_path):
     # with the inference network pre-trained supervised first (2 iterations of 2 x 4 decisions),
     # which the resumed run restores from its directory instead of training again
     cfg = tiny(num_seeds=2, total_env_steps=4 * 8 * 6, run_dir=str(tmp_path), name="straight",
-               isi_pretrain_env_steps=2 * 2 * 4, isi_pretrain_num_envs=2, isi_pretrain_rollout_len=4,
-               isi_pretrain_epochs=1)
+               **{"inference_pretrain.env_steps": 2 * 2 * 4, "inference_pretrain.num_envs": 2,
+                  "inference_pretrain.rollout_len": 4, "inference_pretrain.epochs": 1})
     straight = jaxnav.train(cfg, quiet=True)
 
     cfg2 = cfg.override({"run.name": "interrupted"})
@@ -381,8 +381,8 @@ def test_isi_pretrained_networks_replace_every_lane_of_their_group(cf_params):
     assert _tree_equal(out.opt_state, runner.opt_state) and _tree_equal(out.env, runner.env)
 
 
-def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_path):
-    """``isi_pretrain_from``: the run's inference network (every seed lane) starts as the saved
+def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_run(tmp_path):
+    """``inference_pretrain.from_run``: the run's inference network (every seed lane) starts as the saved
     supervised run's; a directory that does not fit is refused, naming why, before any
     pre-training."""
     import shutil
@@ -390,7 +390,7 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
     from jaxnav.learn.identify import IdentifyConfig, train_isi
     from jaxnav.learn.run import _isi_from
 
-    cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved", lr_aux=1e-12)
+    cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved", **{"auxiliary.lr": 1e-12})
     env = get_trainer(cfg).env
     icfg = IdentifyConfig(encoder=cfg.encoder, num_envs=2, rollout_len=6, iterations=2, epochs=1,
                           observe_every=cfg.policy.decision_interval)
@@ -416,7 +416,7 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
             base = jax.tree.map(lambda x: np.asarray(x)[lane], fresh.params["aux"][part])
             far = max(float(np.abs(a - b).max()) for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(saved[part])))
             near = max(float(np.abs(a - b).max()) for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(saved[part])))
-            assert near < 1e-3 * far, (lane, part, near, far)     # lr_aux ~ 0: still the saved network
+            assert near < 1e-3 * far, (lane, part, near, far)     # auxiliary.lr ~ 0: still the saved network
 
     # what does not fit is a ConfigError naming it
     with pytest.raises(jaxnav.ConfigError, match="hidden: saved 8, the run's 16"):
@@ -435,7 +435,7 @@ def test_isi_pretrain_from_starts_the_run_from_a_finished_supervised_run(tmp_pat
     with pytest.raises(jaxnav.ConfigError, match="layout"):
         _isi_from(cfg.override({"inference_pretrain.from_run": d}), other)
     # refused before the counterfactual pre-training starts
-    with pytest.raises(jaxnav.ConfigError, match="isi_pretrain_from"):
+    with pytest.raises(jaxnav.ConfigError, match="inference_pretrain.from_run"):
         jaxnav.train(cfg.override({"run.name": "refused", "inference_pretrain.from_run": unfinished}), quiet=True)
     assert not (tmp_path / "refused" / "counterfactual").exists()
     # resuming (here: the finished run) restores it without reading the source again
