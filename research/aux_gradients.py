@@ -2,7 +2,7 @@
 against that of the (interactivity-weighted) TP loss, per parameter group, at a trained run's
 parameters on rollouts of its own policy.
 
-    python bench/aux_gradients.py --run runs/default [--step N] [--seed 0] [--envs 64] [tp_loss_weight=W ...]
+    python research/aux_gradients.py --run runs/default [--step N] [--seed 0] [--envs 64] [tp_loss_weight=W ...]
 
 One warm-up segment fills the intersections with traffic, then on the next segment (the run's
 ``num_envs`` x ``rollout_len`` decisions, or ``--envs`` environments) it prints both losses,

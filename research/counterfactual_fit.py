@@ -2,9 +2,9 @@
 it was pre-trained on: pre-train it (or read a run's), then its ADE on fresh ego-less rollouts
 at each p.
 
-    python bench/counterfactual_fit.py [--config configs/default.yaml] [--spread 0 0.2]
+    python research/counterfactual_fit.py [--config configs/default.yaml] [--spread 0 0.2]
                                        [--p-aggressive 0.5 0.7 0.9] [--segments 8] [key=value ...]
-    python bench/counterfactual_fit.py --run runs/NAME [--p-aggressive ...]
+    python research/counterfactual_fit.py --run runs/NAME [--p-aggressive ...]
 
 For each ``--spread`` S the config's counterfactual pre-training runs with
 ``world.p_aggressive_spread=S`` (its ``counterfactual.num_envs`` environments spread over p .. p + S,

@@ -1,6 +1,6 @@
 """How well the motion filter of ``planner_motion`` reads each lane's drivers.
 
-    python bench/motion_filter.py [--episodes 500] [--p-aggressive 0.5] [--layout four_way]
+    python research/motion_filter.py [--episodes 500] [--p-aggressive 0.5] [--layout four_way]
                                   [--ego planner_motion | mixed | always_go | gap]
 
 Drives ``planner_motion`` (or, with ``--ego``, a scripted ego the filter only watches: ``mixed``

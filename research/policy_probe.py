@@ -1,6 +1,6 @@
 """What does a trained policy's memory know of the drivers' intentions? A linear probe.
 
-    python bench/policy_probe.py --run runs/<name> [--episodes 512] [--p-aggressive 0.5] [--seed 0]
+    python research/policy_probe.py --run runs/<name> [--episodes 512] [--p-aggressive 0.5] [--seed 0]
 
 Drives the run's greedy test policy (seed ``--seed``) on the fixed evaluation scenarios
 (:func:`jaxnav.evaluate.scenario_keys`) and records, at every decision before the ego commits

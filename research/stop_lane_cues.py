@@ -1,7 +1,7 @@
 """What does a stop-sign driver show by where it stands? A diagnostic for the four-way's hardest
 vehicles to read (the opposing stop-sign lane, a third of the vehicle-steps near the centre).
 
-    python bench/stop_lane_cues.py [--episodes 512] [--ego mixed] [--env FIELD=VALUE ...]
+    python research/stop_lane_cues.py [--episodes 512] [--ego mixed] [--env FIELD=VALUE ...]
 
 Drives the evaluation's fixed scenarios (first episode only, as the identifiability measure of
 :mod:`jaxnav.learn.identify`) with a scripted ego (``mixed`` by default: the identifiability

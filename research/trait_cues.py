@@ -1,6 +1,6 @@
 """How often do the drivers' traits show in their motion? A diagnostic for identifiability.
 
-    python bench/trait_cues.py [--batch 256] [--env FIELD=VALUE ...] [--action 0|1|2]
+    python research/trait_cues.py [--batch 256] [--env FIELD=VALUE ...] [--action 0|1|2]
 
 Rolls ``--batch`` worlds for 250 steps with a fixed ego action (0, the default: the ego waits
 near its start, so one episode; with 2 it drives through and the worlds auto-reset) and reads

@@ -24,7 +24,7 @@ STAND_M = 0.01       # m moved in one 0.1 s step below which a vehicle counts as
 
 def standing_and_front(pos, prev_pos, present, fresh, vertical):
     """How the stop-sign lane's vehicles stand, for the split of :func:`heldout_accuracy` and
-    ``bench/stop_lane_cues.py``: (``standing``, ``front``), bool ``[..., N]``.
+    ``research/stop_lane_cues.py``: (``standing``, ``front``), bool ``[..., N]``.
 
     ``pos`` / ``prev_pos`` ``[..., N, 2]`` noise-free positions (m) at this and the previous 0.1 s
     step; ``present`` ``[..., N]``; ``fresh`` ``[..., N]`` slots with no previous position of the
@@ -47,7 +47,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     their line), and ``*_near_horizontal_seen``: crossing-lane vehicles near the centre that
     have been observed for at least ``cfg.seen_s`` seconds (how much of the gap is the history
     a vehicle has had time to show; not the headline measure). The stop-sign lane splits further
-    as ``bench/stop_lane_cues.py`` does: ``*_near_vertical_front_standing`` (the lane's front
+    as ``research/stop_lane_cues.py`` does: ``*_near_vertical_front_standing`` (the lane's front
     vehicle — nearest the centre along the lane — standing: moved under ``STAND_M`` since the
     previous observation, which is one 0.1 s step), ``*_near_vertical_queued_standing`` (a
     standing one behind it) and ``*_near_vertical_moving`` (the rest): where on that lane the
