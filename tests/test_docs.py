@@ -1,0 +1,47 @@
+"""The docs as reference: sizes, no development history, and a "where to change what" row for
+every module of the package."""
+
+import glob
+import os
+import re
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAGES = sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))
+HISTORY = re.compile(r"\bsessions? \d|\bsession-\d|(?<![\w`/])#\d{1,3}\b|\bissue \d", re.IGNORECASE)
+
+
+def _read(path):
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
+
+def test_readme_and_pages_are_short():
+    assert len(_read(os.path.join(ROOT, "README.md")).splitlines()) <= 200
+    assert PAGES
+    for page in PAGES:
+        assert len(_read(page).splitlines()) <= 300, os.path.relpath(page, ROOT)
+
+
+def test_no_development_history_in_docs_code_or_configs():
+    files = [os.path.join(ROOT, "README.md"), *PAGES]
+    for pattern in ("jaxnav/**/*.py", "configs/**/*.yaml", "studies/*.yaml", "bench/*.py", "research/*.py",
+                    "train.py", "eval.py", "study.py"):
+        files += glob.glob(os.path.join(ROOT, pattern), recursive=True)
+    hits = [f"{os.path.relpath(f, ROOT)}: {m.group(0)!r}" for f in files for m in HISTORY.finditer(_read(f))]
+    assert not hits, hits
+    assert HISTORY.search("as measured in session 23") and not HISTORY.search("issue tracker")
+
+
+def test_where_to_change_what_names_every_module():
+    readme = _read(os.path.join(ROOT, "README.md"))
+    table = readme[readme.index("## Where to change what"):]
+    table = table[:table.index("\n## ", 1)]
+    missing = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "jaxnav", "**", "*.py"), recursive=True)):
+        rel = os.path.relpath(path, ROOT).replace(os.sep, "/")
+        name = os.path.basename(rel)
+        if name == "__init__.py" and rel.count("/") > 1 and rel not in table:
+            continue                           # a package's re-exports; its modules are named
+        if rel not in table and f"`{name}`" not in table and f"/ `{name}`" not in table:
+            missing.append(rel)
+    assert not missing, f"modules without a row in README's 'where to change what': {missing}"
