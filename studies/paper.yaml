@@ -16,16 +16,19 @@ tiers:
     cells: [base, isi_gt]
     tests: [p_sweep]
     baselines: [always_go]
+    render: [isi_gt]
   default:                    # every method of the paper at 5e6 steps, 3 seeds, 1000 scenarios
     total_env_steps: 5000000
     seeds: 3
     episodes: 1000
     exclude: [paper_base, paper_isi_gt, paper_full]    # the paper's protocol is the paper tier's
+    render: [full]
   paper:                      # the paper's budget; at least these four methods
     total_env_steps: 10000000
     seeds: 3
     episodes: 1000
     cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_full]
+    render: [full]
 
 # simulator steps per second of training, all seeds together, on the 2-core CPU
 # (python bench/train_throughput.py); the plan's expected wall time divides by these

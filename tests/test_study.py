@@ -54,13 +54,17 @@ def test_smoke_tier_writes_a_summary_per_cell_and_the_report(smoke):
     # claims the tier has no cells for are named as such
     assert "**not measurable here**" in text and "ISI(a) +76.9 % over Base" in text
     assert os.path.exists(os.path.join(results, "learning_curves.png"))
+    # the drawn scenario: written beside the summaries, named in the summary and the report
+    fig = C.read_summary(results, "isi_gt")["figure"]
+    assert fig == "figures/isi_gt_four_frames.png" and os.path.getsize(os.path.join(results, fig)) > 1000
+    assert f"]({fig})" in text and C.read_summary(results, "base")["figure"] is None
 
 
 def test_report_regenerates_byte_for_byte_from_the_cell_files(smoke, tmp_path):
     results, _ = smoke
     copy = tmp_path / "results"
     os.makedirs(copy / "cells")
-    for f in os.listdir(os.path.join(results, "cells")):
+    for f in os.listdir(os.path.join(results, "cells")):   # the summaries alone (no figures, no run dirs)
         (copy / "cells" / f).write_bytes(open(os.path.join(results, "cells", f), "rb").read())
     assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", str(copy), "--report"]) == 0
     assert (copy / "RESULTS.md").read_bytes() == open(os.path.join(results, "RESULTS.md"), "rb").read()

@@ -12,14 +12,16 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import subprocess
+import tempfile
 import threading
 import time
 
 import jax
 import numpy as np
 
-from jaxnav.evaluate import evaluate
+from jaxnav.evaluate import evaluate, render
 from jaxnav.evaluate.baselines import evaluate_policy
 from jaxnav.evaluate.metrics import METRICS
 from jaxnav.files import atomic_write
@@ -160,11 +162,24 @@ def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_ch
             table = evaluate(result, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
                              layout=test.layout, pedestrians=test.pedestrians, manipulate=test.manipulate)
             evals[test.name] = [_row(r) for r in table.rows]
-    summary = {**base, "status": "done", "error": None, "train_seconds": t_train,
+        figure = _figure(result, cell.name, results_dir) if cell.name in plan.render else None
+    summary = {**base, "status": "done", "error": None, "train_seconds": t_train, "figure": figure,
                "eval_seconds": time.perf_counter() - t0 - t_train, "wall_seconds": time.perf_counter() - t0,
                "peak_rss_mib": mem.peak, "curve": _curve(result.metrics, cfg.run.num_seeds), "eval": evals}
     _write(results_dir, cell.name, summary)
     return summary
+
+
+def _figure(result, name: str, results_dir: str) -> str:
+    """Four frames of the first fixed test scenario as the cell's first seed drives it, with the
+    inferred states and interactivity it read (:func:`jaxnav.evaluate.render`), copied to
+    ``results_dir/figures/<cell>_four_frames.png``; returns that path relative to ``results_dir``."""
+    rel = os.path.join("figures", f"{name}_four_frames.png")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = render(result, k=1, out_dir=tmp)
+        os.makedirs(os.path.join(results_dir, "figures"), exist_ok=True)
+        shutil.copyfile(out["figure"], os.path.join(results_dir, rel))
+    return rel
 
 
 BASELINES = "baselines"

@@ -588,6 +588,13 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     for title, what, table in sections:
         lines += ["", f"## {title}", "", what + ".", ""]
         lines += table if len(table) > 2 else ["(no finished cell of this tier measures it)"]
+    figures = [(n, res.trained[n]["figure"]) for n in done if res.trained[n].get("figure")]
+    lines += ["", "## A scenario as the agent read it", "",
+              "Fig. 13: four frames of the first fixed test scenario (p(Aggressive) of training), vehicles "
+              "coloured by their true trait (green conservative, red aggressive) and labelled with the "
+              "inferred probability of being conservative and the interactivity score; drawn when the cell "
+              "finishes (`jaxnav.evaluate.render`).", ""]
+    lines += [f"![{res.method(n)}]({path})" for n, path in figures] or ["(no finished cell of this tier draws one)"]
     lines += ["", "## Verdicts on the paper's claims", "",
               "`holds`: shown in the claimed direction (and size, where the paper gives one); `partly`: part "
               "of it is shown; `does not hold`: not shown, or the opposite shown; `not measurable here`: the "

@@ -18,7 +18,8 @@ from jaxnav.policies import POLICIES
 from jaxnav.sim.scenarios import DEFAULT_EVAL_KEY
 
 TEST_KEYS = {"p_aggressive", "manipulate", "pedestrians", "layout"}
-TIER_KEYS = {"base", "overrides", "total_env_steps", "seeds", "episodes", "cells", "exclude", "tests", "baselines"}
+TIER_KEYS = {"base", "overrides", "total_env_steps", "seeds", "episodes", "cells", "exclude", "tests", "baselines",
+             "render"}
 
 
 class SpecError(ValueError):
@@ -73,6 +74,7 @@ class Plan:
     baselines: tuple[str, ...]
     tests: tuple[TestCondition, ...]
     episodes: int
+    render: tuple[str, ...] = ()          # cells whose first test scenario is drawn (four frames)
     eval_key: int = DEFAULT_EVAL_KEY
 
     @property
@@ -97,7 +99,7 @@ def load_spec(path: str) -> dict:
         bad = set(tier or {}) - TIER_KEYS
         if bad:
             raise SpecError(f"{path}: tier {name!r} has unknown key(s) {sorted(bad)}; allowed {sorted(TIER_KEYS)}")
-        for ref in ("cells", "exclude"):
+        for ref in ("cells", "exclude", "render"):
             missing = [c for c in (tier or {}).get(ref, []) if c not in spec["cells"]]
             if missing:
                 raise SpecError(f"{path}: tier {name!r} {ref} names unknown cell(s) {missing}")
@@ -167,4 +169,4 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
                           tests=tuple(x for x in tests if x.applies_to(cfg)), steps_per_s=float(sps)))
     baselines = tuple(t.get("baselines", spec.get("baselines", [])))
     return Plan(spec_path=spec_path, tier=tier, cells=tuple(cells), baselines=baselines, tests=tests,
-                episodes=int(t.get("episodes", 1000)))
+                episodes=int(t.get("episodes", 1000)), render=tuple(t.get("render", ())))
