@@ -448,7 +448,7 @@ def _coerce_env(env: dict, where: str = "world.env") -> dict:
     return out
 
 
-def _section(name: str, values) -> Any:
+def section_from(name: str, values) -> Any:
     """Section ``name`` from a mapping, every key checked and coerced, then its own checks."""
     t = SECTION_TYPES[name]
     if dataclasses.is_dataclass(values):
@@ -522,7 +522,7 @@ def from_dict(d: dict, *, saved_run: bool = False, where: str = "config") -> Tra
                               f"simulated time (the old per-step value g is g ** 10 per second at dt = 0.1 s)")
         if k not in SECTION_TYPES:
             raise ConfigError(f"unknown config key {k!r}; a config has the sections {', '.join(SECTION_TYPES)}")
-    cfg = TrainConfig(**{k: _section(k, v) for k, v in d.items()})
+    cfg = TrainConfig(**{k: section_from(k, v) for k, v in d.items()})
     _check(cfg)
     return cfg
 

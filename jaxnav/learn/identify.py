@@ -30,7 +30,7 @@ import numpy as np
 import optax
 
 from jaxnav import checkpoint, nets
-from jaxnav.config import ConfigError, EncoderConfig, _section, coerce_value
+from jaxnav.config import ConfigError, EncoderConfig, coerce_value, section_from
 from jaxnav.files import atomic_write
 from jaxnav.learn import losses
 from jaxnav.policies import POLICIES, make_policy
@@ -92,7 +92,7 @@ def identify_config(overrides: dict | None = None) -> IdentifyConfig:
     if unknown:
         raise ValueError(f"unknown IdentifyConfig field(s) {unknown}; choose from {sorted(hints)}")
     try:
-        enc = _section("encoder", over.pop("encoder", {}))
+        enc = section_from("encoder", over.pop("encoder", {}))
     except ConfigError as e:
         raise ValueError(str(e)) from None
     cfg = IdentifyConfig(encoder=enc, **{k: coerce_value(k, v, hints[k]) for k, v in over.items()})
