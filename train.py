@@ -110,11 +110,10 @@ def _reader(cfg, args) -> int:
     from jaxnav.config import ConfigError
     from jaxnav.evaluate.identifiability import heldout_accuracy
     from jaxnav.learn.run import isi_pretrain_config, train_reader
-    from jaxnav.sim import make
     from jaxnav.sim.scenarios import scenario_keys
 
     try:
-        params, hist, directory = train_reader(cfg, resume=not args.fresh, quiet=args.quiet)
+        params, hist, directory, env = train_reader(cfg, resume=not args.fresh, quiet=args.quiet)
     except (ConfigError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -123,8 +122,6 @@ def _reader(cfg, args) -> int:
     print(f"finished reader {directory}: {len(hist[0])} iterations; training trait accuracy {hist[1][-1]:.3f}, "
           f"intention {hist[2][-1]:.3f}")
     if cfg.run.eval_episodes and not args.no_eval:
-        w = cfg.world
-        env = make(w.layout, n_vehicles=w.n_vehicles, n_pedestrians=w.n_pedestrians)
         acc = heldout_accuracy(env, cfg.env_params(), params, scenario_keys(cfg.run.eval_episodes),
                                isi_pretrain_config(cfg))
         print(f"held-out ({cfg.run.eval_episodes} fixed scenarios): trait {acc['trait_acc']:.3f} "

@@ -540,8 +540,8 @@ def _nest(mapping: dict) -> dict:
     """Dotted keys (``"ppo.lr_policy"``) and old flat names as nested sections."""
     out: dict = {}
     for k, v in mapping.items():
-        if "." in k or compat.is_flat_key(k, v) and k not in SECTION_TYPES:
-            _set(out, compat.dotted(k), v)
+        if "." in k or compat.is_flat_key(k, v):
+            _set(out, compat.dotted(k, v), v)
         elif isinstance(v, dict) and isinstance(out.get(k), dict):
             out[k] = _merge(out[k], v)
         else:
@@ -559,7 +559,7 @@ def parse_overrides(items: list[str]) -> dict:
             raise ConfigError(f"override {item!r} must look like key=value")
         key, raw = item.split("=", 1)
         value = yaml.safe_load(raw) if raw != "" else ""
-        _set(out, compat.dotted(key), value)
+        _set(out, compat.dotted(key, value), value)
     return out
 
 

@@ -129,12 +129,13 @@ def sectioned(data: dict, *, saved_run: bool = False, where: str = "config") -> 
     return out
 
 
-def dotted(key: str) -> tuple[str, ...]:
-    """An override's key as a path: ``"ppo.lr_policy"`` -> ``("ppo", "lr_policy")``; an old flat
-    name -> its section path (``"lr_policy"`` -> ``("ppo", "lr_policy")``, ``"env.p_aggressive"``
-    -> ``("world", "env", "p_aggressive")``), with a :class:`FlatKeyWarning`."""
+def dotted(key: str, value=None) -> tuple[str, ...]:
+    """An override's key (with its value) as a path: ``"ppo.lr_policy"`` -> ``("ppo",
+    "lr_policy")``; an old flat name -> its section path (``"lr_policy"`` -> ``("ppo",
+    "lr_policy")``, ``"env.p_aggressive"`` -> ``("world", "env", "p_aggressive")``, ``"encoder"``
+    with a kind -> ``("encoder", "kind")``), with a :class:`FlatKeyWarning`."""
     parts = tuple(key.split("."))
-    if parts[0] in SECTIONS:
+    if parts[0] in SECTIONS and (len(parts) > 1 or not is_flat_key(key, value)):
         return parts
     if parts[0] in FLAT_KEYS:
         new = FLAT_KEYS[parts[0]] + parts[1:]

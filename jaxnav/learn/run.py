@@ -81,16 +81,23 @@ def isi_pretrain_config(cfg: TrainConfig):
                           seed=cfg.run.seed, observe_every=k)
 
 
+def _supervised(cfg: TrainConfig, env, checkpoint_dir: str | None, quiet: bool):
+    """``cfg``'s inference network trained supervised (:func:`isi_pretrain_config`) in ``env``,
+    checkpointed every 25 iterations in ``checkpoint_dir`` and resumed from it: ``(params
+    {"encoder", "isi"}, history)``; non-finite losses are a ``FloatingPointError``."""
+    params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
+                             checkpoint_dir=checkpoint_dir, progress=not quiet)
+    if not np.all(np.isfinite(np.asarray(hist[0]))):
+        raise FloatingPointError("the inference network's supervised pre-training produced non-finite losses")
+    return params, hist
+
+
 def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
     """The run's supervised pre-trained inference network ``{"encoder", "isi"}`` in ``env`` (the
     trainer's; trained and checkpointed under ``run_dir/isi_pretrain``, or restored from there;
     resumable)."""
     ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
-    params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
-                             checkpoint_dir=ckpt, progress=not quiet)
-    if not np.all(np.isfinite(np.asarray(hist[0]))):
-        raise FloatingPointError("the inference network's supervised pre-training produced non-finite losses")
-    return params
+    return _supervised(cfg, env, ckpt, quiet)[0]
 
 
 def reader_dir(cfg: TrainConfig) -> str:
@@ -108,7 +115,8 @@ def train_reader(cfg: TrainConfig, resume: bool = True, quiet: bool = False):
     an interrupted run resumes there. A later RL run starts from it with
     ``inference_pretrain.from_run=<that directory>``.
 
-    Returns ``(params {"encoder", "isi"}, history (loss, trait_acc, intention_acc), directory)``.
+    Returns ``(params {"encoder", "isi"}, history (loss, trait_acc, intention_acc), directory,
+    env)``.
     Raises ``ConfigError`` when ``inference_pretrain.env_steps`` is 0 or the method has no
     inference head, ``ValueError`` when the directory holds another reader's checkpoints."""
     if not cfg.spec.isi_head:
@@ -123,11 +131,8 @@ def train_reader(cfg: TrainConfig, resume: bool = True, quiet: bool = False):
 
         shutil.rmtree(directory)
     env = make_env(cfg.world.layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians)
-    params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
-                             checkpoint_dir=directory, progress=not quiet)
-    if not np.all(np.isfinite(np.asarray(hist[0]))):
-        raise FloatingPointError("the reader's supervised training produced non-finite losses")
-    return params, hist, directory
+    params, hist = _supervised(cfg, env, directory, quiet)
+    return params, hist, directory, env
 
 
 def _isi_from(cfg: TrainConfig, env):

@@ -537,10 +537,6 @@ def _transfer_claim(res):
 # THE REPORT
 # ================================================================================================
 
-def _cells_arg(names) -> str:
-    return " ".join(names)
-
-
 def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     """``RESULTS.md``'s text from the summaries in ``results_dir`` (deterministic)."""
     res = Results(load_cells(results_dir))

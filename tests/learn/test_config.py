@@ -51,6 +51,12 @@ def test_flat_keys_still_load_with_a_warning_naming_the_new_key(tmp_path):
     with pytest.warns(FlatKeyWarning, match=r"'ppo\.lr_policy'"):
         cfg = load_config(overrides=["lr_policy=2e-3"])
     assert cfg.ppo.lr_policy == 2e-3
+    # a flat key overrides one key of a sectioned file, not its whole section
+    with pytest.warns(FlatKeyWarning, match=r"'encoder\.kind'"):
+        gcn = load_config(os.path.join(ROOT, "configs", "smoke.yaml"), overrides=["encoder=st_gcn"])
+    assert (gcn.encoder.kind, gcn.encoder.hidden) == ("st_gcn", 16)
+    with pytest.warns(FlatKeyWarning):
+        assert load_config(os.path.join(ROOT, "configs", "smoke.yaml"), overrides={"encoder": "lstm"}).encoder.hidden == 16
     with pytest.warns(FlatKeyWarning, match=r"world\.env\.p_aggressive"):
         assert load_config(overrides=["env.p_aggressive=0.7"]).world.env == {"p_aggressive": 0.7}
     flat = tmp_path / "flat.yaml"

@@ -265,13 +265,14 @@ def test_reader_command_trains_resumes_and_starts_a_run(tmp_path, capsys):
     assert "finished reader" in out and "6 iterations" in out and "held-out (4 fixed scenarios): trait" in out
     assert f"inference_pretrain.from_run={reader}" in out and checkpoint.latest_step(str(reader)) == 6
     cfg = jaxnav.load_config(str(config))
-    first, hist, _ = run_mod.train_reader(cfg, quiet=True)          # resumes: already finished
-    again, hist2, _ = run_mod.train_reader(cfg, quiet=True)
+    first, hist, _, env = run_mod.train_reader(cfg, quiet=True)     # resumes: already finished
+    again, hist2, _, _ = run_mod.train_reader(cfg, quiet=True)
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(again)))
     assert all(np.array_equal(a, b) for a, b in zip(hist, hist2))
     # an RL run started from it reads the reader's encoder and head (4 slots x width 8)
     rl = cfg.override({"inference_pretrain.env_steps": 0, "inference_pretrain.from_run": str(reader)})
-    params, _ = run_mod._isi_from(rl, run_mod.get_trainer(rl).env)
+    assert env == run_mod.get_trainer(rl).env
+    params, _ = run_mod._isi_from(rl, env)
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(first)))
     # what cannot be a reader is refused before any work, with exit status 2
     assert train_cli.main(["--config", str(config), "--reader", "--quiet", "inference_pretrain.env_steps=0"]) == 2
