@@ -72,10 +72,9 @@ def main(argv=None):
                     help="EnvParams overrides on top of each layout's defaults, e.g. vehicle_spawn_rate=0.4")
     args = ap.parse_args(argv)
     overrides = dict(args.env)
-    from jaxnav.config import parse_overrides
-    from jaxnav.learn.identify import identify_config
+    from jaxnav.learn.identify import identify_config, parse_fields
     try:
-        ident = parse_overrides(args.identify)                 # "field=value" strings, values as YAML
+        ident = parse_fields(args.identify)                    # "field=value" strings, values as YAML
         if args.identify_iterations is not None:
             ident["iterations"] = args.identify_iterations
         identify_cfg = identify_config(ident)
@@ -139,7 +138,7 @@ def main(argv=None):
             t_train = time.perf_counter() - t0
             acc = heldout_accuracy(env, env_params, params, scenario_keys(args.episodes), cfg)
             res["identifiability"] = {**acc, "train_seconds": t_train,
-                                      "train_env_steps": cfg.iterations * cfg.ppo.num_envs * cfg.ppo.rollout_len,
+                                      "train_env_steps": cfg.iterations * cfg.num_envs * cfg.rollout_len,
                                       "final_train_trait_acc": float(np.asarray(hist[1])[-1]),
                                       "final_train_intention_acc": float(np.asarray(hist[2])[-1])}
             print(f"identifiability (ISI trained supervised on {cfg.ego_policy}-ego rollouts, "

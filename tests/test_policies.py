@@ -222,6 +222,13 @@ def test_headroom_bench_runs_a_changed_world(tmp_path, capsys):
     row = res["layouts"]["four_way"]["always_go"]["rows"][0]
     assert row["completion"] == 0.0 and row["timeout"] == 1.0
     assert "ego=False" in capsys.readouterr().out
+    # the supervised identifiability run on a tiny reader: 2 iterations of 2 envs x 4 steps
+    bench.main(["--episodes", "4", "--p-aggressive", "0.5", "--layouts", "four_way", "--policies", "always_go",
+                "--identify", "encoder.hidden=8", "num_envs=2", "rollout_len=4", "iterations=2", "epochs=1",
+                "--json", str(out)])
+    ident = json.loads(out.read_text())["layouts"]["four_way"]["identifiability"]
+    assert ident["train_env_steps"] == 2 * 2 * 4 and 0.0 <= ident["trait_acc"] <= 1.0
+    assert "identifiability (ISI trained supervised on mixed-ego rollouts, 16 steps" in capsys.readouterr().out
     with pytest.raises(SystemExit) as e:
         bench.main(["--env", "speed=3"])
     assert e.value.code == 2

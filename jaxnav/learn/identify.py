@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import yaml
 
 from jaxnav import checkpoint, nets
 from jaxnav.config import ConfigError, EncoderConfig, coerce_value, section_from
@@ -79,6 +80,20 @@ def upgrade_saved(d: dict) -> dict:
     if enc:
         d["encoder"] = enc
     return d
+
+
+def parse_fields(items: list[str]) -> dict:
+    """``["epochs=8", "encoder.hidden=32"]`` -> ``{"epochs": 8, "encoder.hidden": 32}`` (values
+    read as YAML), for :func:`identify_config`: IdentifyConfig's own field names, not the
+    training config's (whose ``num_envs`` is ``ppo.num_envs``). A missing ``=`` is a
+    ``ValueError``."""
+    out = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"IdentifyConfig override {item!r} must look like field=value")
+        out[key] = yaml.safe_load(raw) if raw != "" else ""
+    return out
 
 
 def identify_config(overrides: dict | None = None) -> IdentifyConfig:

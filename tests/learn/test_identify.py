@@ -148,6 +148,14 @@ def test_identify_config_overrides_are_checked():
     assert cfg == want                              # the older flat field names, mapped into the encoder
     assert identify_config({"encoder.motion_inputs": True, "encoder": {"relative_edges": True}, "epochs": 8,
                             "lr": 2e-3}) == want
+    from jaxnav.learn.identify import parse_fields
+
+    # command-line fields are IdentifyConfig's own (num_envs here is not the training config's ppo.num_envs)
+    assert parse_fields(["num_envs=2", "rollout_len=4", "encoder.hidden=8", "lr=0.002"]) == {
+        "num_envs": 2, "rollout_len": 4, "encoder.hidden": 8, "lr": 0.002}
+    assert identify_config(parse_fields(["num_envs=2", "rollout_len=4"])).num_envs == 2
+    with pytest.raises(ValueError, match="must look like field=value"):
+        parse_fields(["epochs"])
     assert identify_config() == IdentifyConfig()
     for bad, what in (({"epoch": 8}, r"unknown IdentifyConfig field\(s\) \['epoch'\]"),
                       ({"epochs": "8.5"}, "'epochs' must be an int"),
