@@ -12,7 +12,8 @@ and targets), the auxiliary update and the PPO update (seconds per update and th
 Each (method, interval, input) runs in its own process, so its peak memory (max RSS) is its own.
 
 Also counts the network work: encoder FLOPs per graph-step measured by XLA's cost analysis, and
-reports how close the pipeline comes to the CPU's matmul ceiling (given by --peak-gflops).
+reports the encoder's arithmetic rate against the CPU's matmul ceiling (measured on a 1024^2
+float32 product, or given by --peak-gflops).
 """
 
 from __future__ import annotations
@@ -62,7 +63,21 @@ def _trainer_and_runner(cfg):
     return tr, jax.jit(lambda k: tr.init(k, cf))(jax.random.PRNGKey(0))
 
 
+def matmul_ceiling(n=1024, repeats=10):
+    """Measured GFLOP/s of one jitted ``[n, n] @ [n, n]`` float32 product on this machine (the
+    ceiling the update's arithmetic rate is compared against)."""
+    a = jnp.ones((n, n), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    jax.block_until_ready(f(a))
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        out = f(a)
+    jax.block_until_ready(out)
+    return 2 * n ** 3 * repeats / (time.perf_counter() - t0) / 1e9
+
+
 def bench(cfg, updates):
+    """(simulator steps/s of whole updates, compile seconds of the update program)."""
     tr, runner = _trainer_and_runner(cfg)
     upd = tr.update_fn()
     t0 = time.perf_counter()
@@ -120,6 +135,7 @@ def _child(args):
     sps, tc = bench(cfg, args.updates)
     fl = encoder_flops(cfg)
     # encoder passes per decision: rollout forward (aux + cf) + aux update fwd+bwd (~3x) per aux epoch
+    # (XLA's cost analysis counts a loop body once, so the whole program's count is no use here)
     n_fwd = (1 if cfg.spec.aux_encoder else 0) + (1 if cfg.spec.counterfactual else 0)
     n_fwd += 3 * cfg.auxiliary.epochs * (1 if cfg.spec.aux_encoder else 0)
     gflops = sps / cfg.policy.decision_interval * n_fwd * fl / 1e9
@@ -134,7 +150,8 @@ def main():
     ap.add_argument("--methods", nargs="+", default=["base", "full"], choices=sorted(METHODS))
     ap.add_argument("--intervals", type=int, nargs="+", default=None,
                     help="decision intervals to measure (default: the config's)")
-    ap.add_argument("--peak-gflops", type=float, default=170.0, help="CPU matmul ceiling for the ratio")
+    ap.add_argument("--peak-gflops", type=float, default=None,
+                    help="matmul ceiling for the ratio (default: measured, a 1024^2 float32 product)")
     ap.add_argument("--inputs", nargs="+", default=None, choices=["flat", "ego_attention"],
                     help="policy inputs to measure (default: the config's policy.input)")
     ap.add_argument("--breakdown", action="store_true",
@@ -152,6 +169,8 @@ def main():
           f"{fl / 1e6:.2f} MFLOP per graph-step forward (XLA cost analysis)")
     intervals = args.intervals or [base_cfg.policy.decision_interval]
     inputs = args.inputs or [base_cfg.policy.input]
+    peak_gflops = args.peak_gflops or matmul_ceiling()
+    print(f"matmul ceiling: {peak_gflops:.0f} GFLOP/s ({'given' if args.peak_gflops else 'measured, 1024^2 float32'})")
     print(f"{'method':6s} {'k':>2s} {'policy input':>13s} {'sim steps/s':>12s} {'decisions/s':>12s} {'compile s':>10s} "
           f"{'peak RSS GB':>12s} {'encoder GFLOP/s':>16s}")
     for name in args.methods:
@@ -174,7 +193,7 @@ def main():
                     continue
                 sps, dps, tc, peak, gflops = map(float, line[-1].split()[1:])
                 print(f"{name:6s} {k:2d} {inp:>13s} {sps:12,.0f} {dps:12,.0f} {tc:10.1f} {peak:12.2f} "
-                      f"{gflops:7.1f} ({100 * gflops / args.peak_gflops:4.1f}%)", flush=True)
+                      f"{gflops:7.1f} ({100 * gflops / peak_gflops:4.1f}%)", flush=True)
 
 
 if __name__ == "__main__":

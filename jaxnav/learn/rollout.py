@@ -31,7 +31,7 @@ from jaxnav.sim import driver
 from jaxnav.sim.scenarios import batched_params
 from jaxnav.sim.driver import Observation, observe
 
-__all__ = ["Observation", "Transition", "act", "aux_forward", "cf_forward", "initial_carry", "make_policy",
+__all__ = ["Observation", "Transition", "act", "aux_forward", "aux_heads", "aux_sequence", "cf_forward", "initial_carry", "make_policy",
            "observe", "policy_variables", "reset_envs", "rollout"]
 
 
@@ -81,18 +81,34 @@ def policy_variables(params):
 
 def aux_forward(cfg: TrainConfig, networks: Networks, aux_params, carry, obs, slot_reset):
     """Auxiliary encoder and heads for one env step. Returns (carry, outputs dict)."""
-    n = cfg.world.n_vehicles
-    out: dict[str, Any] = {}
     if networks.aux_encoder is None:
-        return carry, out
+        return carry, {}
     carry, emb = networks.aux_encoder.apply({"params": aux_params["encoder"]}, carry, obs, slot_reset)
-    out["emb"] = emb
+    return carry, aux_heads(cfg, networks, aux_params, emb, obs)
+
+
+def aux_heads(cfg: TrainConfig, networks: Networks, aux_params, emb, obs):
+    """The auxiliary heads on encoder embeddings ``emb`` ``[..., A, D]`` and the observations
+    ``obs`` ``[..., A, 7]`` of the same steps (any leading axes). Returns ``{"emb", and where the
+    method has them "trait_logits", "intention_logits" [..., N, 2], "mu" [..., A, T_f, 2]}``."""
+    n = cfg.world.n_vehicles
+    out: dict[str, Any] = {"emb": emb}
     if networks.isi_head is not None:
-        tl, il = networks.isi_head.apply({"params": aux_params["isi"]}, emb[1:1 + n])
+        tl, il = networks.isi_head.apply({"params": aux_params["isi"]}, emb[..., 1:1 + n, :])
         out["trait_logits"], out["intention_logits"] = tl, il
     if networks.tp_head is not None:
         out["mu"] = networks.tp_head.apply({"params": aux_params["tp"]}, emb, obs)
-    return carry, out
+    return out
+
+
+def aux_sequence(cfg: TrainConfig, networks: Networks, aux_params, carry, obs, slot_reset):
+    """:func:`aux_forward` over time-major sequences, ``obs`` ``[T, B, A, 7]``, ``slot_reset``
+    ``[T, B, A]``, ``carry`` ``[B, ...]``: the encoder level by level
+    (:func:`jaxnav.nets.encode_sequence`), the heads on all steps at once. Returns
+    the outputs dict with ``[T, B, ...]`` leaves: the numbers of ``T`` :func:`aux_forward` steps
+    up to float rounding."""
+    _, emb = nets.encode_sequence(networks.aux_encoder, aux_params["encoder"], carry, obs, slot_reset)
+    return aux_heads(cfg, networks, aux_params, emb, obs)
 
 
 def cf_forward(networks: Networks, cf_params, carry, obs, slot_reset):

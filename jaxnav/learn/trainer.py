@@ -228,19 +228,9 @@ class Trainer:
 
     # -- sequences (for the update) ----------------------------------------------------------------
     def _aux_sequence(self, aux_params, carry0, traj):
-        """Auxiliary encoder + heads over a [T, b] sequence. Returns dict of [T, b, ...] outputs."""
-        cfg, nw = self.cfg, self.networks
-
-        def one(c, obs, reset):
-            return R.aux_forward(cfg, nw, aux_params, c, obs, reset)
-
-        def body(c, x):
-            obs, reset = x
-            c, out = jax.vmap(one)(c, obs, reset)
-            return c, out
-
-        _, outs = jax.lax.scan(body, carry0, (traj.obs, traj.slot_reset))
-        return outs
+        """Auxiliary encoder + heads over a [T, b] sequence
+        (:func:`jaxnav.learn.rollout.aux_sequence`). Returns dict of [T, b, ...] outputs."""
+        return R.aux_sequence(self.cfg, self.networks, aux_params, carry0, traj.obs, traj.slot_reset)
 
     def _policy_sequence(self, params, carry0, traj, states, context):
         """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]. ``context``
@@ -253,16 +243,9 @@ class Trainer:
                                    w if spec.counterfactual else None, ctx, method=nets.Policy.inputs)
 
         # the non-recurrent part (features, ordering / attention) for all T x b steps at once;
-        # only the LSTMs are scanned
-        x = jax.vmap(jax.vmap(inputs))(traj.obs, states, traj.interactivity, context)
-
-        def body(c, xs):
-            x_t, start = xs
-            c, logits, value = jax.vmap(
-                lambda c, x, r: nw.policy.apply(variables, c, x, r, method=nets.Policy.recurrent))(c, x_t, start)
-            return c, (logits, value)
-
-        _, (logits, values) = jax.lax.scan(body, carry0, (x, traj.episode_start))
+        # only the LSTMs' recurrences are scanned (Policy.sequence)
+        x = nets.time_tiled(jax.vmap(jax.vmap(inputs)), (traj.obs, states, traj.interactivity, context))
+        _, logits, values = nw.policy.apply(variables, carry0, x, traj.episode_start, method=nets.Policy.sequence)
         return logits, values
 
     # -- losses --------------------------------------------------------------------------------------

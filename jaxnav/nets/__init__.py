@@ -15,6 +15,7 @@ from .encoder import (
     Encoder,
     TypedLSTM,
     agent_types,
+    encode_sequence,
     normalised_kinematics,
     present_mask,
 )
@@ -42,14 +43,17 @@ from .policy import (
     order_by_distance,
     policy_features,
 )
+from .lstm import lstm_cells_sequence, lstm_sequence
+from .tiles import DEFAULT_TILE, time_tiled
 
 __all__ = [
-    "ENCODER_KINDS", "OBS_DIM", "POS_SCALE", "VEL_SCALE", "Encoder", "TypedLSTM",
+    "ENCODER_KINDS", "OBS_DIM", "POS_SCALE", "VEL_SCALE", "Encoder", "TypedLSTM", "encode_sequence",
     "agent_types", "normalised_kinematics", "present_mask",
     "GRAPH_IMPLS", "GATLayer", "GCNLayer", "SAGELayer", "build_graph", "fully_connected_edges",
     "DEFAULT_HORIZON", "TRAJ_OFFSET_SCALE", "InternalStateHead", "TrajectoryHead",
     "interactivity", "trajectory_loss",
     "INTERNAL_STATE_DIM", "NUM_ACTIONS", "POLICY_ROW_FEATURES", "ActorCritic", "Policy",
     "action_distribution", "distance_order", "order_by_distance", "policy_features",
-    "ATTENTION_ROW_FEATURES", "POLICY_ARCHS", "EgoAttention", "attention_rows",
+    "ATTENTION_ROW_FEATURES", "POLICY_ARCHS", "EgoAttention", "attention_rows", "lstm_sequence", "lstm_cells_sequence",
+    "DEFAULT_TILE", "time_tiled",
 ]

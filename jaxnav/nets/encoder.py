@@ -43,6 +43,8 @@ import jax
 import jax.numpy as jnp
 
 from . import graph as graph_lib
+from .lstm import lstm_cells_sequence
+from .tiles import DEFAULT_TILE, time_tiled
 
 ENCODER_KINDS = ("st_gat", "st_gcn", "st_sage", "lstm")
 
@@ -277,3 +279,68 @@ class Encoder(nn.Module):
         if return_attention:
             return new_carry, emb, coeff
         return new_carry, emb
+
+
+def encode_sequence(encoder: Encoder, params, carry, obs: jax.Array, reset: jax.Array,
+                    tile: int = DEFAULT_TILE):
+    """``encoder`` over time-major sequences of ``B`` scenes: the numbers of ``T`` calls
+    ``carry, emb = vmap(encoder.apply)(variables, carry, obs[t], reset[t])`` up to float rounding,
+    computed level by level: the bottom LSTMs over all steps (:func:`jaxnav.nets.lstm.
+    lstm_cells_sequence`: only the recurrence scanned, a hand-written gradient), the message
+    passing on all steps at once in cache-sized tiles (it has no memory;
+    :func:`jaxnav.nets.tiles.time_tiled`), then the top LSTMs the same way.
+
+    Args:
+      encoder: the :class:`Encoder`; it needs ``slot_layout`` (the LSTMs' row blocks).
+      params: its parameters (``variables["params"]``).
+      carry: as from :meth:`Encoder.initial_carry`, with a leading ``[B]`` axis.
+      obs: float32 ``[T, B, A, 7]``.
+      reset: bool ``[T, B, A]``.
+      tile: steps per tile of the message passing.
+
+    Returns:
+      ``(carry after the last step [B, ...], emb float32 [T, B, A, 2 * hidden])``. Without a
+      ``slot_layout`` or with ``motion_inputs`` (the velocity change reads the previous step) the
+      steps are the encoder's own calls in a scan.
+    """
+    chex.assert_rank(obs, 4)
+    chex.assert_shape(reset, obs.shape[:3])
+    num = obs.shape[2]
+    segments = layout_segments(num, encoder.slot_layout, encoder.with_ego)
+    if encoder.motion_inputs or segments is None:
+        step = jax.vmap(lambda c, o, r: encoder.apply({"params": params}, c, o, r))
+        return jax.lax.scan(lambda c, inp: step(c, *inp), carry, (obs, reset))
+    present = obs[..., PRESENT] > 0.5
+    if not encoder.with_ego:
+        present = present.at[..., 0].set(False)
+    # a carry restarts before step t where the slot is reset, and where it was absent at t - 1
+    # (the encoder holds an absent slot's carry at zero); the given carry is already held so
+    absent_before = jnp.concatenate([jnp.zeros_like(present[:1]), ~present[:-1]], axis=0)
+    restart = jnp.asarray(reset, bool) | absent_before
+    blocks = [s for s in segments if s[2] > s[1]]
+
+    def level(name, c0, xs):
+        p = params[name]
+        cells = [(p[t]["kernel_in"], p[t]["kernel_rec"], p[t]["bias"],
+                  (c0[0][:, a:b], c0[1][:, a:b]), xs[:, :, a:b]) for t, a, b in blocks]
+        (carries, hs) = lstm_cells_sequence(cells, [restart[:, :, a:b] for _, a, b in blocks])
+        last = present[-1][..., None]
+        c_end = tuple(jnp.where(last, jnp.concatenate([c[k] for c in carries], axis=1), 0.0) for k in (0, 1))
+        return c_end, jnp.where(present[..., None], jnp.concatenate(hs, axis=2), 0.0)
+
+    x = jnp.where(present[..., None], normalised_kinematics(obs), 0.0)
+    bottom_carry, v = level("bottom_lstm", carry["bottom"], x)          # [T, B, A, H]
+    if encoder.kind == "lstm":
+        v_bar = v
+    else:
+        relative = {"relative": True} if encoder.relative_edges else {}
+        layer = graph_lib.GRAPH_LAYERS[encoder.kind](encoder.hidden, impl=encoder.graph_impl, **relative)
+
+        def one_graph(v_g, present_g, obs_g):
+            extra = (jnp.where(present_g[:, None], normalised_kinematics(obs_g), 0.0),) if relative else ()
+            return layer.apply({"params": params["graph"]}, v_g, present_g, *extra)[0]
+
+        v_bar = time_tiled(jax.vmap(jax.vmap(one_graph)), (v, present, obs), tile)
+    top_carry, v_tilde = level("top_lstm", carry["top"], v_bar)
+    emb = jnp.where(present[..., None], jnp.concatenate([v, v_tilde], axis=-1), 0.0)
+    return {"bottom": bottom_carry, "top": top_carry}, emb

@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .encoder import IS_PEDESTRIAN, IS_VEHICLE, PRESENT, X, Y, check_obs, normalised_kinematics
+from .lstm import lstm_sequence
 
 INTERNAL_STATE_DIM = 4
 POLICY_ROW_FEATURES = 7 + INTERNAL_STATE_DIM + 1
@@ -137,12 +138,34 @@ def attention_rows(rows: jax.Array) -> jax.Array:
     return jnp.concatenate([rows, rel, is_ego], axis=-1)
 
 
+class _Kernel(nn.Module):
+    """A bias-free ``Dense``'s kernel ``[in_features, features]`` itself (same name, shape,
+    initialiser and parameter path as ``nn.Dense(features, use_bias=False)``), for layers that
+    regroup the product."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, in_features: int):
+        return self.param("kernel", nn.initializers.lecun_normal(), (in_features, self.features))
+
+
 class EgoAttention(nn.Module):
     """Shared row MLP + multi-head attention with the ego's embedding as the only query.
 
-    Call: ``out = EgoAttention(hidden)(rows)`` with ``rows`` float ``[A, 17]``
-    (:func:`attention_rows`, row 0 the ego); returns float ``[2 * hidden]``:
-    ``concat(ego embedding, attention output)``. Rows with ``present == 0`` get no weight.
+    Call: ``out = EgoAttention(hidden)(rows)`` with ``rows`` float ``[..., A, 17]``
+    (:func:`attention_rows`, row 0 the ego; any leading batch axes); returns float
+    ``[..., 2 * hidden]``: ``concat(ego embedding, attention output)``. Rows with
+    ``present == 0`` get no weight.
+
+    With ``e_a`` the row embeddings, ``W_q, W_k, W_v`` the per-head projections::
+
+        score_ha = (W_q e_0)_h . (W_k e_a)_h / sqrt(d) = (W_k,h (W_q e_0)_h) . e_a / sqrt(d)
+        out_h    = sum_a att_ha (W_v e_a)_h             = W_v,h^T (sum_a att_ha e_a)
+
+    The right-hand forms are computed: the keys and values of the ``A`` rows are never formed
+    (two ``[hidden, hidden]`` products per row fewer); the parameters (``query``, ``key``,
+    ``value`` kernels) and the result are those of the left-hand forms, up to float rounding.
     """
 
     hidden: int
@@ -150,23 +173,27 @@ class EgoAttention(nn.Module):
 
     @nn.compact
     def __call__(self, rows):
-        chex.assert_rank(rows, 2)
-        chex.assert_axis_dimension(rows, 1, ATTENTION_ROW_FEATURES)
+        chex.assert_axis_dimension(rows, -1, ATTENTION_ROW_FEATURES)
         ortho = nn.initializers.orthogonal(np.sqrt(2))
         e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_in")(rows))
-        e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_out")(e))   # [A, H]
+        e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_out")(e))   # [..., A, H]
         d = max(self.hidden // self.heads, 1)
-        q = nn.Dense(self.heads * d, use_bias=False, name="query")(e[0]).reshape(self.heads, d)
-        k = nn.Dense(self.heads * d, use_bias=False, name="key")(e).reshape(-1, self.heads, d)
-        v = nn.Dense(self.heads * d, use_bias=False, name="value")(e).reshape(-1, self.heads, d)
-        present = rows[:, PRESENT] > 0.5
-        present = present.at[0].set(True)                                # the ego always is
-        score = jnp.einsum("hd,ahd->ha", q, k) / np.sqrt(d)
-        score = jnp.where(present[None, :], score, -1e9)
-        att = jax.nn.softmax(score, axis=-1)                             # [heads, A]
-        out = jnp.einsum("ha,ahd->hd", att, v).reshape(-1)
+        ego = e[..., 0, :]
+        q = nn.Dense(self.heads * d, use_bias=False, name="query")(ego)
+        q = q.reshape(q.shape[:-1] + (self.heads, d))                     # [..., heads, d]
+        w_k = _Kernel(self.heads * d, name="key")(self.hidden).reshape(self.hidden, self.heads, d)
+        w_v = _Kernel(self.heads * d, name="value")(self.hidden).reshape(self.hidden, self.heads, d)
+        q_k = jnp.einsum("ihd,...hd->...hi", w_k, q) / np.sqrt(d)        # [..., heads, H]
+        present = rows[..., PRESENT] > 0.5
+        present = present.at[..., 0].set(True)                           # the ego always is
+        score = jnp.einsum("...hi,...ai->...ha", q_k, e)
+        score = jnp.where(present[..., None, :], score, -1e9)
+        att = jax.nn.softmax(score, axis=-1)                             # [..., heads, A]
+        attended = jnp.einsum("...ha,...ai->...hi", att, e)              # [..., heads, H]
+        out = jnp.einsum("...hi,ihd->...hd", attended, w_v)
+        out = out.reshape(out.shape[:-2] + (self.heads * d,))
         out = nn.Dense(self.hidden, kernel_init=ortho, name="merge")(out)
-        return jnp.concatenate([e[0], out])
+        return jnp.concatenate([ego, out], axis=-1)
 
 
 class _RecurrentTrunk(nn.Module):
@@ -199,7 +226,11 @@ class _RecurrentTrunk(nn.Module):
 
     def step(self, carry, x):
         carry, h = self.lstm(carry, x)
-        return carry, self.out(jnp.tanh(self.dense(h)))
+        return carry, self.head(h)
+
+    def head(self, h):
+        """``Dense(hidden) + tanh -> Dense(out_dim)`` on LSTM outputs ``[..., hidden]``."""
+        return self.out(jnp.tanh(self.dense(h)))
 
     def __call__(self, carry, x):
         return self.step(carry, self.embed(x))
@@ -221,8 +252,9 @@ class Policy(nn.Module):
 
     The call is :meth:`inputs` (everything without recurrence: features, ordering, attention)
     then :meth:`recurrent`; over a sequence, run ``inputs`` on all steps at once
-    (``apply(..., method=Policy.inputs)`` under ``vmap``) and scan only ``recurrent``
-    (``method=Policy.recurrent``): the same numbers, far fewer operations inside the scan.
+    (``apply(..., method=Policy.inputs)`` under ``vmap``) and then :meth:`sequence`
+    (``method=Policy.sequence``), which scans only the LSTMs' recurrences: the same numbers up
+    to float rounding, far fewer operations inside the scan.
     """
 
     hidden: int = 64
@@ -264,6 +296,19 @@ class Policy(nn.Module):
         actor_carry, logits = self.actor.step(carry["actor"], inputs["actor"])
         critic_carry, value = self.critic.step(carry["critic"], inputs["critic"])
         return {"actor": actor_carry, "critic": critic_carry}, logits, value[0]
+
+    def sequence(self, carry, inputs, resets):
+        """:meth:`recurrent` over a time-major sequence: ``inputs`` ``{"actor", "critic"}`` each
+        ``[T, ..., F]`` (:meth:`inputs` of every step), ``resets`` bool ``[T, ...]``, ``carry`` as
+        from :meth:`initial_carry` with the same leading axes ``[...]``. Returns
+        ``(carry, logits [T, ..., num_actions], values [T, ...])``, the numbers of ``T``
+        :meth:`recurrent` steps up to float rounding, with only the recurrences scanned."""
+        trunks = (self.actor, self.critic)
+        (actor_carry, critic_carry), (h_actor, h_critic) = lstm_sequence(
+            tuple(t.lstm.variables["params"] for t in trunks), (carry["actor"], carry["critic"]),
+            (inputs["actor"], inputs["critic"]), resets)      # both recurrences in one scan
+        logits, value = self.actor.head(h_actor), self.critic.head(h_critic)
+        return {"actor": actor_carry, "critic": critic_carry}, logits, value[..., 0]
 
     def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None):
         chex.assert_rank(reset, 0)

@@ -363,3 +363,36 @@ def test_relative_edges_wiring():
     emb2 = np.asarray(emb2)
     np.testing.assert_array_equal(emb2[0, 2, :H], emb[0, 2, :H])
     assert not np.allclose(emb2[0, 2, H:], emb[0, 2, H:])
+
+
+@pytest.mark.parametrize("kind,with_ego", [("st_gat", True), ("st_gcn", False), ("lstm", True)])
+def test_encode_sequence_is_the_encoder_stepped(kind, with_ego):
+    """encode_sequence (levels scanned separately, the graph on all steps, the LSTM's own
+    gradient) gives the step-by-step encoder's embeddings, final carry and parameter gradients,
+    with slots that come and go, resets and a busy initial carry."""
+    enc = nets.Encoder(kind=kind, hidden=H, with_ego=with_ego, slot_layout=(N_VEH, N_PED))
+    steps, batch = 6, 2
+    obs = np.stack([make_obs(seed=s, steps=steps) for s in range(batch)], axis=1)   # [T, B, A, 7]
+    obs[2:4, 0, 2] = 0.0                     # vehicle slot 2 of scene 0 leaves for two steps
+    obs[:3, 1, 5] = 0.0                      # pedestrian slot 5 of scene 1 enters at t = 3
+    obs = jnp.asarray(obs)
+    rng = np.random.default_rng(1)
+    reset = jnp.asarray(rng.random((steps, batch, A)) < 0.2)
+    params = fast_params(enc, enc.initial_carry(A), obs[0, 0], np.zeros(A, bool))["params"]
+    carry0 = jax.tree.map(lambda x: jnp.asarray(rng.normal(0, 0.5, (batch,) + x.shape), jnp.float32),
+                          enc.initial_carry(A))
+
+    def stepped(p):
+        step = jax.vmap(lambda c, o, r: enc.apply({"params": p}, c, o, r))
+        return jax.lax.scan(lambda c, xs: step(c, *xs), carry0, (obs, reset))
+
+    want_carry, want = stepped(params)
+    got_carry, got = nets.encode_sequence(enc, params, carry0, obs, reset, tile=3)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+    for a, b in zip(jax.tree.leaves(got_carry), jax.tree.leaves(want_carry)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    loss = lambda f: lambda p: jnp.sum(jnp.sin(3.0 * f(p)[1])) + sum(jnp.sum(x) for x in jax.tree.leaves(f(p)[0]))
+    g_want = jax.grad(loss(stepped))(params)
+    g_got = jax.grad(loss(lambda p: nets.encode_sequence(enc, p, carry0, obs, reset, tile=3)))(params)
+    for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)

@@ -219,3 +219,121 @@ def test_unknown_policy_arch_is_a_clear_error(scene):
     with pytest.raises(ValueError, match="arch"):
         bad = nets.Policy(hidden=H, arch="transformer")
         bad.init(jax.random.key(0), bad.initial_carry(), scene, jnp.bool_(False))
+
+
+# --- sequences and the regrouped attention ------------------------------------------------------
+
+
+def test_ego_attention_equals_the_keys_and_values_form(att_policy, scene):
+    """The attention computes W_k^T q . e_a and W_v^T (sum_a att e_a); by hand with the keys and
+    values of every row formed explicitly (the textbook form) the output is the same."""
+    pol, params, _ = att_policy
+    p = params["params"]["actor"]["attention"]
+    rows = nets.attention_rows(nets.policy_features(scene))
+    got = np.asarray(nets.EgoAttention(H).apply({"params": p}, rows))
+    r = np.asarray(rows, np.float64)
+    dense = lambda name, x: x @ np.asarray(p[name]["kernel"], np.float64) + (
+        np.asarray(p[name]["bias"], np.float64) if "bias" in p[name] else 0.0)
+    e = np.tanh(dense("row_out", np.tanh(dense("row_in", r))))
+    heads, d = nets.policy.ATTENTION_HEADS, H // nets.policy.ATTENTION_HEADS
+    q = dense("query", e[0]).reshape(heads, d)
+    k = dense("key", e).reshape(-1, heads, d)
+    v = dense("value", e).reshape(-1, heads, d)
+    score = np.einsum("hd,ahd->ha", q, k) / np.sqrt(d)
+    present = r[:, 6] > 0.5
+    present[0] = True
+    score = np.where(present[None], score, -np.inf)
+    att = np.exp(score - score.max(-1, keepdims=True))
+    att /= att.sum(-1, keepdims=True)
+    out = dense("merge", np.einsum("ha,ahd->hd", att, v).reshape(-1))
+    np.testing.assert_allclose(got, np.concatenate([e[0], out]), rtol=1e-5, atol=1e-6)
+    # leading batch axes: the same as one call per scene
+    batch = jnp.stack([rows, rows.at[1, 0].add(0.5)])
+    np.testing.assert_allclose(nets.EgoAttention(H).apply({"params": p}, batch)[0], got, rtol=1e-6, atol=1e-7)
+
+
+def test_lstm_sequence_is_the_cell_stepped():
+    """lstm_sequence (input products hoisted, several cells in one scan) gives the
+    OptimizedLSTMCell's numbers step by step, restarts included."""
+    import flax.linen as nn
+
+    cell = nn.OptimizedLSTMCell(H)
+    rng = np.random.default_rng(3)
+    T, B, F = 5, 3, 6
+    xs = jnp.asarray(rng.normal(size=(T, B, F)), jnp.float32)
+    resets = jnp.asarray(rng.random((T, B)) < 0.3)
+    carry = (jnp.asarray(rng.normal(size=(B, H)), jnp.float32), jnp.asarray(rng.normal(size=(B, H)), jnp.float32))
+    p1 = cell.init(jax.random.key(1), carry, xs[0])["params"]
+    p2 = cell.init(jax.random.key(2), carry, xs[0])["params"]
+    def stepped(p, c):
+        outs = []
+        for t in range(T):
+            c = jax.tree.map(lambda v: jnp.where(resets[t][:, None], 0.0, v), c)
+            c, h = cell.apply({"params": p}, c, xs[t])
+            outs.append(h)
+        return c, jnp.stack(outs)
+    want_c, want_h = stepped(p1, carry)
+    got_c, got_h = nets.lstm_sequence(p1, carry, xs, resets)
+    np.testing.assert_allclose(got_h, want_h, rtol=1e-5, atol=1e-6)
+    for a, b in zip(got_c, want_c):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    # the hand-written gradient is autodiff's through the stepped cell (weights, inputs, carry)
+    loss = lambda f: lambda p, c, x: jnp.sum(jnp.sin(f(p, c, x)[1])) + jnp.sum(f(p, c, x)[0][0] ** 2)
+    g_want = jax.grad(loss(lambda p, c, x: stepped(p, c)), argnums=(0, 1))(p1, carry, xs)
+    g_got = jax.grad(loss(lambda p, c, x: nets.lstm_sequence(p, c, x, resets)), argnums=(0, 1))(p1, carry, xs)
+    for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    g_x = jax.grad(lambda x: jnp.sum(jnp.sin(nets.lstm_sequence(p1, carry, x, resets)[1])))(xs)
+    g_x_want = jax.grad(lambda x: jnp.sum(jnp.sin(jnp.stack([h for h in _stepped_on(cell, p1, carry, x, resets)]))))(xs)
+    np.testing.assert_allclose(g_x, g_x_want, rtol=1e-4, atol=1e-5)
+    (c1, c2), (h1, h2) = nets.lstm_sequence((p1, p2), (carry, carry), (xs, xs), resets)
+    np.testing.assert_allclose(h1, want_h, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(h2, stepped(p2, carry)[1], rtol=1e-5, atol=1e-6)
+
+
+def _stepped_on(cell, p, c, xs, resets):
+    for t in range(xs.shape[0]):
+        c = jax.tree.map(lambda v: jnp.where(resets[t][:, None], 0.0, v), c)
+        c, h = cell.apply({"params": p}, c, xs[t])
+        yield h
+
+
+@pytest.mark.parametrize("which", ["policy", "att_policy"])
+def test_policy_sequence_is_the_policy_stepped(which, request, scene):
+    """Policy.inputs on every step, then Policy.sequence over [T, B] equals T calls of the policy
+    (episode starts restart the carries), for both inputs."""
+    pol, params, apply = request.getfixturevalue(which)
+    rng = np.random.default_rng(4)
+    T, B = 6, 2
+    obs = np.repeat(np.asarray(scene)[None, None], T * B, 0).reshape(T, B, *scene.shape).copy()
+    obs[..., :4] += rng.normal(0, 2.0, obs[..., :4].shape) * (obs[..., 6:7] > 0)
+    obs = jnp.asarray(obs)
+    starts = jnp.asarray(rng.random((T, B)) < 0.3)
+    busy = jax.tree.map(lambda x: jnp.broadcast_to(x + 0.3, (B,) + x.shape), pol.initial_carry())
+    step = jax.vmap(lambda c, o, r: apply(params, c, o, r))
+    c, logits, values = busy, [], []
+    for t in range(T):
+        c, l, v = step(c, obs[t], starts[t])
+        logits.append(l)
+        values.append(v)
+    x = jax.vmap(jax.vmap(lambda o: pol.apply(params, o, method=nets.Policy.inputs)))(obs)
+    c_seq, l_seq, v_seq = pol.apply(params, busy, x, starts, method=nets.Policy.sequence)
+    assert l_seq.shape == (T, B, nets.NUM_ACTIONS) and v_seq.shape == (T, B)
+    np.testing.assert_allclose(l_seq, jnp.stack(logits), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(v_seq, jnp.stack(values), rtol=1e-5, atol=1e-6)
+    for a, b in zip(jax.tree.leaves(c_seq), jax.tree.leaves(c)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_time_tiled_gives_the_untiled_values_and_gradients():
+    rng = np.random.default_rng(5)
+    xs = jnp.asarray(rng.normal(size=(12, 3, 4)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(4, 5)), jnp.float32)
+    fn = lambda w, x, none: {"y": jnp.tanh(x @ w), "s": jnp.sum(x, -1)}
+    want = fn(w, xs, None)
+    for tile in (4, 3, 5, 0, 12):          # 5 does not divide 12 and 0 is off: one call
+        got = nets.time_tiled(lambda x, n: fn(w, x, n), (xs, None), tile)
+        np.testing.assert_allclose(got["y"], want["y"], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(got["s"], want["s"], rtol=1e-5, atol=1e-6)
+    loss = lambda w, tile: jnp.sum(jnp.sin(nets.time_tiled(lambda x: fn(w, x, None)["y"], (xs,), tile)))
+    np.testing.assert_allclose(jax.grad(loss)(w, 4), jax.grad(loss)(w, 0), rtol=1e-5, atol=1e-6)
