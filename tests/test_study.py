@@ -2,6 +2,7 @@
 after a kill inside and between cells, a non-finite cell recorded as failed; the verdict logic
 on hand-made summaries."""
 
+import json
 import math
 import os
 import re
@@ -180,3 +181,24 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     # the learning-speed measure: first crossing of the smoothed curve, never = None; stuck seeds
     curve = {"env_steps": [1, 2, 3, 4, 5, 6], "per_seed": [[0, 0.9, 0.9, 0.9, 0.9, 0.9], [0, 0, 0, 0, 0.1, 0.2]]}
     assert R.steps_to(curve, 0.8, smooth=2) == [3.0, None] and R.stuck(curve) == [False, True]
+
+
+def test_interrupted_baselines_resume_after_the_last_finished_policy(smoke, tmp_path, monkeypatch):
+    """run_baselines keeps each finished (policy, test condition) in results/<tier>/partial/ and a
+    second run takes those over instead of evaluating them again; the partial file goes at the end."""
+    results, _ = smoke
+    p = plan(SPEC, "smoke")
+    out = str(tmp_path / "results")
+    row = dict(C.read_summary(results, "baselines")["eval"]["always_go"]["p_sweep"][0], completion_rate_mean=0.123)
+    partial = C.partial_path(out, "baselines")
+    os.makedirs(os.path.dirname(partial))
+    with open(partial, "w") as f:
+        json.dump({"episodes": p.episodes, "eval": {"always_go": {"p_sweep": [row]}}}, f)
+
+    def no_evaluation(*a, **kw):
+        raise AssertionError("a finished baseline was evaluated again")
+
+    monkeypatch.setattr(C, "evaluate_policy", no_evaluation)
+    s = C.run_baselines(p, out)
+    assert s["eval"]["always_go"]["p_sweep"] == [row] and not os.path.exists(partial)
+    assert C.read_summary(out, "baselines")["eval"] == s["eval"]

@@ -185,10 +185,25 @@ def _figure(result, name: str, results_dir: str) -> str:
 BASELINES = "baselines"
 
 
+def partial_path(results_dir: str, name: str) -> str:
+    """Where an unfinished summary keeps what it has done so far (outside ``cells/``, which the
+    report reads)."""
+    return os.path.join(results_dir, "partial", f"{name}.json")
+
+
 def run_baselines(plan: Plan, results_dir: str) -> dict:
     """The plan's scripted policies and planners on the test conditions that apply to a
-    scripted ego (no manipulation), on the fixed scenarios; written as the ``baselines`` summary."""
+    scripted ego (no manipulation), on the fixed scenarios; written as the ``baselines`` summary.
+    Each finished (policy, test condition) is kept in :func:`partial_path` as it ends, so an
+    interrupted run resumes after the last one (the partial file is removed at the end)."""
     t0 = time.perf_counter()
+    partial = partial_path(results_dir, BASELINES)
+    done: dict = {}
+    if os.path.exists(partial):
+        with open(partial) as f:
+            saved = json.load(f)
+        if saved.get("episodes") == plan.episodes:
+            done = saved["eval"]
     evals: dict = {}
     with PeakMemory() as mem:
         for name in plan.baselines:
@@ -196,11 +211,19 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
             for test in plan.tests:
                 if test.manipulate != "none":
                     continue
+                if test.name in done.get(name, {}):
+                    evals[name][test.name] = done[name][test.name]
+                    continue
                 table = evaluate_policy(name, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
                                         layout=test.layout or "four_way", pedestrians=test.pedestrians)
                 evals[name][test.name] = [_row(r) for r in table.rows]
+                os.makedirs(os.path.dirname(partial), exist_ok=True)
+                with atomic_write(partial) as f:
+                    json.dump({"episodes": plan.episodes, "eval": evals}, f, indent=1, sort_keys=True)
     summary = {"schema": SCHEMA, "cell": BASELINES, "tier": plan.tier, "status": "done", "error": None,
                "git_commit": git_commit(), "hardware": hardware(), "episodes": plan.episodes,
                "wall_seconds": time.perf_counter() - t0, "peak_rss_mib": mem.peak, "eval": evals}
     _write(results_dir, BASELINES, summary)
+    if os.path.exists(partial):
+        os.remove(partial)
     return summary
