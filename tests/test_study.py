@@ -202,3 +202,23 @@ def test_interrupted_baselines_resume_after_the_last_finished_policy(smoke, tmp_
     s = C.run_baselines(p, out)
     assert s["eval"]["always_go"]["p_sweep"] == [row] and not os.path.exists(partial)
     assert C.read_summary(out, "baselines")["eval"] == s["eval"]
+
+
+def test_the_commit_a_summary_records_ignores_the_studys_own_results(tmp_path):
+    import subprocess
+
+    git = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+    git("init", "-q")
+    git("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-q", "--allow-empty", "-m", "x")
+    for name in ("results/default/cells/a.json", "code.py"):
+        os.makedirs(os.path.dirname(tmp_path / name), exist_ok=True)
+        (tmp_path / name).write_text("1\n")
+    git("add", ".")
+    git("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-q", "-m", "y")
+    head = git("rev-parse", "HEAD").stdout.decode().strip()
+    assert C.git_commit(str(tmp_path)) == head
+    (tmp_path / "results/default/cells/a.json").write_text("2\n")     # a summary the study rewrote
+    assert C.git_commit(str(tmp_path)) == head
+    (tmp_path / "code.py").write_text("2\n")                          # the code changed
+    assert C.git_commit(str(tmp_path)) == head + "+dirty"
+    assert C.git_commit(str(tmp_path / "nowhere")) == "unknown"

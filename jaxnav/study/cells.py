@@ -51,14 +51,16 @@ def is_finished(results_dir: str, name: str) -> bool:
     return s is not None and s.get("status") == "done"
 
 
-def git_commit() -> str:
-    """``HEAD``'s commit, with ``+dirty`` when the work tree has uncommitted changes; ``unknown``
-    outside a git checkout."""
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+def git_commit(root: str | None = None) -> str:
+    """``HEAD``'s commit, with ``+dirty`` when the work tree has uncommitted changes outside
+    ``results/`` (the study's own output does not change what computed it); ``unknown`` outside a
+    git checkout. ``root``: the checkout (default: the one this package is in)."""
+    root = root or os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                               check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)results"], cwd=root,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return head + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
