@@ -31,8 +31,8 @@ from jaxnav.sim import driver
 from jaxnav.sim.scenarios import batched_params
 from jaxnav.sim.driver import Observation, observe
 
-__all__ = ["Observation", "Transition", "act", "aux_forward", "aux_heads", "aux_sequence", "cf_forward", "initial_carry", "make_policy",
-           "observe", "policy_variables", "reset_envs", "rollout"]
+__all__ = ["Observation", "Transition", "act", "aux_forward", "aux_heads", "aux_sequence", "cf_forward",
+           "initial_carry", "make_policy", "observe", "policy_variables", "reset_envs", "rollout"]
 
 
 @struct.dataclass

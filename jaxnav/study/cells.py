@@ -206,6 +206,7 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
             saved = json.load(f)
         if saved.get("episodes") == plan.episodes:
             done = saved["eval"]
+    os.makedirs(os.path.dirname(partial), exist_ok=True)
     evals: dict = {}
     with PeakMemory() as mem:
         for name in plan.baselines:
@@ -219,7 +220,6 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
                 table = evaluate_policy(name, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
                                         layout=test.layout or "four_way", pedestrians=test.pedestrians)
                 evals[name][test.name] = [_row(r) for r in table.rows]
-                os.makedirs(os.path.dirname(partial), exist_ok=True)
                 with atomic_write(partial) as f:
                     json.dump({"episodes": plan.episodes, "eval": evals}, f, indent=1, sort_keys=True)
     summary = {"schema": SCHEMA, "cell": BASELINES, "tier": plan.tier, "status": "done", "error": None,
@@ -228,4 +228,6 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
     _write(results_dir, BASELINES, summary)
     if os.path.exists(partial):
         os.remove(partial)
+    if not os.listdir(os.path.dirname(partial)):
+        os.rmdir(os.path.dirname(partial))
     return summary

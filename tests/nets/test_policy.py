@@ -265,13 +265,7 @@ def test_lstm_sequence_is_the_cell_stepped():
     carry = (jnp.asarray(rng.normal(size=(B, H)), jnp.float32), jnp.asarray(rng.normal(size=(B, H)), jnp.float32))
     p1 = cell.init(jax.random.key(1), carry, xs[0])["params"]
     p2 = cell.init(jax.random.key(2), carry, xs[0])["params"]
-    def stepped(p, c):
-        outs = []
-        for t in range(T):
-            c = jax.tree.map(lambda v: jnp.where(resets[t][:, None], 0.0, v), c)
-            c, h = cell.apply({"params": p}, c, xs[t])
-            outs.append(h)
-        return c, jnp.stack(outs)
+    stepped = lambda p, c, x=xs: _stepped_on(cell, p, c, x, resets)
     want_c, want_h = stepped(p1, carry)
     got_c, got_h = nets.lstm_sequence(p1, carry, xs, resets)
     np.testing.assert_allclose(got_h, want_h, rtol=1e-5, atol=1e-6)
@@ -284,7 +278,7 @@ def test_lstm_sequence_is_the_cell_stepped():
     for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
     g_x = jax.grad(lambda x: jnp.sum(jnp.sin(nets.lstm_sequence(p1, carry, x, resets)[1])))(xs)
-    g_x_want = jax.grad(lambda x: jnp.sum(jnp.sin(jnp.stack([h for h in _stepped_on(cell, p1, carry, x, resets)]))))(xs)
+    g_x_want = jax.grad(lambda x: jnp.sum(jnp.sin(stepped(p1, carry, x)[1])))(xs)
     np.testing.assert_allclose(g_x, g_x_want, rtol=1e-4, atol=1e-5)
     (c1, c2), (h1, h2) = nets.lstm_sequence((p1, p2), (carry, carry), (xs, xs), resets)
     np.testing.assert_allclose(h1, want_h, rtol=1e-5, atol=1e-6)
@@ -292,10 +286,13 @@ def test_lstm_sequence_is_the_cell_stepped():
 
 
 def _stepped_on(cell, p, c, xs, resets):
+    """The cell called step by step over ``xs [T, B, F]`` with restarts: (carry, hs [T, B, H])."""
+    hs = []
     for t in range(xs.shape[0]):
         c = jax.tree.map(lambda v: jnp.where(resets[t][:, None], 0.0, v), c)
         c, h = cell.apply({"params": p}, c, xs[t])
-        yield h
+        hs.append(h)
+    return c, jnp.stack(hs)
 
 
 @pytest.mark.parametrize("which", ["policy", "att_policy"])
