@@ -261,9 +261,12 @@ def test_parked_policy_times_out_and_traits_follow_p(run):
 
 
 @pytest.mark.slow
-def test_results_do_not_depend_on_batch_size(run, sweep):
-    small = E.evaluate(run, episodes=32, p_aggressive=PS, batch_size=8)
+def test_results_do_not_depend_on_batch_size_or_the_work_queue(run, sweep):
+    # the sweep ran its 32 scenarios as a work queue on 8 environments; these run side by side
+    # in chunks of 8 for all 250 steps, finished ones masked: every per-episode count is equal
+    small = E.evaluate(run, episodes=32, p_aggressive=PS, batch_size=8, slots=None)
     a, b = sweep.episode_stats, small.episode_stats
+    assert a["ade_count"].sum() > 0 and a["flip_eligible"].sum() == 0
     for k in a:
         if np.issubdtype(a[k].dtype, np.floating):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-5, err_msg=k)
@@ -356,6 +359,10 @@ def test_bad_arguments_are_clear_errors(run, no_compile):
         E.evaluate(run, episodes=0)
     with pytest.raises(ValueError, match="batch_size"):
         E.evaluate(run, episodes=4, batch_size=0)
+    with pytest.raises(ValueError, match="slots"):
+        E.evaluate(run, episodes=4, slots=0)
+    with pytest.raises(ValueError, match="slots"):
+        E.evaluate(run, episodes=4, slots="half")
     base = jaxnav.load_config(overrides={**TINY, "method.isi": "none", "method.tp": "none",
                                          "method.interactivity": False})
     from jaxnav.learn.run import TrainResult

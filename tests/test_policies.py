@@ -58,10 +58,10 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
 
 
 @pytest.mark.slow
-def test_same_scenarios_as_the_driver_loop_and_batch_independent():
+def test_same_scenarios_as_the_driver_loop_batch_and_queue_independent():
     opts = Pol.PolicyOptions()
-    a = evaluate_policy("always_go", episodes=12, **SMALL, options=opts)
-    b = evaluate_policy("always_go", episodes=12, batch_size=5, **SMALL, options=opts)
+    a = evaluate_policy("always_go", episodes=12, **SMALL, options=opts)        # a work queue on 2
+    b = evaluate_policy("always_go", episodes=12, batch_size=5, **SMALL, options=opts, slots=None)
     for k in ("goal", "collision", "timeout", "steps"):
         np.testing.assert_array_equal(a.episode_stats[k], b.episode_stats[k])
     # by hand: reset fold_in(key_i, 0), step t with fold_in(key_i, t + 1), always action 2
@@ -269,3 +269,29 @@ def test_trait_cue_diagnostic_runs(capsys):
     with pytest.raises(SystemExit) as e:
         bench.main(["--env", "p_aggressive=2"])
     assert e.value.code == 2
+
+
+def test_work_queue_runs_every_scenario_once_with_its_own_keys():
+    # 7 scenarios of a 30-step world (most end by the time limit) on 1 and 3 environments,
+    # against all 7 side by side: the same episode of every scenario, whatever took it
+    from jaxnav.evaluate.scenarios import run_scenarios
+    env = jaxnav.make("four_way", **SMALL)
+    p = env.default_params.replace(max_steps=30)
+    keys = scenario_keys(7)
+    policy, _ = Pol.make_policy("gap", env, p, Pol.PolicyOptions())
+    no_extras = lambda ob, a, ex, res: dict(trait_correct=jnp.zeros(4, bool), intention_correct=jnp.zeros(4, bool))
+
+    def run(slots):
+        return run_scenarios(env, policy, jnp.zeros((7,), jnp.int32), p, keys, 30, horizon=1,
+                             step_record=no_extras, slots=slots)[0]
+
+    ref = jax.tree.map(np.asarray, jax.jit(lambda: run(None))())
+    assert ref["timeout"].any() and ref["steps"].max() == 30
+    assert ((ref["goal"].astype(int) + ref["collision"] + ref["timeout"]) == 1).all()
+    for slots in (1, 3):
+        out = jax.jit(lambda: run(slots))()
+        for k in ref:
+            np.testing.assert_array_equal(np.asarray(out[k]), ref[k], err_msg=f"{k}, slots={slots}")
+    with pytest.raises(ValueError, match="trace"):
+        run_scenarios(env, policy, jnp.zeros((7,), jnp.int32), p, keys, 30, horizon=1,
+                      step_record=no_extras, slots=3, trace=True)

@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxnav import checkpoint
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
-from jaxnav.evaluate.scenarios import (batched_params, compiled_method, eval_env_params,
+from jaxnav.evaluate.scenarios import (batched_params, compiled_method, eval_env_params, queue_slots,
                                        eval_key, in_chunks, scenario_keys)
 from jaxnav.evaluate.checks import check_args, check_manipulation, check_p  # noqa: F401 (re-exported)
 from jaxnav.evaluate.table import EvalTable
@@ -72,7 +72,7 @@ def method_name(result) -> str:
 def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None = None,
              pedestrians: bool | None = None, manipulate: str = "none", key=None, batch_size: int | None = None,
              seeds: Sequence[int] | None = None, greedy: bool = True, action_override: int | None = None,
-             devices: str | int = 1) -> "EvalTable":
+             devices: str | int = 1, slots: int | str | None = "auto") -> "EvalTable":
     """Evaluate a trained method on ``episodes`` fixed scenarios (module doc).
 
     Args:
@@ -102,12 +102,18 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
         networks still run, so the inference metrics stay meaningful. For tests and baselines.
       devices: ``"all"`` or a number: split the scenarios over a device mesh (the metrics are
         those of one device; see :func:`~jaxnav.evaluate.scenarios.in_chunks`).
+      slots: ``"auto"`` (default) runs each chunk of scenarios as a work queue on an eighth as
+        many environments, each taking the next scenario when its episode ends
+        (:func:`~jaxnav.evaluate.scenarios.run_queued`); a number sets the environments; ``None``
+        simulates every scenario for the whole episode length, finished ones masked. The
+        results are the same either way, up to float rounding (every scenario keeps its keys);
+        on one device only.
 
     Returns:
       an :class:`EvalTable` (``print`` it); ``table.seconds`` is the wall time taken.
 
     Raises:
-      ValueError: a probability outside [0, 1] (naming ``p_aggressive``), an unknown layout or
+      ValueError: a probability outside [0, 1] (naming ``p_aggressive``), a bad ``slots``, an unknown layout or
         manipulation, a manipulation for a method whose policy does not read inferred states.
       jaxnav.checkpoint.CheckpointError: a missing or damaged run directory (naming the path).
     """
@@ -132,7 +138,8 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     cf_params = result.cf_params if spec.counterfactual else None
 
     max_steps = int(np.asarray(base.max_steps))
-    fn = compiled_method(compiled_config(cfg), layout, manipulate, bool(greedy), max_steps)
+    fn = compiled_method(compiled_config(cfg), layout, manipulate, bool(greedy), max_steps,
+                         queue_slots(slots, episodes, batch_size, devices))
     override = jnp.asarray(-1 if action_override is None else int(action_override), jnp.int32)
     _, key_repr = eval_key(key)
     keys = scenario_keys(episodes, key)

@@ -14,7 +14,7 @@ import numpy as np
 
 from jaxnav.evaluate.checks import check_args, check_p
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
-from jaxnav.evaluate.scenarios import in_chunks, run_scenarios
+from jaxnav.evaluate.scenarios import SWEEP_AXIS, in_chunks, queue_slots, run_scenarios
 from jaxnav.evaluate.table import EvalTable
 from jaxnav.policies import INFERS, POLICIES, PolicyOptions, _no_extras, belief, make_policy
 from jaxnav.sim import make
@@ -23,8 +23,9 @@ from jaxnav.sim.scenarios import batched_params, eval_key, scenario_keys, with_p
 
 @functools.lru_cache(maxsize=32)
 def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int, options: PolicyOptions,
-                    max_steps: int):
-    """jit(vmap_p(run)): (env_params [P], keys [B]) -> per-episode stats [P, B]."""
+                    max_steps: int, slots: int | None = None):
+    """jit(vmap_p(run)): (env_params [P], keys [B]) -> per-episode stats [P, B]; ``slots``: the
+    work queue's environments (:func:`~jaxnav.evaluate.scenarios.run_queued`; ``None``: none)."""
     env = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians)
 
     def step_record(ob, action, extras, result):
@@ -37,16 +38,17 @@ def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int,
         b = keys.shape[0]
         carry0 = belief.initial_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
         stats, _ = run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1,
-                                 step_record=step_record, privileged=privileged)
+                                 step_record=step_record, privileged=privileged, slots=slots,
+                                 sweep_axis=SWEEP_AXIS)
         return stats
 
-    return jax.jit(jax.vmap(run, in_axes=(0, None)))
+    return jax.jit(jax.vmap(run, in_axes=(0, None), axis_name=SWEEP_AXIS))
 
 
 def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: str = "four_way",
                     pedestrians: bool | None = None, env_params=None, key=None, batch_size: int | None = None,
                     n_vehicles: int = 8, n_pedestrians: int = 4, options: PolicyOptions = PolicyOptions(),
-                    devices: str | int = 1) -> EvalTable:
+                    devices: str | int = 1, slots: int | str | None = "auto") -> EvalTable:
     """Evaluate scripted policy ``name`` on the fixed scenarios (the same keys as
     :func:`jaxnav.evaluate`), one row per ``p_aggressive`` value.
 
@@ -55,7 +57,7 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     overrides its ``p_aggressive``. Prediction metrics are ``None`` (a scripted
     policy has no heads), and so are the inference metrics except for ``planner_motion``'s
     filter. ``devices`` splits the scenarios over a device
-    mesh as for :func:`jaxnav.evaluate`. Raises ``ValueError`` for an unknown policy or
+    mesh and ``slots`` sets the work queue as for :func:`jaxnav.evaluate`. Raises ``ValueError`` for an unknown policy or
     layout, a probability outside [0, 1] or a bad episode count.
     """
     if name not in POLICIES:
@@ -69,7 +71,8 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     if ps is None:
         ps = [float(np.asarray(base.p_aggressive))]
     batched = batched_params(base, ps)
-    fn = compiled_policy(name, layout, int(n_vehicles), int(n_pedestrians), options, int(np.asarray(base.max_steps)))
+    fn = compiled_policy(name, layout, int(n_vehicles), int(n_pedestrians), options, int(np.asarray(base.max_steps)),
+                         queue_slots(slots, episodes, batch_size, devices))
     _, key_repr = eval_key(key)
     keys = scenario_keys(episodes, key)
     stats = jax.tree.map(lambda x: x[:, None], in_chunks(lambda k: fn(batched, k), keys, batch_size, devices))   # [P, 1, E]

@@ -57,6 +57,29 @@ def eval_env_params(cfg, layout: str, pedestrians: bool | None = None):
     return with_pedestrians(base, pedestrians)
 
 
+#: the ``vmap`` axis name of a sweep over worlds (p(Aggressive) values) in the compiled evaluations
+SWEEP_AXIS = "sweep"
+#: the work queue's environments per chunk of scenarios, as a fraction of the chunk (``"auto"``)
+QUEUE_FRACTION = 0.125
+
+
+def queue_slots(slots, episodes: int, batch_size: int | None, devices: str | int = 1) -> int | None:
+    """The work queue's environments for chunks of ``batch_size`` of ``episodes`` scenarios
+    (see :func:`run_queued`): ``"auto"`` an eighth of the chunk (:data:`QUEUE_FRACTION`, at
+    least 1), ``None`` no queue (every scenario simulated for the whole episode length, finished
+    ones masked), or a number (at most the chunk). With several devices there is no queue (the
+    scenarios are split over the mesh instead). Raises ``ValueError`` for any other ``slots``."""
+    if slots is not None and slots != "auto" and (
+            isinstance(slots, bool) or not isinstance(slots, (int, np.integer)) or int(slots) < 1):
+        raise ValueError(f"slots must be 'auto', None or a positive int, got {slots!r}")
+    if slots is None or distribute.device_count(str(devices)) > 1:
+        return None
+    chunk = episodes if batch_size is None else min(int(batch_size), episodes)
+    if slots == "auto":
+        return max(1, int(round(chunk * QUEUE_FRACTION)))
+    return min(int(slots), chunk)
+
+
 def in_chunks(fn, keys, batch_size: int | None, devices: str | int = 1):
     """Run ``fn(keys_chunk) -> stats`` (leaves ``[..., bs]``) over chunks of ``batch_size``
     scenarios of ``keys`` ``[E, 2]`` (default: one chunk) and concatenate the stats over the last
@@ -95,12 +118,12 @@ def in_chunks(fn, keys, batch_size: int | None, devices: str | int = 1):
 
 def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: int, *, horizon: int,
                   step_record: Callable, trace: bool = False, privileged: bool = False,
-                  decision_interval: int = 1):
+                  decision_interval: int = 1, slots: int | None = None, sweep_axis: str | None = None):
     """Run ``policy`` for one episode on each scenario of ``keys`` ``[B, 2]``.
 
     Args:
       env, policy, privileged: as for :func:`jaxnav.sim.driver.drive`.
-      carry0: the policy's initial carry, batched ``[B, ...]``.
+      carry0: the policy's initial carry of each scenario, batched ``[B, ...]``.
       env_params: one (unbatched) world; vmap the call for a sweep.
       max_steps: simulator steps to run (the world's episode length).
       horizon: prediction horizon of the ``mu`` the records carry (1 if none).
@@ -113,6 +136,13 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
       decision_interval: simulator steps per decision (the policy's action is held; traces
         are then per decision). Decision ``t`` uses the key ``fold_in(key, t + 1)``, as a step
         does for ``decision_interval = 1``.
+      slots: ``None`` simulates every scenario side by side for all ``T`` decisions (finished
+        ones masked). A number ``S < B`` runs a work queue instead (:func:`run_queued`): ``S``
+        environments, each taking the next scenario when its episode ends, until all ``B`` are
+        done. Each scenario sees the same keys, reset and initial carry either way, so its
+        statistics are the same (up to float rounding of batched products); the queue simulates
+        about the decisions the episodes take instead of ``B x T``. Not with ``trace``.
+      sweep_axis: the ``vmap`` axis name of a sweep over this call (see :func:`run_queued`).
 
     Returns:
       ``(stats [B], trace [B, T] | None)``.
@@ -120,9 +150,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
     n, a = env.n_vehicles, env.num_agents
     b = keys.shape[0]
     vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
-    state, ob = driver.reset(env, scenario_reset_keys(keys), env_params)
-    stats0 = jax.vmap(lambda _: init_stats(a, n, horizon))(jnp.arange(b))
-    steps = scenario_step_keys(keys, -(-max_steps // decision_interval))
+    decisions = -(-max_steps // decision_interval)
 
     def fold(stats, t, ob, action, extras, result):
         rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,
@@ -131,6 +159,18 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
                    contact=result.contact, intention=ob.intention, vertical=vertical,
                    **step_record(ob, action, extras, result))
         return update_stats(stats, rec, t)
+
+    if slots is not None:
+        if trace:
+            raise ValueError("run_scenarios: a work queue (slots) keeps no per-step trace; use slots=None")
+        stats = run_queued(env, policy, carry0, env_params, keys, decisions, fold=fold,
+                           stats0=init_stats(a, n, horizon), slots=int(slots), privileged=privileged,
+                           decision_interval=decision_interval, sweep_axis=sweep_axis)
+        return stats, None
+
+    state, ob = driver.reset(env, scenario_reset_keys(keys), env_params)
+    stats0 = jax.vmap(lambda _: init_stats(a, n, horizon))(jnp.arange(b))
+    steps = scenario_step_keys(keys, decisions)
 
     def record(ob, action, extras, result):
         out = dict(state=ob.state, action=action, done=result.done, goal=result.goal,
@@ -148,11 +188,81 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
     return public_stats(stats), steps_out
 
 
+def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, *, fold: Callable, stats0: dict,
+               slots: int, privileged: bool = False, decision_interval: int = 1, refills: int | None = None,
+               sweep_axis: str | None = None) -> dict:
+    """The scenarios of ``keys`` ``[B, 2]`` run as a work queue on ``slots`` environments.
+
+    Slot ``j`` starts on scenario ``j``. When a slot's episode ends (its first ``done``, or
+    ``decisions`` decisions) its accumulators are written to that scenario's row and the slot
+    falls vacant; after each decision up to ``refills`` vacant slots (default ``slots // 8``)
+    take the next scenarios not yet started: the scenario's reset state and observation (reset
+    key ``fold_in(key_i, 0)``, all ``B`` computed up front), its initial carry ``carry0[i]`` and
+    fresh accumulators ``stats0``. Only those rows are copied, so a decision costs about what
+    it costs without a queue. Decision ``t`` of scenario ``i`` uses ``fold_in(key_i, t + 1)``
+    (split into the policy's and the simulator's key, as :func:`jaxnav.sim.driver.drive`
+    does), so a scenario's episode is the one :func:`run_scenarios` simulates without a queue.
+    A ``lax.while_loop`` runs until every scenario has ended. Under ``jax.vmap`` (a sweep) name
+    the mapped axis (``vmap(..., axis_name=sweep_axis)``): the loop then runs until every
+    member's scenarios have ended with one unbatched condition; without it ``vmap`` turns the
+    loop's condition into a per-member select that copies the whole loop state every decision.
+
+    ``fold(stats, t, ob, action, extras, result) -> stats`` folds one decision of one scenario
+    (``t`` its decision index, here per slot). Returns the accumulators of every scenario
+    without the prediction ring buffers (leaves ``[B, ...]``).
+    """
+    b = keys.shape[0]
+    s = int(slots)
+    if not 1 <= s <= b:
+        raise ValueError(f"slots must be in [1, {b}] (the scenarios of the batch), got {slots!r}")
+    r = max(1, s // 8) if refills is None else int(refills)
+    reset_state, reset_ob = driver.reset(env, scenario_reset_keys(keys), env_params)      # [B]
+    step = driver.act_step(env, policy, env_params, privileged=privileged, decision_interval=decision_interval)
+    fold_batch = jax.vmap(fold, in_axes=(0, 0, 0, 0, 0, 0))
+    take = lambda tree, idx: jax.tree.map(lambda x: x[idx], tree)
+    broadcast = lambda tree, m: jax.tree.map(lambda x: jnp.broadcast_to(x, (m,) + x.shape), tree)
+    put = lambda tree, idx, rows: jax.tree.map(lambda x, y: x.at[idx].set(y, mode="drop"), tree, rows)
+
+    first = jnp.arange(s)
+    init = dict(sid=first, t=jnp.zeros((s,), jnp.int32), running=jnp.ones((s,), bool),
+                state=take(reset_state, first), ob=take(reset_ob, first), carry=take(carry0, first),
+                stats=broadcast(stats0, s), next=jnp.asarray(s, jnp.int32),
+                out=broadcast(public_stats(stats0), b))
+
+    def body(c):
+        k = jax.vmap(lambda key, t: jax.random.fold_in(key, t + 1))(keys[c["sid"]], c["t"])
+        k_pol, k_env = driver.split_decision_keys(k)
+        seen, action, extras, carry, state, ob, result = step(c["state"], c["ob"], c["carry"], k_pol, k_env)
+        stats = fold_batch(c["stats"], c["t"], seen, action, extras, result)
+        ended = c["running"] & (result.done | (c["t"] + 1 >= decisions))
+        row = jnp.where(ended, c["sid"], b)                                   # b: dropped
+        out = put(c["out"], row, public_stats(stats))
+        running = c["running"] & ~ended
+        # the first r vacant slots take the next r scenarios (fill value s: dropped)
+        vacant = jnp.nonzero(~running, size=r, fill_value=s)[0]                # [r]
+        new_sid = c["next"] + jnp.arange(r)
+        ok = (vacant < s) & (new_sid < b)
+        dst = jnp.where(ok, vacant, s)
+        src = jnp.minimum(new_sid, b - 1)
+        return dict(sid=put(c["sid"], dst, new_sid), t=put(c["t"] + 1, dst, jnp.zeros((r,), jnp.int32)),
+                    running=put(running, dst, jnp.ones((r,), bool)),
+                    state=put(state, dst, take(reset_state, src)), ob=put(ob, dst, take(reset_ob, src)),
+                    carry=put(carry, dst, take(carry0, src)), stats=put(stats, dst, broadcast(stats0, r)),
+                    next=c["next"] + ok.sum(dtype=jnp.int32), out=out)
+
+    def more(c):
+        left = (c["running"].any() | (c["next"] < b)).astype(jnp.int32)
+        return (left if sweep_axis is None else jax.lax.psum(left, sweep_axis)) > 0
+
+    return jax.lax.while_loop(more, body, init)["out"]
+
+
 # ================================================================================================
 # A TRAINED METHOD ON THE SCENARIOS
 # ================================================================================================
 
-def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_steps: int, trace: bool):
+def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_steps: int, trace: bool,
+                     slots: int | None = None):
     """``run(params, cf_params, env_params, keys [B, 2], override) -> (stats [B], trace | None)``
     for one seed's params of a trained method; ``override >= 0`` replaces the policy's action
     (the networks still run, so the inference metrics stay meaningful)."""
@@ -177,7 +287,7 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
             # one manipulation draw per slot per scenario (the key rides in the carry)
             carry, action, ex = R.act(cfg, networks, params, cf_params, c["net"], ob, k, phase="test",
                                       manipulate=manipulate, greedy=greedy, manipulate_key=c["manip"],
-                                      prior=R.state_prior(env_params))
+                                      prior=R.state_prior(env_params), with_value=False)
             action = jnp.where(override >= 0, override, action).astype(action.dtype)
             ex = {**ex, "p_conservative": jax.nn.softmax(ex["trait_logits"], -1)[:, 0]}
             return {"net": carry, "manip": c["manip"]}, action, ex
@@ -185,7 +295,8 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         carry0 = {"net": jax.vmap(lambda _: R.initial_carry(cfg, networks, env.num_agents))(jnp.arange(keys.shape[0])),
                   "manip": jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)}
         return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=horizon,
-                             step_record=step_record, trace=trace, decision_interval=cfg.policy.decision_interval)
+                             step_record=step_record, trace=trace, decision_interval=cfg.policy.decision_interval,
+                             slots=slots, sweep_axis=SWEEP_AXIS)
 
     return run
 
@@ -196,15 +307,15 @@ def _env_and_networks(cfg, layout):
 
 
 @functools.lru_cache(maxsize=32)
-def compiled_method(cfg, layout, manipulate, greedy, max_steps):
+def compiled_method(cfg, layout, manipulate, greedy, max_steps, slots=None):
     """jit(vmap_p(run)): (one seed's params, cf, env_params [P], keys [B], override) -> stats
     [P, B]. Seeds are separate calls of the same executable: the params then stay unbatched, so
     every layer is one plain matmul over all P x B scenarios. ``cfg`` should be
     :func:`jaxnav.learn.run.compiled_config`'s (configs that compute the same share code)."""
     env, networks = _env_and_networks(cfg, layout)
-    run = method_scenarios(cfg, env, networks, manipulate, greedy, max_steps, False)
+    run = method_scenarios(cfg, env, networks, manipulate, greedy, max_steps, False, slots)
     stats_only = lambda p, c, e, k, o: run(p, c, e, k, o)[0]
-    return jax.jit(jax.vmap(stats_only, in_axes=(None, None, 0, None, None)))
+    return jax.jit(jax.vmap(stats_only, in_axes=(None, None, 0, None, None), axis_name=SWEEP_AXIS))
 
 
 @functools.lru_cache(maxsize=8)

@@ -126,8 +126,12 @@ def state_prior(env_params):
 
 def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Observation, key,
         phase: str = "train", manipulate: str = "none", greedy: bool = False, manipulate_key=None,
-        prior=None):
+        prior=None, with_value: bool = True):
     """One act step for one environment (see module doc). Returns (carry, action, extras).
+
+    ``with_value=False`` (evaluation, which drives with the actor alone) leaves the critic's memory
+    as it was, so that a compiled loop that carries it drops the critic's computation
+    (``extras["value"]`` is then 0).
 
     ``manipulate`` (test phase): ``cons2aggr`` / ``aggr2cons`` (§VIII-C) flip inferred traits
     with probability 0.5; ``hide_intention`` / ``hide_trait`` replace that state of the ground
@@ -174,6 +178,8 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
         policy_variables(params), carry["policy"], obs, ob.episode_start,
         internal_state=states if spec.policy_sees_states else None,
         interactivity=w if spec.counterfactual else None, context=context)
+    if not with_value:
+        pcarry, value = {**pcarry, "critic": carry["policy"]["critic"]}, jnp.zeros_like(value)
     carry["policy"] = pcarry
     action = jnp.where(greedy, jnp.argmax(logits), jax.random.categorical(k_pol, logits)).astype(jnp.int32)
     logp = jax.nn.log_softmax(logits)[action]

@@ -146,6 +146,46 @@ def _held_step(env, keys, state, action, params, reward_discount: float):
     return obs, state, info, ret, n
 
 
+def split_decision_keys(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A decision's key ``[..., 2]`` split into the policy's and the simulator's key
+    (``jax.random.split(k)``: ``[0]`` and ``[1]``), each ``[..., 2]``."""
+    flat = keys.reshape(-1, 2)
+    split = jax.vmap(jax.random.split)(flat)                                  # [n, 2, 2]
+    return split[:, 0].reshape(keys.shape), split[:, 1].reshape(keys.shape)
+
+
+def act_step(env, policy: Callable, env_params, *, privileged: bool = False, decision_interval: int = 1,
+             reward_discount: float = 1.0) -> Callable:
+    """One decision of a batch: ``f(state [B], ob [B], carry [B], policy_keys [B, 2], env_keys
+    [B, 2]) -> (seen, action, extras, carry, state, ob, result)``, all ``[B]`` — the policy acts
+    on ``ob`` (``seen``: the :class:`PrivilegedObservation` with ``privileged``), then the
+    environment steps (holding the action ``decision_interval`` steps) and auto-resets; ``ob``
+    is the next observation and ``result`` the :class:`StepResult`. The arguments are
+    :func:`drive`'s; :func:`drive` scans this function over time."""
+    if int(decision_interval) < 1:
+        raise ValueError(f"decision_interval must be >= 1, got {decision_interval!r}")
+
+    def act_and_step(state, ob, carry, k_pol, k_env, p):
+        seen = PrivilegedObservation(**vars(ob), state=state) if privileged else ob
+        carry, action, extras = policy(carry, seen, k_pol)
+        if decision_interval == 1:
+            obs2, state2, reward, _, _, info = env.step(k_env, state, action, p)
+            steps = jnp.ones((), jnp.int32)
+        else:
+            obs2, state2, info, reward, steps = _held_step(
+                env, jax.random.split(k_env, decision_interval), state, action, p, reward_discount)
+        term, trunc = info["terminated"], info["truncated"]
+        done = term | trunc
+        final = observe(info["final_observation"], info["final_labels"], False)
+        result = StepResult(reward=reward, done=done, terminated=term, truncated=trunc, goal=info["goal"],
+                            collision=info["collision"], timeout=info["timeout"], contact=info["contact"],
+                            steps=steps, final=final)
+        return seen, action, extras, carry, state2, observe(obs2, info, done), result
+
+    batched = jax.vmap(act_and_step, in_axes=(0, 0, 0, 0, 0, _params_axis(env_params)))
+    return lambda state, ob, carry, k_pol, k_env: batched(state, ob, carry, k_pol, k_env, env_params)
+
+
 def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, keys, *,
           record: Callable | None = None, fold: Callable | None = None, acc: Any = None,
           privileged: bool = False, decision_interval: int = 1, reward_discount: float = 1.0,
@@ -184,31 +224,12 @@ def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, 
       records. Environments auto-reset (``env.step``), so a segment may span episodes; an
       observation's ``episode_start`` marks the first of an episode.
     """
-    if int(decision_interval) < 1:
-        raise ValueError(f"decision_interval must be >= 1, got {decision_interval!r}")
-    p_axis = _params_axis(env_params)
     if isinstance(keys, tuple):
         policy_keys, env_keys = keys
     else:
-        split = jax.vmap(jax.vmap(jax.random.split))(keys)        # [T, B, 2, 2]
-        policy_keys, env_keys = split[:, :, 0], split[:, :, 1]
-
-    def act_and_step(state, ob, carry, k_pol, k_env, p):
-        seen = PrivilegedObservation(**vars(ob), state=state) if privileged else ob
-        carry, action, extras = policy(carry, seen, k_pol)
-        if decision_interval == 1:
-            obs2, state2, reward, _, _, info = env.step(k_env, state, action, p)
-            steps = jnp.ones((), jnp.int32)
-        else:
-            obs2, state2, info, reward, steps = _held_step(
-                env, jax.random.split(k_env, decision_interval), state, action, p, reward_discount)
-        term, trunc = info["terminated"], info["truncated"]
-        done = term | trunc
-        final = observe(info["final_observation"], info["final_labels"], False)
-        result = StepResult(reward=reward, done=done, terminated=term, truncated=trunc, goal=info["goal"],
-                            collision=info["collision"], timeout=info["timeout"], contact=info["contact"],
-                            steps=steps, final=final)
-        return seen, action, extras, carry, state2, observe(obs2, info, done), result
+        policy_keys, env_keys = split_decision_keys(keys)
+    act_batch = act_step(env, policy, env_params, privileged=privileged, decision_interval=decision_interval,
+                         reward_discount=reward_discount)
 
     def keep(t, acc, seen, action, extras, result):
         out = None if record is None else record(seen, action, extras, result)
@@ -217,7 +238,6 @@ def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, 
         return acc, out
 
     acc_axis = None if acc is None else 0
-    act_batch = jax.vmap(act_and_step, in_axes=(0, 0, 0, 0, 0, p_axis))
     keep_batch = jax.vmap(keep, in_axes=(None, acc_axis, 0, 0, 0, 0))
 
     def with_bootstrap(carry, result):
@@ -228,7 +248,7 @@ def drive(env, policy: Callable, env_params, env_state, ob: Observation, carry, 
     def body(c, x):
         t, k_pol, k_env = x
         state, ob, carry, acc = c
-        seen, action, extras, carry, state, ob, result = act_batch(state, ob, carry, k_pol, k_env, env_params)
+        seen, action, extras, carry, state, ob, result = act_batch(state, ob, carry, k_pol, k_env)
         if bootstrap is not None:
             result = with_bootstrap(carry, result)
         acc, out = keep_batch(t, acc, seen, action, extras, result)

@@ -67,6 +67,12 @@ def git_commit(root: str | None = None) -> str:
         return "unknown"
 
 
+#: the commit of the code this process runs: :func:`git_commit` when the study package was
+#: imported (the modules are loaded then, so later edits of the checkout do not change what a
+#: running study computes, and a summary written hours later still names the code that wrote it)
+RUNNING_COMMIT = git_commit()
+
+
 def hardware() -> dict:
     """The machine a summary was measured on."""
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
@@ -147,7 +153,7 @@ def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_ch
     checkpoint."""
     cfg = cell.cfg
     base = {"schema": SCHEMA, "cell": cell.name, "tier": plan.tier, "method": cfg.label,
-            "config_path": cell.config_path, "config": cfg.to_dict(), "git_commit": git_commit(),
+            "config_path": cell.config_path, "config": cfg.to_dict(), "git_commit": RUNNING_COMMIT,
             "hardware": hardware(), "env_steps": cell.env_steps}
     t0 = time.perf_counter()
     with PeakMemory() as mem:
@@ -223,7 +229,7 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
                 with atomic_write(partial) as f:
                     json.dump({"episodes": plan.episodes, "eval": evals}, f, indent=1, sort_keys=True)
     summary = {"schema": SCHEMA, "cell": BASELINES, "tier": plan.tier, "status": "done", "error": None,
-               "git_commit": git_commit(), "hardware": hardware(), "episodes": plan.episodes,
+               "git_commit": RUNNING_COMMIT, "hardware": hardware(), "episodes": plan.episodes,
                "wall_seconds": time.perf_counter() - t0, "peak_rss_mib": mem.peak, "eval": evals}
     _write(results_dir, BASELINES, summary)
     if os.path.exists(partial):
