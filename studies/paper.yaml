@@ -30,9 +30,11 @@ tiers:
     cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_full]
     render: [full]
 
-# simulator steps per second of training, all seeds together, on the 2-core CPU
-# (python bench/train_throughput.py); the plan's expected wall time divides by these
-throughput: {base: 8600, isi_gt: 8400, default: 5000}
+# simulator steps per second of training, all seeds together, on the 2-core CPU: what the default
+# tier's cells took (3 seeds x 5e6 steps over their summary's train_seconds; isi_gt and isi_a ran
+# beside other work); the plan's expected wall time divides by these, by cell name or a cell's
+# `throughput` key, else `default`
+throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, default: 5500}
 
 cells:
   base:          {config: configs/variants/base.yaml}
@@ -53,7 +55,7 @@ cells:
   full_sage:     {config: configs/variants/full_sage.yaml}
   # trained on the T-junction (the transfer claim compares it with full evaluated there)
   full_t_junction:  {config: configs/variants/full.yaml, overrides: {world.layout: t_junction}}
-  base_t_junction:  {config: configs/variants/base.yaml, overrides: {world.layout: t_junction}}
+  base_t_junction:  {config: configs/variants/base.yaml, overrides: {world.layout: t_junction}, throughput: base}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}}

@@ -2,7 +2,7 @@
 
 Training collection (:mod:`jaxnav.learn.rollout`), evaluation (:mod:`jaxnav.evaluate.scenarios`),
 counterfactual pre-training (:mod:`jaxnav.learn.pretrain`) and the scripted policies and
-planners (:mod:`jaxnav.policies`) all go through these three functions:
+planners (:mod:`jaxnav.policies`) all go through these functions:
 
 * :func:`reset` — fresh episodes and their first :class:`Observation` (observation + labels);
 * :func:`observe` — the :class:`Observation` of ``env.step``'s outputs;
@@ -13,7 +13,10 @@ planners (:mod:`jaxnav.policies`) all go through these three functions:
 
   for *one* environment (the driver vmaps it), where ``ob`` is an :class:`Observation` (a
   :class:`PrivilegedObservation`, which adds the true simulator state, for ``privileged=True``),
-  ``action`` an int32 scalar and ``extras`` any pytree the policy wants recorded.
+  ``action`` an int32 scalar and ``extras`` any pytree the policy wants recorded;
+* :func:`act_step` — the one decision :func:`drive` scans, for loops of another shape (the
+  evaluation's work queue, :func:`jaxnav.evaluate.scenarios.run_queued`), with
+  :func:`split_decision_keys` splitting a decision's key as :func:`drive` does.
 
 A fix to reset or label handling is made here once. Labels always describe the observation they
 travel with (after an auto-reset, the new episode's), as ``env.step`` guarantees.
