@@ -18,8 +18,8 @@ import numpy as np
 
 from jaxnav import checkpoint
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
-from jaxnav.evaluate.scenarios import (batched_params, compiled_method, eval_env_params, queue_slots,
-                                       eval_key, in_chunks, scenario_keys)
+from jaxnav.evaluate.scenarios import (batched_params, compiled_method, eval_env_params, eval_key,
+                                       in_chunks, queue_slots, scenario_keys)
 from jaxnav.evaluate.checks import check_args, check_manipulation, check_p  # noqa: F401 (re-exported)
 from jaxnav.evaluate.table import EvalTable
 from jaxnav.learn.rundir import TrainResult, compiled_config, load_run

@@ -30,7 +30,7 @@ from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS, build_networks, 
 from jaxnav.sim import driver, make
 from jaxnav.sim.params import validate_params
 from jaxnav.sim.scenarios import (DEFAULT_EVAL_KEY, batched_params, eval_key, scenario_keys,  # noqa: F401 (re-exported)
-                                  scenario_reset_keys, scenario_step_keys, with_pedestrians)
+                                  scenario_reset_keys, scenario_step_key, scenario_step_keys, with_pedestrians)
 from jaxnav.sim.layout import lane_arrays
 
 LAYOUTS = ("four_way", "t_junction")
@@ -137,7 +137,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
         are then per decision). Decision ``t`` uses the key ``fold_in(key, t + 1)``, as a step
         does for ``decision_interval = 1``.
       slots: ``None`` simulates every scenario side by side for all ``T`` decisions (finished
-        ones masked). A number ``S < B`` runs a work queue instead (:func:`run_queued`): ``S``
+        ones masked). A number ``S <= B`` runs a work queue instead (:func:`run_queued`): ``S``
         environments, each taking the next scenario when its episode ends, until all ``B`` are
         done. Each scenario sees the same keys, reset and initial carry either way, so its
         statistics are the same (up to float rounding of batched products); the queue simulates
@@ -200,8 +200,9 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
     key ``fold_in(key_i, 0)``, all ``B`` computed up front), its initial carry ``carry0[i]`` and
     fresh accumulators ``stats0``. Only those rows are copied, so a decision costs about what
     it costs without a queue. Decision ``t`` of scenario ``i`` uses ``fold_in(key_i, t + 1)``
-    (split into the policy's and the simulator's key, as :func:`jaxnav.sim.driver.drive`
-    does), so a scenario's episode is the one :func:`run_scenarios` simulates without a queue.
+    (:func:`~jaxnav.sim.scenarios.scenario_step_key`, split into the policy's and the
+    simulator's key as :func:`jaxnav.sim.driver.drive` does), so a scenario's episode is the
+    one :func:`run_scenarios` simulates without a queue.
     A ``lax.while_loop`` runs until every scenario has ended. Under ``jax.vmap`` (a sweep) name
     the mapped axis (``vmap(..., axis_name=sweep_axis)``): the loop then runs until every
     member's scenarios have ended with one unbatched condition; without it ``vmap`` turns the
@@ -230,7 +231,7 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
                 out=broadcast(public_stats(stats0), b))
 
     def body(c):
-        k = jax.vmap(lambda key, t: jax.random.fold_in(key, t + 1))(keys[c["sid"]], c["t"])
+        k = jax.vmap(scenario_step_key)(keys[c["sid"]], c["t"])
         k_pol, k_env = driver.split_decision_keys(k)
         seen, action, extras, carry, state, ob, result = step(c["state"], c["ob"], c["carry"], k_pol, k_env)
         stats = fold_batch(c["stats"], c["t"], seen, action, extras, result)

@@ -40,10 +40,15 @@ def scenario_reset_keys(keys: jax.Array) -> jax.Array:
     return jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
 
 
+def scenario_step_key(key: jax.Array, t) -> jax.Array:
+    """The key of step (or decision) ``t`` of the scenario of ``key``: ``fold_in(key, t + 1)``."""
+    return jax.random.fold_in(key, t + 1)
+
+
 def scenario_step_keys(keys: jax.Array, steps: int) -> jax.Array:
     """The keys of steps (or decisions) ``t = 0..steps-1`` of each scenario of ``keys``
-    ``[B, 2]``: ``fold_in(key, t + 1)`` (``[steps, B, 2]``, time-major for ``lax.scan``)."""
-    return jax.vmap(lambda t: jax.vmap(lambda k: jax.random.fold_in(k, t + 1))(keys))(jnp.arange(steps))
+    ``[B, 2]``: :func:`scenario_step_key` (``[steps, B, 2]``, time-major for ``lax.scan``)."""
+    return jax.vmap(lambda t: jax.vmap(lambda k: scenario_step_key(k, t))(keys))(jnp.arange(steps))
 
 
 def with_pedestrians(params, pedestrians: bool | None):
