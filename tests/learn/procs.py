@@ -15,7 +15,7 @@ def env(**extra):
     out = {k: v for k, v in os.environ.items() if not k.startswith(("JAXNAV_", "JAX_COORDINATOR", "XLA_FLAGS"))}
     out.update(PYTHONPATH=ROOT + os.pathsep + out.get("PYTHONPATH", ""), **extra)
     # the suite's optimisation level (tests/conftest.py) carries over; other XLA flags do not
-    level = [f for f in os.environ.get("XLA_FLAGS", "").split() if f.startswith("--xla_backend_optimization_level")]
+    level = [f for f in os.environ.get("XLA_FLAGS", "").split() if f.startswith(("--xla_backend_optimization_level", "--xla_cpu_use_fusion_emitters"))]
     flags = " ".join(level + out.get("XLA_FLAGS", "").split())
     if flags:
         out["XLA_FLAGS"] = flags
