@@ -1,12 +1,13 @@
-"""Suite-wide settings: the suite's XLA programs compile at LLVM optimisation level 0.
+"""Suite-wide settings: the suite's XLA programs compile at LLVM optimisation level 0 with XLA's
+CPU elemental emitters instead of its fusion emitters.
 
 The suite is bound by XLA compiles (most tests compile a tiny program once and run it a few
-steps), and LLVM's optimisation passes are most of a CPU compile. At level 0 a training-loop
-test compiles about a third faster, while tests that run long simulations run about as fast
-as before (``docs/performance.md``, measured). What the programs compute is the same up to
-float rounding (the golden numbers' tolerance covers it). Set ``XLA_FLAGS`` yourself (any
-``--xla_backend_optimization_level``) to test at another level; checks started in fresh
-processes (``tests/learn/procs.py``) inherit the level.
+steps). LLVM's optimisation passes and the fusion emitters are most of a CPU compile: with both
+settings a tiny training update compiles in less than half the time level 0 alone takes, while
+tests that run long simulations run about as fast as before (``docs/performance.md#tests``,
+measured). What the programs compute is the same up to float rounding (the golden numbers'
+tolerance covers it). Set either flag in ``XLA_FLAGS`` yourself to test with another setting;
+checks started in fresh processes (``tests/learn/procs.py``) inherit both.
 """
 
 import os
@@ -31,13 +32,15 @@ if EMITTER_FLAG not in os.environ.get("XLA_FLAGS", ""):
 # late. Seconds on one worker, as measured (`docs/performance.md#tests`); a file not named here
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
-    "tests/learn/test_trainer.py": 325, "tests/learn/test_variants.py": 260, "tests/learn/test_distribute.py": 175,
-    "tests/test_policies.py": 165, "tests/test_evaluate.py": 140, "tests/test_notebook.py": 112,
-    "tests/learn/test_multihost.py": 97, "tests/test_golden.py": 97, "tests/test_study.py": 75,
-    "tests/learn/test_identify.py": 65, "tests/learn/test_run_cli.py": 41, "tests/test_belief.py": 39,
-    "tests/learn/test_sweep.py": 38, "tests/nets/test_graph.py": 35, "tests/sim/test_driver.py": 33,
-    "tests/nets/test_encoder.py": 25, "tests/nets/test_policy.py": 23, "tests/learn/test_pretrain.py": 22,
-    "tests/sim/test_env.py": 22, "tests/nets/test_heads.py": 14, "tests/sim/test_interactions.py": 13,
+    "tests/learn/test_trainer.py": 141, "tests/test_policies.py": 114,
+    "tests/learn/test_variants.py": 95, "tests/learn/test_distribute.py": 74,
+    "tests/test_evaluate.py": 54, "tests/learn/test_multihost.py": 54, "tests/test_notebook.py": 45,
+    "tests/test_study.py": 39, "tests/learn/test_run_cli.py": 34, "tests/test_golden.py": 32,
+    "tests/nets/test_encoder.py": 29, "tests/learn/test_identify.py": 26,
+    "tests/nets/test_policy.py": 20, "tests/sim/test_driver.py": 17, "tests/learn/test_sweep.py": 17,
+    "tests/test_belief.py": 15, "tests/nets/test_graph.py": 14, "tests/sim/test_env.py": 14,
+    "tests/learn/test_pretrain.py": 11, "tests/sim/test_world.py": 9,
+    "tests/learn/test_checkpoint.py": 7,
 }
 
 
