@@ -176,6 +176,10 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == R.HOLDS
     assert verdicts["TP adds to ISI(a)"] == R.NOT
     assert verdicts["GAT beats GCN / SAGE"] == R.UNMEASURED
+    # an unmeasurable claim names the cells it still needs, not those that finished
+    measured = {c["claim"]: c["measured"] for c in R.claims(res)}
+    assert measured["ISI(a) beats ISI(c)"] == "cells missing: `isi_c`"
+    assert measured["GAT beats GCN / SAGE"] == "cells missing: `full`, `full_gcn`, `full_sage`"
     small = R.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", [0.62, 0.63, 0.64])})
     assert {c["claim"]: c["verdict"] for c in R.claims(small)}["ISI(a) +76.9 % over Base"] == R.PARTLY
     # the learning-speed measure: first crossing of the smoothed curve, never = None; stuck seeds

@@ -320,7 +320,7 @@ def _cmp_text(res, a, b, c, metric="completion") -> str:
 def _better(res, claim, paper, a, b, metric="completion_rate", test="p_sweep", p=0.5, why_not=OBSERVABLE):
     c = _pair(res, a, b, test, p, metric)
     if c is None:
-        return _unmeasured(claim, paper, [a, b])
+        return _unmeasured(res, claim, paper, [a, b])
     text = _cmp_text(res, a, b, c, metric.replace("_rate", "").replace("_", " "))
     if shown(c["d"], c["p"], +1):
         return dict(claim=claim, paper=paper, measured=text, verdict=HOLDS, reason="")
@@ -329,8 +329,11 @@ def _better(res, claim, paper, a, b, metric="completion_rate", test="p_sweep", p
     return dict(claim=claim, paper=paper, measured=text, verdict=NOT, reason=f"{NOISE}; {why_not}")
 
 
-def _unmeasured(claim, paper, cells):
-    return dict(claim=claim, paper=paper, measured=f"cells missing: {', '.join(f'`{c}`' for c in cells)}",
+def _unmeasured(res, claim, paper, cells):
+    """The verdict of a claim the tier cannot judge yet: the claim needs ``cells``; those of them
+    without a finished summary in ``res`` are named (all of them where none is a cell name)."""
+    missing = [c for c in cells if c not in res.trained] or cells
+    return dict(claim=claim, paper=paper, measured=f"cells missing: {', '.join(f'`{c}`' for c in missing)}",
                 verdict=UNMEASURED, reason="the tier has not run them")
 
 
@@ -340,7 +343,7 @@ def claims(res: Results) -> list[dict]:
     c = _pair(res, "isi_a", "base")
     paper = "Base+ISI(a) improves the average completion rate by 76.9 % over Base"
     if c is None:
-        out.append(_unmeasured("ISI(a) +76.9 % over Base", paper, ["isi_a", "base"]))
+        out.append(_unmeasured(res, "ISI(a) +76.9 % over Base", paper, ["isi_a", "base"]))
     else:
         rel = c["d"] / max(float(np.mean(c["b"])), 1e-9)
         text = _cmp_text(res, "isi_a", "base", c) + f"; relative {rel:+.1%}"
@@ -352,7 +355,7 @@ def claims(res: Results) -> list[dict]:
     # 2. (a) best of the five variants
     variants = [v for v in ("isi_b", "isi_c", "isi_d", "isi_e") if v in res.trained]
     if "isi_a" not in res.trained or len(variants) < 4:
-        out.append(_unmeasured("ISI(a) best of the five variants", "Base+ISI(a) performs the best among the five "
+        out.append(_unmeasured(res, "ISI(a) best of the five variants", "Base+ISI(a) performs the best among the five "
                                "variants", ["isi_a", "isi_b", "isi_c", "isi_d", "isi_e"]))
     else:
         pairs = {v: _pair(res, "isi_a", v) for v in variants}
@@ -381,7 +384,7 @@ def claims(res: Results) -> list[dict]:
     c_base, c_inf = _pair(res, "isi_e", "base"), _pair(res, "isi_e", "isi_a", metric="trait_acc")
     paper = "Base+ISI(e) outperforms Base only slightly, and its ISI accuracy is much worse than the others'"
     if c_base is None or c_inf is None:
-        out.append(_unmeasured("ISI(e) minor", paper, ["isi_e", "base", "isi_a"]))
+        out.append(_unmeasured(res, "ISI(e) minor", paper, ["isi_e", "base", "isi_a"]))
     else:
         text = _cmp_text(res, "isi_e", "base", c_base) + "; " + _cmp_text(res, "isi_e", "isi_a", c_inf, "trait acc")
         worse_inf = shown(c_inf["d"], c_inf["p"], -1)
@@ -412,7 +415,7 @@ def _learning_claim(res):
     isi = [n for n in ("isi_a", "full") if n in res.trained and res.trained[n].get("curve")]
     non = [n for n in ("base", "tp_is") if n in res.trained and res.trained[n].get("curve")]
     if not isi or not non:
-        return _unmeasured("Learning faster and more stable with ISI", paper, ["isi_a", "full", "base", "tp_is"])
+        return _unmeasured(res, "Learning faster and more stable with ISI", paper, ["isi_a", "full", "base", "tp_is"])
     budget = max(max(res.trained[n]["curve"]["env_steps"]) for n in isi + non)
 
     def speed(names):           # steps to the level per seed; a seed that never gets there counts as the budget
@@ -435,7 +438,7 @@ def _growth_claim(res):
     paper = "the ISI gain is largest in environments with more aggressive drivers"
     lo, hi = _pair(res, "isi_a", "base", p=0.5), _pair(res, "isi_a", "base", p=0.9)
     if lo is None or hi is None:
-        return _unmeasured("ISI gain grows with p(Aggressive)", paper, ["isi_a", "base"])
+        return _unmeasured(res, "ISI gain grows with p(Aggressive)", paper, ["isi_a", "base"])
     # the gain per seed pair (same seed index) at each p, then the growth across seeds
     ga = np.asarray(lo["a"]) - np.asarray(lo["b"])
     gb = np.asarray(hi["a"]) - np.asarray(hi["b"])
@@ -450,7 +453,7 @@ def _timeout_claim(res):
     paper = "at p(Aggressive) 0.9 most failures of the methods without ISI(a) are time-outs"
     names = [n for n in ("base", "base_a2c", "tp_is") if n in res.trained]
     if not names:
-        return _unmeasured("Time-outs dominate the non-ISI failures at p 0.9", paper, ["base", "tp_is"])
+        return _unmeasured(res, "Time-outs dominate the non-ISI failures at p 0.9", paper, ["base", "tp_is"])
     parts, ok = [], []
     for n in names:
         t, c = res.values(n, "p_sweep", 0.9, "timeout_rate"), res.values(n, "p_sweep", 0.9, "collision_rate")
@@ -459,7 +462,7 @@ def _timeout_claim(res):
         parts.append(f"{res.method(n)}: timeout {fmt(t)}, collision {fmt(c)}")
         ok.append(np.mean(t) > np.mean(c))
     if not ok:
-        return _unmeasured("Time-outs dominate the non-ISI failures at p 0.9", paper, names)
+        return _unmeasured(res, "Time-outs dominate the non-ISI failures at p 0.9", paper, names)
     v = HOLDS if all(ok) else (PARTLY if any(ok) else NOT)
     return dict(claim="Time-outs dominate the non-ISI failures at p 0.9", paper=paper, measured="; ".join(parts),
                 verdict=v, reason="" if v == HOLDS else "collisions are the larger share for some of them")
@@ -475,7 +478,7 @@ def _manipulation_claims(res):
             ("Aggr→Cons: more collisions, fewer time-outs", "aggr2cons",
              "Aggr. to Cons. raises the collision rate and slightly lowers the timeout rate", (+1, -1))):
         if n is None:
-            out.append(_unmeasured(claim, paper, ["full"]))
+            out.append(_unmeasured(res, claim, paper, ["full"]))
             continue
         col = (res.values(n, test, 0.5, "collision_rate"), res.values(n, "p_sweep", 0.5, "collision_rate"))
         tmo = (res.values(n, test, 0.5, "timeout_rate"), res.values(n, "p_sweep", 0.5, "timeout_rate"))
@@ -494,7 +497,7 @@ def _pedestrian_claim(res):
     paper = "without pedestrians the completion rate is higher for every method"
     names = [n for n in _cells(res) + _bases(res) if res.row(n, "no_pedestrians", 0.5) is not None]
     if not names:
-        return _unmeasured("No pedestrians → higher completion for every method", paper, ["any"])
+        return _unmeasured(res, "No pedestrians → higher completion for every method", paper, ["any"])
     higher, lower = [], []
     for n in names:
         w, wo = res.values(n, "p_sweep", 0.5, "completion_rate"), res.values(n, "no_pedestrians", 0.5, "completion_rate")
@@ -509,7 +512,7 @@ def _pedestrian_claim(res):
 def _gnn_claim(res):
     paper = "ST-GAT achieves the best performance (no significant gap between the GNNs)"
     if not all(n in res.trained for n in ("full", "full_gcn", "full_sage")):
-        return _unmeasured("GAT beats GCN / SAGE", paper, ["full", "full_gcn", "full_sage"])
+        return _unmeasured(res, "GAT beats GCN / SAGE", paper, ["full", "full_gcn", "full_sage"])
     cg, cs = _pair(res, "full", "full_gcn"), _pair(res, "full", "full_sage")
     text = f"vs GCN Δ = {cg['d']:+.3f} (p = {fmt_p(cg['p'])}); vs SAGE Δ = {cs['d']:+.3f} (p = {fmt_p(cs['p'])})"
     best = cg["d"] >= 0 and cs["d"] >= 0
@@ -525,7 +528,7 @@ def _transfer_claim(res):
     a, b = res.values("full", "t_junction", 0.5, "completion_rate"), res.values("full_t_junction", "p_sweep", 0.5,
                                                                                "completion_rate")
     if not a or not b:
-        return _unmeasured("Transfer ≈ trained on the T-junction", paper, ["full", "full_t_junction"])
+        return _unmeasured(res, "Transfer ≈ trained on the T-junction", paper, ["full", "full_t_junction"])
     d, pv = welch(a, b)
     text = f"transferred {fmt(a)} vs trained there {fmt(b)}: Δ = {d:+.3f}, Welch p = {fmt_p(pv)}"
     v = HOLDS if (math.isnan(pv) and abs(d) < 0.05) or (not math.isnan(pv) and pv >= ALPHA) or d > 0 else NOT
