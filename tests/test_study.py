@@ -176,6 +176,13 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == R.HOLDS
     assert verdicts["TP adds to ISI(a)"] == R.NOT
     assert verdicts["GAT beats GCN / SAGE"] == R.UNMEASURED
+    # one line per machine as described (the kernel build differs from one VM to the next)
+    hw = dict(processor="x86_64", cpu_count=2, devices=["cpu"], jax="0.10.2")
+    two = R.Results({n: {**_cell(n, a), "hardware": {**hw, "platform": f"Linux-{n}"}} for n in ("base", "isi_a")})
+    assert R.machine_lines(two) == ["Measured on: x86_64, 2 cores, cpu, jax 0.10.2."]
+    two.cells["isi_a"]["hardware"]["cpu_count"] = 16
+    assert R.machine_lines(two) == ["Measured on: x86_64, 16 cores, cpu, jax 0.10.2 (`isi_a`).",
+                                    "Measured on: x86_64, 2 cores, cpu, jax 0.10.2 (`base`)."]
     # an unmeasurable claim names the cells it still needs, not those that finished
     measured = {c["claim"]: c["measured"] for c in R.claims(res)}
     assert measured["ISI(a) beats ISI(c)"] == "cells missing: `isi_c`"

@@ -540,6 +540,19 @@ def _transfer_claim(res):
 # THE REPORT
 # ================================================================================================
 
+def machine_lines(res: Results) -> list[str]:
+    """One "Measured on" line per machine as the report describes it (processor, cores,
+    devices, jax; not the kernel build, which names the virtual machine), naming the cells
+    measured on each when there are several."""
+    machines: dict[str, list[str]] = {}
+    for name in sorted(res.cells):
+        d = res.cells[name].get("hardware", {})
+        machines.setdefault(f"{d.get('processor', '?')}, {d.get('cpu_count', '?')} cores, "
+                            f"{'/'.join(d.get('devices', []))}, jax {d.get('jax', '?')}", []).append(name)
+    return [f"Measured on: {m}" + (f" (`{'`, `'.join(names)}`)" if len(machines) > 1 else "") + "."
+            for m, names in sorted(machines.items())]
+
+
 def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     """``RESULTS.md``'s text from the summaries in ``results_dir`` (deterministic)."""
     res = Results(load_cells(results_dir))
@@ -555,11 +568,7 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     failed = "; ".join(f"`{c}` ({(res.failed[c].get('error') or '')[:80]})" for c in sorted(res.failed))
     lines += [f"Cells finished: {len(done)} ({', '.join(f'`{c}`' for c in done) or 'none'})"
               + (f"; failed: {failed}" if failed else "") + ".", ""]
-    hw = sorted({json.dumps(s.get("hardware", {}), sort_keys=True) for s in res.cells.values()})
-    for h in hw:
-        d = json.loads(h)
-        lines.append(f"Measured on: {d.get('processor', '?')}, {d.get('cpu_count', '?')} cores, "
-                     f"{'/'.join(d.get('devices', []))}, jax {d.get('jax', '?')}.")
+    lines += machine_lines(res)
     if done:
         sec = [(n, res.trained[n]) for n in done]
         lines += ["", "| cell | method | seeds | env-steps per seed | wall h | peak memory GiB | commit |",
