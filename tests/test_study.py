@@ -176,6 +176,12 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == R.HOLDS
     assert verdicts["TP adds to ISI(a)"] == R.NOT
     assert verdicts["GAT beats GCN / SAGE"] == R.UNMEASURED
+    # a seed stuck in training is named where it widens the noise
+    stuck_lstm = {**res.trained["isi_a_lstm"], "curve": {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.0, 0.0], [0.4, 0.9]]}}
+    res_stuck = R.Results({**res.cells, "isi_a_lstm": stuck_lstm})
+    why = {c["claim"]: c["reason"] for c in R.claims(res_stuck)}["ISI(a) beats ISI(a)-LSTM"]
+    assert why.startswith(f"{R.NOISE}, widened by 1 of 3 seeds of `isi_a_lstm` stuck in training"), why
+    assert "stuck" not in {c["claim"]: c["reason"] for c in R.claims(res)}["ISI(a) beats ISI(a)-LSTM"]
     # one line per machine as described (the kernel build differs from one VM to the next)
     hw = dict(processor="x86_64", cpu_count=2, devices=["cpu"], jax="0.10.2")
     two = R.Results({n: {**_cell(n, a), "hardware": {**hw, "platform": f"Linux-{n}"}} for n in ("base", "isi_a")})

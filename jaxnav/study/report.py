@@ -326,7 +326,21 @@ def _better(res, claim, paper, a, b, metric="completion_rate", test="p_sweep", p
         return dict(claim=claim, paper=paper, measured=text, verdict=HOLDS, reason="")
     if shown(c["d"], c["p"], -1):
         return dict(claim=claim, paper=paper, measured=text, verdict=NOT, reason=f"the opposite is shown; {why_not}")
-    return dict(claim=claim, paper=paper, measured=text, verdict=NOT, reason=f"{NOISE}; {why_not}")
+    stuck_seeds = _stuck_note(res, a, b)
+    noise = f"{NOISE}, widened by {stuck_seeds}" if stuck_seeds else NOISE
+    return dict(claim=claim, paper=paper, measured=text, verdict=NOT, reason=f"{noise}; {why_not}")
+
+
+def _stuck_note(res, *cells) -> str:
+    """Which of ``cells`` have seeds that stayed stuck in training (:func:`stuck`), in words
+    ("1 of 3 seeds of `isi_c` stuck ..."); empty when none did."""
+    notes = []
+    for n in cells:
+        curve = res.trained.get(n, {}).get("curve")
+        st = stuck(curve) if curve and curve.get("per_seed") else []
+        if any(st):
+            notes.append(f"{sum(st)} of {len(st)} seeds of `{n}`")
+    return (" and ".join(notes) + f" stuck in training (completion < {STUCK_BELOW} at the end)") if notes else ""
 
 
 def _unmeasured(res, claim, paper, cells):
