@@ -182,6 +182,16 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     why = {c["claim"]: c["reason"] for c in R.claims(res_stuck)}["ISI(a) beats ISI(a)-LSTM"]
     assert why.startswith(f"{R.NOISE}, widened by 1 of 3 seeds of `isi_a_lstm` stuck in training"), why
     assert "stuck" not in {c["claim"]: c["reason"] for c in R.claims(res)}["ISI(a) beats ISI(a)-LSTM"]
+    # transfer: Base's pair alone gives at most "partly"; the full method's pair decides
+    def t_cells(transferred, there, name):
+        four = _cell(name, [0.9, 0.9, 0.9])
+        four["eval"]["t_junction"] = _cell(name, transferred)["eval"]["p_sweep"]
+        return {name: four, f"{name}_t_junction": _cell(f"{name}_t_junction", there, layout="t_junction")}
+    transfer = lambda cells: {c["claim"]: c for c in R.claims(R.Results(cells))}["Transfer ≈ trained on the T-junction"]
+    base_only = transfer(t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"))
+    assert base_only["verdict"] == R.PARTLY and base_only["measured"].startswith("base: transferred 0.920")
+    worse = {**t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"), **t_cells([0.5, 0.52, 0.51], [0.9, 0.91, 0.92], "full")}
+    assert transfer(worse)["verdict"] == R.NOT
     # one line per machine as described (the kernel build differs from one VM to the next)
     hw = dict(processor="x86_64", cpu_count=2, devices=["cpu"], jax="0.10.2")
     two = R.Results({n: {**_cell(n, a), "hardware": {**hw, "platform": f"Linux-{n}"}} for n in ("base", "isi_a")})

@@ -538,16 +538,32 @@ def _gnn_claim(res):
 
 
 def _transfer_claim(res):
+    """The paper's method (``full``) transferred to the T-junction against the same method trained
+    there; where only Base has both cells, Base's pair is measured and the verdict is at most
+    ``partly`` (the claim is the paper's method's)."""
+    claim = "Transfer ≈ trained on the T-junction"
     paper = "the policy trained on the four-way and tested on the T-junction is comparable to one trained there"
-    a, b = res.values("full", "t_junction", 0.5, "completion_rate"), res.values("full_t_junction", "p_sweep", 0.5,
-                                                                               "completion_rate")
-    if not a or not b:
-        return _unmeasured(res, "Transfer ≈ trained on the T-junction", paper, ["full", "full_t_junction"])
-    d, pv = welch(a, b)
-    text = f"transferred {fmt(a)} vs trained there {fmt(b)}: Δ = {d:+.3f}, Welch p = {fmt_p(pv)}"
-    v = HOLDS if (math.isnan(pv) and abs(d) < 0.05) or (not math.isnan(pv) and pv >= ALPHA) or d > 0 else NOT
-    return dict(claim="Transfer ≈ trained on the T-junction", paper=paper, measured=text, verdict=v,
-                reason="" if v == HOLDS else "the transferred policy is shown worse")
+    texts, verdicts = [], {}
+    for four_way, there in (("full", "full_t_junction"), ("base", "base_t_junction")):
+        a = res.values(four_way, "t_junction", 0.5, "completion_rate")
+        b = res.values(there, "p_sweep", 0.5, "completion_rate")
+        if not a or not b:
+            continue
+        d, pv = welch(a, b)
+        texts.append(f"{res.method(four_way)}: transferred {fmt(a)} vs trained there {fmt(b)}: Δ = {d:+.3f}, "
+                     f"Welch p = {fmt_p(pv)}")
+        verdicts[four_way] = (math.isnan(pv) and abs(d) < 0.05) or (not math.isnan(pv) and pv >= ALPHA) or d > 0
+    if not verdicts:
+        return _unmeasured(res, claim, paper, ["full", "full_t_junction"])
+    text = "; ".join(texts)
+    if "full" in verdicts:
+        v = HOLDS if verdicts["full"] else NOT
+        reason = "" if v == HOLDS else "the transferred policy is shown worse"
+    else:
+        v = PARTLY if verdicts["base"] else NOT
+        reason = ("shown for Base only: `full_t_junction` has not run" if verdicts["base"]
+                  else "the transferred Base is shown worse")
+    return dict(claim=claim, paper=paper, measured=text, verdict=v, reason=reason)
 
 
 # ================================================================================================
