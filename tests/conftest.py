@@ -14,16 +14,13 @@ import os
 
 import pytest
 
-OPT_FLAG = "--xla_backend_optimization_level"
-TEST_OPT_LEVEL = f"{OPT_FLAG}=0"
-EMITTER_FLAG = "--xla_cpu_use_fusion_emitters"
-TEST_EMITTERS = f"{EMITTER_FLAG}=false"
+# the suite's XLA flags and their values (each applied unless XLA_FLAGS already sets it)
+SUITE_XLA_FLAGS = {"--xla_backend_optimization_level": "0", "--xla_cpu_use_fusion_emitters": "false"}
 
 # before any test initialises a JAX backend (XLA reads the flags then, not at import)
-if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()
-if EMITTER_FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_EMITTERS).strip()
+for _flag, _value in SUITE_XLA_FLAGS.items():
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_flag}={_value}".strip()
 
 # Longest files first. xdist's `--dist loadfile` hands each worker whole files from a queue in
 # collection order (`--no-loadscope-reorder`, pyproject.toml; its default orders files by their
