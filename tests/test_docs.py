@@ -24,7 +24,7 @@ def test_readme_and_pages_are_short():
 
 def test_no_development_history_in_docs_code_or_configs():
     files = [os.path.join(ROOT, "README.md"), *PAGES]
-    for pattern in ("jaxnav/**/*.py", "configs/**/*.yaml", "studies/*.yaml", "bench/*.py", "research/*.py",
+    for pattern in ("results/*.md", "jaxnav/**/*.py", "configs/**/*.yaml", "studies/*.yaml", "bench/*.py", "research/*.py",
                     "train.py", "eval.py", "study.py"):
         files += glob.glob(os.path.join(ROOT, pattern), recursive=True)
     hits = [f"{os.path.relpath(f, ROOT)}: {m.group(0)!r}" for f in files for m in HISTORY.finditer(_read(f))]
@@ -45,3 +45,35 @@ def test_where_to_change_what_names_every_module():
         if rel not in table and f"`{name}`" not in table and f"/ `{name}`" not in table:
             missing.append(rel)
     assert not missing, f"modules without a row in README's 'where to change what': {missing}"
+
+
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def _anchor(heading):
+    """GitHub's anchor of a markdown heading: lower case, punctuation dropped, spaces to '-'."""
+    text = heading.strip().lower().replace("`", "")
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def _anchors(path):
+    return {_anchor(line.lstrip("#")) for line in _read(path).splitlines() if re.match(r"#{1,6} ", line)}
+
+
+def test_relative_links_and_anchors_resolve():
+    pages = [os.path.join(ROOT, "README.md"), *PAGES, *glob.glob(os.path.join(ROOT, "results", "**", "*.md"),
+                                                                  recursive=True)]
+    broken = []
+    for page in pages:
+        for target in LINK.findall(_read(page)):
+            if re.match(r"[a-z]+:", target):
+                continue                                    # http(s), mailto: not checked offline
+            path, _, anchor = target.partition("#")
+            resolved = os.path.normpath(os.path.join(os.path.dirname(page), path)) if path else page
+            if not os.path.exists(resolved):
+                broken.append(f"{os.path.relpath(page, ROOT)}: {target} (no such file)")
+            elif anchor and resolved.endswith(".md") and anchor not in _anchors(resolved):
+                broken.append(f"{os.path.relpath(page, ROOT)}: {target} (no such heading)")
+    assert not broken, broken
+    assert _anchor(" Headroom: does the world pose the paper's problem?") == \
+        "headroom-does-the-world-pose-the-papers-problem"

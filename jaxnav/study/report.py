@@ -297,7 +297,7 @@ def gnn_table(res: Results) -> list[str]:
 
 HOLDS, PARTLY, NOT, UNMEASURED = "holds", "partly", "does not hold", "not measurable here"
 NOISE = "the difference is inside the seed noise"
-# why a learned gap stays small in this world (docs/results.md: a Bayes filter on the motion
+# why a learned gap stays small in this world (results/measurements.md: a Bayes filter on the motion
 # alone, planner_motion, drives as well as the planner told the true internal states)
 OBSERVABLE = ("in this world the observed motion reveals the internal states (planner_motion, a Bayes "
               "filter on the motion, drives about as well as planner_informed), so labels speed learning "
