@@ -12,8 +12,12 @@ recorded as failed (the error names the updates) and the study goes on.
   --dry-run         print the plan and stop
   --report          regenerate the report from the summaries and stop
   --fresh           retrain the --only cells even if they have finished summaries
+  --compare DIR     compare the summaries in DIR (a retraining, e.g. ``--only CELL --results DIR``)
+                    with those of the tier (or ``--results``): every figure against twice the
+                    pooled seed std; exit status 1 when one is outside it
 
-Exit status 2 on bad input (a spec, tier or cell that does not exist), 1 when a cell failed.
+Exit status 2 on bad input (a spec, tier or cell that does not exist), 1 when a cell failed
+(or, with ``--compare``, did not reproduce).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ def parse_args(argv=None):
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--report", action="store_true")
     ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--compare", default=None, metavar="DIR", help="a results directory to compare with the tier's")
     ap.add_argument("--results", default=None, help="summaries and report (default: results/<tier>)")
     ap.add_argument("--runs", default="runs/study", help="run directories (default: runs/study)")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -66,6 +71,15 @@ def main(argv=None) -> int:
 
     results_dir = args.results or os.path.join("results", args.tier)
     only = [c for c in (args.only or []) if c != BASELINES] or None
+    if args.compare:
+        from jaxnav.study.compare import compare_dirs, comparison_text
+        try:
+            result = compare_dirs(results_dir, args.compare, only=only)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(comparison_text(result), end="")
+        return 0 if result["within"] else 1
     try:
         p = plan(args.spec, args.tier, only=only, run_dir=args.runs)
     except (SpecError, FileNotFoundError) as e:

@@ -15,6 +15,7 @@ import study as study_cli
 from jaxnav.study import SpecError, plan
 from jaxnav.study import cells as C
 from jaxnav.study import report as R
+from jaxnav.study.compare import compare_dirs, compare_values, config_differences
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "studies", "paper.yaml")
@@ -96,6 +97,8 @@ def test_kill_inside_and_between_cells_resumes(smoke, tmp_path, monkeypatch):
     resumed = C.run_cell(p.cells[0], p, out)                    # resumes from it
     whole = C.read_summary(results, "base")                     # the uninterrupted smoke cell
     assert resumed["curve"] == whole["curve"] and resumed["eval"] == whole["eval"]
+    same = compare_dirs(results, out, only=["base"])            # the retraining reproduces the cell
+    assert same["within"] and all(r["identical"] for r in same["cells"]["base"]["rows"])
     # killed between cells: the finished one is kept, the next runs on the second call
     calls = []
 
@@ -249,3 +252,34 @@ def test_the_commit_a_summary_records_ignores_the_studys_own_results(tmp_path):
     (tmp_path / "code.py").write_text("2\n")                          # the code changed
     assert C.git_commit(str(tmp_path)) == head + "+dirty"
     assert C.git_commit(str(tmp_path / "nowhere")) == "unknown"
+
+
+def test_a_retrained_cell_is_compared_figure_by_figure_against_twice_the_pooled_seed_std(tmp_path, capsys):
+    def write(d, cells):
+        os.makedirs(d / "cells", exist_ok=True)
+        for c in cells:
+            (d / "cells" / f"{c['cell']}.json").write_text(json.dumps(c))
+    # margin by hand: s = 0.01 and 0.02 -> pooled sqrt((1e-4 + 4e-4) / 2) = 0.01581, twice 0.03162
+    r = compare_values([0.90, 0.91, 0.92], [0.92, 0.94, 0.96])
+    assert math.isclose(r["margin"], 2 * math.sqrt(2.5e-4)) and math.isclose(r["diff"], 0.03)
+    assert r["within"] and not r["identical"]
+    assert not compare_values([0.90, 0.91, 0.92], [0.94, 0.95, 0.96])["within"]          # diff 0.04
+    assert compare_values([0.9], [0.9])["within"] and not compare_values([0.9], [0.91])["within"]
+    assert config_differences({"ppo": {"lr": 1, "n": 2}, "run": {"run_dir": "a"}},
+                              {"ppo": {"lr": 1, "n": 3}, "run": {"run_dir": "b"}}) == ["ppo.n"]
+    committed, again, other = tmp_path / "committed", tmp_path / "again", tmp_path / "other"
+    write(committed, [_cell("base", [0.90, 0.91, 0.92]), _cell("isi_a", [0.80, 0.81, 0.82])])
+    write(again, [_cell("base", [0.92, 0.94, 0.96])])
+    write(other, [{**_cell("base", [0.95, 0.96, 0.97]), "config": {"world": {"layout": "t_junction"}}}])
+    res = compare_dirs(str(committed), str(again))
+    assert list(res["cells"]) == ["base"] and res["within"] and len(res["cells"]["base"]["rows"]) == 3
+    out = compare_dirs(str(committed), str(other))
+    assert not out["within"] and out["cells"]["base"]["config_diff"] == ["world.layout"]
+    assert not any(r["within"] for r in out["cells"]["base"]["rows"])
+    args = ["--spec", SPEC, "--tier", "smoke", "--results", str(committed), "--compare"]
+    assert study_cli.main(args + [str(again)]) == 0
+    assert "3 of 3 within the noise" in capsys.readouterr().out
+    assert study_cli.main(args + [str(other)]) == 1
+    assert "configs differ in: world.layout" in capsys.readouterr().out
+    assert study_cli.main(args + [str(again), "--only", "isi_a"]) == 2          # not retrained: named
+    assert "isi_a" in capsys.readouterr().err
