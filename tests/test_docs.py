@@ -77,3 +77,29 @@ def test_relative_links_and_anchors_resolve():
     assert not broken, broken
     assert _anchor(" Headroom: does the world pose the paper's problem?") == \
         "headroom-does-the-world-pose-the-papers-problem"
+
+
+README_COLUMNS = {"always-go": "always_go", "planner, blind": "planner_blind", "Base": "base",
+                  "Base+ISI(GT)": "isi_gt", "Base+ISI(a)": "isi_a", "full (Base+ISI(a)+TP+IS)": "full",
+                  "planner, motion": "planner_motion", "planner, informed": "planner_informed"}
+
+
+def test_readme_results_table_is_the_committed_reports():
+    """Every completion in the README's results table is the one the committed cell files give
+    (``jaxnav.study.report.fmt`` over the seeds), so the README cannot drift from the study."""
+    from jaxnav.study import report as R
+
+    res = R.Results(R.load_cells(os.path.join(ROOT, "results", "default")))
+    readme = _read(os.path.join(ROOT, "README.md"))
+    section = readme[readme.index("## Results"):]
+    lines = [ln for ln in section[:section.index("\n## ", 1)].splitlines() if ln.startswith("|")]
+    header = [h.strip() for h in lines[0].strip("|").split("|")]
+    assert header[0] == "p(aggr)" and set(header[1:]) <= set(README_COLUMNS), header
+    checked = 0
+    for line in lines[2:]:
+        cols = [c.strip().replace("**", "") for c in line.strip("|").split("|")]
+        p = float(cols[0])
+        for name, text in zip(header[1:], cols[1:]):
+            assert text == R.fmt(res.values(README_COLUMNS[name], "p_sweep", p, "completion_rate")), (name, p)
+            checked += 1
+    assert checked == 3 * (len(header) - 1)
