@@ -21,7 +21,7 @@ included).
 field, e.g. ``--env vehicle_spawn_rate=0.4``: the same world for the policies and the
 identifiability run), so the headroom of a variant world is one command. ``--identify`` sets
 fields of :class:`jaxnav.learn.identify.IdentifyConfig` (checked): by default the paper's encoder
-at 4.8·10⁵ supervised steps (about 6 min here); the best reading found (docs/results.md) is
+at 4.8·10⁵ supervised steps (about 6 min here); the best reading found (results/measurements.md) is
 ``--identify motion_inputs=true relative_edges=true epochs=8 lr=2e-3 lr_schedule=cosine
 iterations=1800 observe_every=3 rollout_len=99`` (about 50 min: the encoder looks every 0.3 s,
 as the RL encoders do). The run shows a progress bar; ``--identify-checkpoint DIR``

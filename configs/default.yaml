@@ -1,5 +1,5 @@
 # The full method, Base+ISI(a)+TP+IS, sized for a 2-core CPU (one seed, 5e6 simulator steps).
-# Where a value differs from the paper the comment says so; docs/results.md has the
+# Where a value differs from the paper the comment says so; results/measurements.md has the
 # measurements behind each choice.
 run:
   name: default

@@ -16,7 +16,7 @@ heads only (``isi: a`` / ``c`` / ``d`` with ``tp``).
 Measured on a trained default full method (``--envs 32``): the TP gradient on the encoder is 43x
 the ISI gradient and points slightly against it (cosine -0.24; -0.18 and 40x over all 64
 environments) — the encoder learns to predict trajectories, and the inference head reads what
-that leaves (docs/results.md).
+that leaves (results/measurements.md).
 """
 
 from __future__ import annotations

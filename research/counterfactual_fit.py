@@ -19,7 +19,7 @@ the rows see the same scenarios.
 With the default config (``--seed 0``, ``1``, ``2``): pre-trained on p = 0.5 the predictor's
 held-out ADE is 0.650 / 0.614 / 0.569 m at p = 0.5 / 0.7 / 0.9 (seed std 0.03-0.04), over p
 0.5-0.7 (``--spread 0.2``) 0.667 / 0.628 / 0.580 — the same within the seeds' spread
-(docs/results.md).
+(results/measurements.md).
 """
 
 from __future__ import annotations

@@ -103,3 +103,19 @@ def test_readme_results_table_is_the_committed_reports():
             assert text == R.fmt(res.values(README_COLUMNS[name], "p_sweep", p, "completion_rate")), (name, p)
             checked += 1
     assert checked == 3 * (len(header) - 1)
+
+
+REPO_PATH = re.compile(r"(?<![\w/<.])((?:docs|results|configs|bench|research|studies|examples|tests)/"
+                       r"[\w./-]*\w\.(?:md|yaml|py|png|json|ipynb))")
+
+
+def test_repository_paths_named_in_code_configs_and_docs_exist():
+    """A file named by its repository path in a docstring, comment, config or page exists."""
+    files = [os.path.join(ROOT, "README.md"), *PAGES, *glob.glob(os.path.join(ROOT, "results", "*.md"))]
+    for pattern in ("jaxnav/**/*.py", "configs/**/*.yaml", "studies/*.yaml", "bench/*.py", "research/*.py",
+                    "train.py", "eval.py", "study.py", "pyproject.toml"):
+        files += glob.glob(os.path.join(ROOT, pattern), recursive=True)
+    missing = sorted({f"{os.path.relpath(f, ROOT)}: {m}" for f in files for m in REPO_PATH.findall(_read(f))
+                      if not os.path.exists(os.path.join(ROOT, m))})
+    assert not missing, missing
+    assert REPO_PATH.findall("see docs/results.md, results/<tier>/RESULTS.md") == ["docs/results.md"]
