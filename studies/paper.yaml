@@ -29,6 +29,7 @@ tiers:
     episodes: 1000
     cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_full]
     render: [full]
+    baselines_from: default   # the scripted policies and planners do not train: the default tier's rows
 
 # simulator steps per second of training, all seeds together, on the 2-core CPU: what the default
 # tier's cells took (3 seeds x 5e6 steps over their summary's train_seconds; isi_gt and isi_a ran

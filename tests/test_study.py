@@ -130,7 +130,7 @@ def test_a_non_finite_cell_is_recorded_as_failed_and_the_study_goes_on(tmp_path,
     assert "updates 3..4" in capsys.readouterr().err
 
 
-def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys):
+def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys, tmp_path):
     assert study_cli.main(["--spec", SPEC, "--tier", "default", "--dry-run", "--results", "/nonexistent"]) == 0
     out = capsys.readouterr().out
     assert "tier default: 18 cell(s), 1000 scenarios" in out and "full_t_junction" in out and "paper_full" not in out
@@ -144,6 +144,10 @@ def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys):
     assert {c.name for c in p.cells} >= {"base", "isi_gt", "isi_a", "full"}
     assert all(c.cfg.ppo.total_env_steps == 10_000_000 and c.cfg.run.num_seeds == 3 for c in p.cells)
     assert next(c for c in p.cells if c.name == "paper_full").cfg.policy.input == "flat"
+    bad = tmp_path / "spec.yaml"
+    bad.write_text(open(SPEC).read().replace("baselines_from: default", "baselines_from: nope"))
+    with pytest.raises(SpecError, match=r"tier 'paper' baselines_from must name another tier, got 'nope'"):
+        plan(str(bad), "paper")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -233,6 +237,30 @@ def test_interrupted_baselines_resume_after_the_last_finished_policy(smoke, tmp_
     assert s["eval"]["always_go"]["p_sweep"] == [row] and not os.path.exists(partial)
     assert C.read_summary(out, "baselines")["eval"] == s["eval"]
 
+
+
+def test_a_tier_takes_over_the_baselines_another_tier_finished(smoke, tmp_path, monkeypatch):
+    """baselines_from: the rows the named tier finished on as many scenarios are taken over (and
+    named in reused_from), nothing is evaluated again; other scenario counts are not taken."""
+    import dataclasses
+
+    results, _ = smoke
+    p = dataclasses.replace(plan(SPEC, "smoke"), baselines_from="default")
+    other = C.read_summary(results, "baselines")
+    os.makedirs(tmp_path / "default" / "cells")
+    (tmp_path / "default" / "cells" / "baselines.json").write_text(json.dumps({**other, "git_commit": "abc"}))
+
+    def no_evaluation(*a, **kw):
+        raise AssertionError("a baseline the other tier finished was evaluated again")
+
+    monkeypatch.setattr(C, "evaluate_policy", no_evaluation)
+    s = C.run_baselines(p, str(tmp_path / "smoke"))
+    assert s["eval"] == other["eval"]
+    assert s["reused_from"] == {"tier": "default", "git_commit": "abc", "rows": ["always_go/p_sweep"]}
+    (tmp_path / "default" / "cells" / "baselines.json").write_text(json.dumps({**other, "episodes": 1000}))
+    assert C.reusable_baselines(p, str(tmp_path / "smoke")) == ({}, None)
+    assert C.reusable_baselines(plan(SPEC, "smoke"), str(tmp_path / "smoke")) == ({}, None)
+    assert plan(SPEC, "paper").baselines_from == "default"
 
 def test_the_commit_a_summary_records_ignores_the_studys_own_results(tmp_path):
     import subprocess

@@ -199,38 +199,63 @@ def partial_path(results_dir: str, name: str) -> str:
     return os.path.join(results_dir, "partial", f"{name}.json")
 
 
+def reusable_baselines(plan: Plan, results_dir: str) -> tuple[dict, dict | None]:
+    """What the tier named by ``plan.baselines_from`` has finished of the baselines, when its
+    summary (``results/<that tier>/cells/baselines.json``, beside ``results_dir``) ran the same
+    number of scenarios: ``(eval rows by policy and test condition, {"tier", "git_commit"})``;
+    ``({}, None)`` when there is none to take. Test conditions are the spec's, shared by its
+    tiers, and every tier evaluates on the same fixed scenarios, so the rows are the ones this
+    tier would compute with that commit's code."""
+    if plan.baselines_from is None:
+        return {}, None
+    other = read_summary(os.path.join(os.path.dirname(os.path.abspath(results_dir)), plan.baselines_from), BASELINES)
+    if other is None or other.get("status") != "done" or other.get("episodes") != plan.episodes:
+        return {}, None
+    return other["eval"], {"tier": plan.baselines_from, "git_commit": other.get("git_commit")}
+
+
 def run_baselines(plan: Plan, results_dir: str) -> dict:
     """The plan's scripted policies and planners on the test conditions that apply to a
     scripted ego (no manipulation), on the fixed scenarios; written as the ``baselines`` summary.
     Each finished (policy, test condition) is kept in :func:`partial_path` as it ends, so an
-    interrupted run resumes after the last one (the partial file is removed at the end)."""
+    interrupted run resumes after the last one (the partial file is removed at the end). With
+    ``plan.baselines_from``, the rows that tier finished on as many scenarios are taken over
+    (:func:`reusable_baselines`; the summary's ``reused_from`` names the tier and its commit)."""
     t0 = time.perf_counter()
     partial = partial_path(results_dir, BASELINES)
-    done: dict = {}
+    reused, reused_from = reusable_baselines(plan, results_dir)
+    own: dict = {}
     if os.path.exists(partial):
         with open(partial) as f:
             saved = json.load(f)
         if saved.get("episodes") == plan.episodes:
-            done = saved["eval"]
+            own = saved["eval"]
     os.makedirs(os.path.dirname(partial), exist_ok=True)
     evals: dict = {}
+    taken = []
     with PeakMemory() as mem:
         for name in plan.baselines:
             evals[name] = {}
             for test in plan.tests:
                 if test.manipulate != "none":
                     continue
-                if test.name in done.get(name, {}):
-                    evals[name][test.name] = done[name][test.name]
+                if test.name in own.get(name, {}):
+                    evals[name][test.name] = own[name][test.name]
+                    continue
+                rows = reused.get(name, {}).get(test.name)
+                if rows is not None and [r["p_aggressive"] for r in rows] == list(test.p_aggressive):
+                    evals[name][test.name] = rows
+                    taken.append(f"{name}/{test.name}")
                     continue
                 table = evaluate_policy(name, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
                                         layout=test.layout or "four_way", pedestrians=test.pedestrians)
-                evals[name][test.name] = [_row(r) for r in table.rows]
-                with atomic_write(partial) as f:
-                    json.dump({"episodes": plan.episodes, "eval": evals}, f, indent=1, sort_keys=True)
+                evals[name][test.name] = own.setdefault(name, {})[test.name] = [_row(r) for r in table.rows]
+                with atomic_write(partial) as f:       # only what this tier computed
+                    json.dump({"episodes": plan.episodes, "eval": own}, f, indent=1, sort_keys=True)
     summary = {"schema": SCHEMA, "cell": BASELINES, "tier": plan.tier, "status": "done", "error": None,
                "git_commit": RUNNING_COMMIT, "hardware": hardware(), "episodes": plan.episodes,
-               "wall_seconds": time.perf_counter() - t0, "peak_rss_mib": mem.peak, "eval": evals}
+               "wall_seconds": time.perf_counter() - t0, "peak_rss_mib": mem.peak, "eval": evals,
+               "reused_from": {**reused_from, "rows": sorted(taken)} if taken else None}
     _write(results_dir, BASELINES, summary)
     if os.path.exists(partial):
         os.remove(partial)

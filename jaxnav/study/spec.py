@@ -19,7 +19,7 @@ from jaxnav.sim.scenarios import DEFAULT_EVAL_KEY
 
 TEST_KEYS = {"p_aggressive", "manipulate", "pedestrians", "layout"}
 TIER_KEYS = {"base", "overrides", "total_env_steps", "seeds", "episodes", "cells", "exclude", "tests", "baselines",
-             "render"}
+             "baselines_from", "render"}
 
 
 class SpecError(ValueError):
@@ -76,6 +76,7 @@ class Plan:
     episodes: int
     render: tuple[str, ...] = ()          # cells whose first test scenario is drawn (four frames)
     eval_key: int = DEFAULT_EVAL_KEY
+    baselines_from: str | None = None     # a tier whose finished baselines this one takes over
 
     @property
     def expected_seconds(self) -> float:
@@ -106,6 +107,9 @@ def load_spec(path: str) -> dict:
         missing = [t for t in (tier or {}).get("tests", []) if t not in spec["tests"]]
         if missing:
             raise SpecError(f"{path}: tier {name!r} tests names unknown test(s) {missing}")
+        src = (tier or {}).get("baselines_from")
+        if src is not None and (src not in spec["tiers"] or src == name):
+            raise SpecError(f"{path}: tier {name!r} baselines_from must name another tier, got {src!r}")
     for name, test in spec["tests"].items():
         bad = set(test or {}) - TEST_KEYS
         if bad or "p_aggressive" not in (test or {}):
@@ -169,4 +173,5 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
                           tests=tuple(x for x in tests if x.applies_to(cfg)), steps_per_s=float(sps)))
     baselines = tuple(t.get("baselines", spec.get("baselines", [])))
     return Plan(spec_path=spec_path, tier=tier, cells=tuple(cells), baselines=baselines, tests=tests,
-                episodes=int(t.get("episodes", 1000)), render=tuple(t.get("render", ())))
+                episodes=int(t.get("episodes", 1000)), render=tuple(t.get("render", ())),
+                baselines_from=t.get("baselines_from"))
