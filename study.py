@@ -47,7 +47,7 @@ def parse_args(argv=None):
 
 
 def print_plan(p, results_dir: str) -> None:
-    from jaxnav.study.cells import BASELINES, is_finished
+    from jaxnav.study.cells import BASELINES, is_finished, reusable_baselines
 
     print(f"study {p.spec_path}, tier {p.tier}: {len(p.cells)} cell(s), {p.episodes} scenarios per test condition")
     print(f"{'cell':18s} {'method':24s} {'seeds':>5s} {'env-steps':>10s} {'expected h':>10s}  tests  state")
@@ -57,6 +57,8 @@ def print_plan(p, results_dir: str) -> None:
               f"{c.env_steps / c.steps_per_s / 3600:10.2f}  {','.join(t.name for t in c.tests)}  {state}")
     if p.baselines:
         state = "done" if is_finished(results_dir, BASELINES) else "to run"
+        if state == "to run" and reusable_baselines(p, results_dir)[1] is not None:
+            state = f"to take over from tier {p.baselines_from} where it finished them"
         print(f"{BASELINES:18s} {', '.join(p.baselines)}  {state}")
     todo = sum(c.env_steps / c.steps_per_s for c in p.cells if not is_finished(results_dir, c.name))
     print(f"expected training time: {p.expected_seconds / 3600:.1f} h in all, {todo / 3600:.1f} h still to run "
