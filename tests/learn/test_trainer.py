@@ -336,13 +336,22 @@ def test_resume_equals_uninterrupted(tmp_path):
 def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     """k = 2 with 5-step episodes: decisions of 2, 2, 1 simulator steps, the last truncated
     with a bootstrap value; the entropy coefficient falls linearly; after the run's last update
-    the linearly annealed rates are 0, so one more update leaves the params as they are."""
+    the linearly annealed rates are 0, so one more update leaves the params as they are. (One
+    compiled program: the first segment's rollout, then the run's 3 updates and one more in a
+    scan, which compiles the update once.)"""
     cfg = tiny(decision_interval=2, env={"max_steps": 5}, lr_schedule="linear", ent_schedule="linear",
                ent_coef=0.02, ent_coef_end=0.005, total_env_steps=4 * 8 * 2 * 3)
     assert cfg.num_updates == 3
     tr = get_trainer(cfg)
-    runner = jax.jit(lambda k: tr.init(k, cf_params))(jax.random.PRNGKey(0))
-    _, traj = jax.jit(lambda r, k: tr._collect(r, k))(runner, jax.random.PRNGKey(1))
+
+    def program(key):
+        runner = tr.init(key, cf_params)
+        _, traj = tr._collect(runner, jax.random.PRNGKey(1))
+        step = lambda r, _: (lambda out: (out[0], (out[1], out[0].params)))(tr.update(r, None))
+        _, (metrics, params) = jax.lax.scan(step, runner, None, length=cfg.num_updates + 1)
+        return runner.params, traj, metrics, params
+
+    start, traj, metrics, params = jax.jit(program)(jax.random.PRNGKey(0))
     steps = np.asarray(traj.sim_steps)[:, 0]
     np.testing.assert_array_equal(steps[:6], [2, 2, 1, 2, 2, 1])
     trunc = np.asarray(traj.truncated) & ~(np.asarray(traj.goal) | np.asarray(traj.collision))
@@ -351,16 +360,15 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     fv = np.asarray(traj.final_value)
     assert (fv[~trunc] == 0).all() and (fv[trunc] != 0).all() and np.isfinite(fv).all()
 
-    train = make_train(cfg, cf_params)
-    runner_end, metrics = jax.jit(train)(jax.random.PRNGKey(0))
-    np.testing.assert_allclose(np.asarray(metrics["ent_coef"]), [0.02, 0.0125, 0.005], rtol=1e-5)
-    after, _ = tr.update_fn()(runner_end)
+    np.testing.assert_allclose(np.asarray(metrics["ent_coef"])[:3], [0.02, 0.0125, 0.005], rtol=1e-5)
+    at = lambda tree, i: jax.tree.map(lambda x: x[i], tree)
+    end, after = at(params, cfg.num_updates - 1), at(params, cfg.num_updates)
     moved = lambda a, b: max(float(np.abs(np.asarray(x) - np.asarray(y)).max())
                              for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
-    trained = moved(runner_end.params["actor"], runner.params["actor"])
+    trained = moved(end["actor"], start["actor"])
     assert trained > 1e-4                                   # the run's updates did move the policy
     for g in ("actor", "critic", "aux"):                    # a rate of 0 leaves them (float rounding)
-        assert moved(after.params[g], runner_end.params[g]) < 1e-6 * trained, g
+        assert moved(after[g], end[g]) < 1e-6 * trained, g
 
 
 def test_isi_pretrained_networks_replace_every_lane_of_their_group(cf_params):
