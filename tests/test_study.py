@@ -178,6 +178,11 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
                      "isi_a_tp": _cell("isi_a_tp", [0.88, 0.93, 0.90])})
     res.trained["isi_a"]["eval"]["p_sweep"][0]["per_seed"]["trait_acc"] = [0.8, 0.81, 0.79]
     verdicts = {c["claim"]: c["verdict"] for c in R.claims(res)}
+    counted = R.verdict_count(R.claims(res))
+    n = {v: list(verdicts.values()).count(v) for v in (R.HOLDS, R.PARTLY, R.NOT, R.UNMEASURED)}
+    assert counted == (f"{len(verdicts)} claims, {len(verdicts) - n[R.UNMEASURED]} measured: holds {n[R.HOLDS]}, "
+                       f"partly {n[R.PARTLY]}, does not hold {n[R.NOT]}; not measurable here {n[R.UNMEASURED]}.")
+    assert n[R.HOLDS] >= 2 and n[R.UNMEASURED] >= 1
     assert verdicts["ISI(a) +76.9 % over Base"] == R.HOLDS                  # +75 %, significant
     assert verdicts["ISI(a) beats ISI(a)-LSTM"] == R.NOT                     # inside the noise
     assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == R.HOLDS

@@ -583,6 +583,13 @@ def machine_lines(res: Results) -> list[str]:
             for m, names in sorted(machines.items())]
 
 
+def verdict_count(verdicts: list[dict]) -> str:
+    """One line: how many claims there are and how many got each verdict."""
+    n = {v: sum(c["verdict"] == v for c in verdicts) for v in (HOLDS, PARTLY, NOT, UNMEASURED)}
+    return (f"{len(verdicts)} claims, {len(verdicts) - n[UNMEASURED]} measured: {HOLDS} {n[HOLDS]}, "
+            f"{PARTLY} {n[PARTLY]}, {NOT} {n[NOT]}; {UNMEASURED} {n[UNMEASURED]}.")
+
+
 def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     """``RESULTS.md``'s text from the summaries in ``results_dir`` (deterministic)."""
     res = Results(load_cells(results_dir))
@@ -637,7 +644,9 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
               "`holds`: shown in the claimed direction (and size, where the paper gives one); `partly`: part "
               "of it is shown; `does not hold`: not shown, or the opposite shown; `not measurable here`: the "
               "tier lacks the cells.", ""]
-    rows = [[c["claim"], c["paper"], c["measured"], f"**{c['verdict']}**", c["reason"]] for c in claims(res)]
+    verdicts = claims(res)
+    lines += [verdict_count(verdicts), ""]
+    rows = [[c["claim"], c["paper"], c["measured"], f"**{c['verdict']}**", c["reason"]] for c in verdicts]
     lines += _table(["claim", "the paper says", "jaxnav measured", "verdict", "likely reason"], rows)
     return "\n".join(lines) + "\n"
 
