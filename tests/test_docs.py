@@ -22,11 +22,18 @@ def test_readme_and_pages_are_short():
         assert len(_read(page).splitlines()) <= 300, os.path.relpath(page, ROOT)
 
 
-def test_no_development_history_in_docs_code_or_configs():
+def _project_files():
+    """README, the docs pages, the hand-written results pages, and the package, configs, spec,
+    benchmarks, investigations, command lines and pyproject."""
     files = [os.path.join(ROOT, "README.md"), *PAGES]
     for pattern in ("results/*.md", "jaxnav/**/*.py", "configs/**/*.yaml", "studies/*.yaml", "bench/*.py", "research/*.py",
-                    "train.py", "eval.py", "study.py"):
+                    "train.py", "eval.py", "study.py", "pyproject.toml"):
         files += glob.glob(os.path.join(ROOT, pattern), recursive=True)
+    return files
+
+
+def test_no_development_history_in_docs_code_or_configs():
+    files = _project_files()
     hits = [f"{os.path.relpath(f, ROOT)}: {m.group(0)!r}" for f in files for m in HISTORY.finditer(_read(f))]
     assert not hits, hits
     assert HISTORY.search("as measured in session 23") and not HISTORY.search("issue tracker")
@@ -111,11 +118,7 @@ REPO_PATH = re.compile(r"(?<![\w/<.])((?:docs|results|configs|bench|research|stu
 
 def test_repository_paths_named_in_code_configs_and_docs_exist():
     """A file named by its repository path in a docstring, comment, config or page exists."""
-    files = [os.path.join(ROOT, "README.md"), *PAGES, *glob.glob(os.path.join(ROOT, "results", "*.md"))]
-    for pattern in ("jaxnav/**/*.py", "configs/**/*.yaml", "studies/*.yaml", "bench/*.py", "research/*.py",
-                    "train.py", "eval.py", "study.py", "pyproject.toml"):
-        files += glob.glob(os.path.join(ROOT, pattern), recursive=True)
-    missing = sorted({f"{os.path.relpath(f, ROOT)}: {m}" for f in files for m in REPO_PATH.findall(_read(f))
+    missing = sorted({f"{os.path.relpath(f, ROOT)}: {m}" for f in _project_files() for m in REPO_PATH.findall(_read(f))
                       if not os.path.exists(os.path.join(ROOT, m))})
     assert not missing, missing
     assert REPO_PATH.findall("see docs/results.md, results/<tier>/RESULTS.md") == ["docs/results.md"]

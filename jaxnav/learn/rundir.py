@@ -96,14 +96,20 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
+def config_differences(a: dict, b: dict, ignore=()) -> list[str]:
+    """Dotted keys (``world.env`` whole) whose values differ between two sectioned config dicts
+    (``TrainConfig.to_dict()``), those in ``ignore`` aside; sorted."""
+    fa, fb = _flatten(a), _flatten(b)
+    return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k) and k not in ignore)
+
+
 def check_resume(cfg: TrainConfig, run_dir: str):
     path = os.path.join(run_dir, "config.yaml")
     if not os.path.exists(path):
         return
     with open(path) as f:
-        old = _flatten(load_saved_config(yaml.safe_load(f) or {}).to_dict())
-    new = _flatten(cfg.to_dict())
-    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES)
+        old = load_saved_config(yaml.safe_load(f) or {}).to_dict()
+    diff = config_differences(old, cfg.to_dict(), ignore=RESUMABLE_CHANGES)
     if diff:
         raise ConfigError(f"{run_dir} holds a run with a different config (keys {diff}); pick another "
                           f"'name' or delete the directory to start over")

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from jaxnav.learn import rundir
 from jaxnav.study.report import Results, load_cells
 
 METRICS = ("completion_rate", "collision_rate", "timeout_rate", "trait_acc", "intention_acc")
@@ -26,21 +27,10 @@ NOISE_FACTOR = 2.0        # |Δ| within this many pooled seed stds counts as the
 IGNORED_KEYS = ("run.run_dir",)
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flat(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def config_differences(a: dict, b: dict) -> list[str]:
-    """Dotted keys whose values differ between two sectioned configs (``run.run_dir`` aside)."""
-    fa, fb = _flat(a), _flat(b)
-    return sorted(k for k in set(fa) | set(fb) if k not in IGNORED_KEYS and fa.get(k) != fb.get(k))
+    """Dotted keys whose values differ between two sectioned configs (``run.run_dir`` aside;
+    :func:`jaxnav.learn.rundir.config_differences`, which checks a resumed run the same way)."""
+    return rundir.config_differences(a, b, ignore=IGNORED_KEYS)
 
 
 def compare_values(a: list[float], b: list[float]) -> dict:
