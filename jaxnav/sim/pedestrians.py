@@ -132,7 +132,7 @@ def sample_new(u, layout: L.Layout, peds_on) -> PedestrianState:
         p=jnp.zeros_like(u[0]),
         speed=P.PED_SPEED[0] + (P.PED_SPEED[1] - P.PED_SPEED[0]) * u[1],
         crosswalk=cw,
-        direction=jnp.where(u[2] < 0.5, -1.0, 1.0),
+        direction=jnp.where(u[2] < 0.5, jnp.float32(-1.0), jnp.float32(1.0)),   # float32, not weak-typed
         lateral=P.PED_LATERAL * (2.0 * u[3] - 1.0),
         active=jnp.broadcast_to(peds_on, u[0].shape),
     )

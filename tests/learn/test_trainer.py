@@ -48,6 +48,10 @@ def test_full_method_update_is_finite_and_changes_params(full):
     for group in ("actor", "critic", "aux"):
         assert not _tree_equal(runner.params[group], new_runner.params[group]), group
     assert int(new_runner.update) == 1
+    # nothing in the runner is weak-typed: a runner restored from a checkpoint or given a
+    # pre-trained inference network on the host has the same types, and the compiled chunk serves it
+    weak = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_leaves_with_path(new_runner) if x.aval.weak_type]
+    assert not weak, weak
 
 
 def test_tp_loss_weight_scales_only_the_tp_term(full):
@@ -398,7 +402,8 @@ def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_r
     from jaxnav.learn.identify import IdentifyConfig, train_isi
     from jaxnav.learn.run import _isi_from
 
-    cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved", **{"auxiliary.lr": 1e-12})
+    # the computation of test_resume_equals_uninterrupted's runs: one compiled chunk serves both
+    cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved")
     env = get_trainer(cfg).env
     icfg = IdentifyConfig(encoder=cfg.encoder, num_envs=2, rollout_len=6, iterations=2, epochs=1,
                           observe_every=cfg.policy.decision_interval)
@@ -418,13 +423,18 @@ def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_r
 
     run = jaxnav.train(cfg.override({"inference_pretrain.from_run": d}), quiet=True)
     fresh = jaxnav.train(cfg.override({"run.name": "fresh"}), quiet=True)
+    # each of the run's Adam steps moves a weight by at most ~lr (|m/sqrt(v)| <= 1.05 for the
+    # first ten steps), so a network that started as the saved one is within steps x lr of it
+    steps = cfg.num_updates * cfg.auxiliary.epochs * cfg.ppo.num_minibatches
+    bound = 1.1 * steps * cfg.auxiliary.lr
+    assert steps <= 10
     for lane in range(2):
         for part in ("encoder", "isi"):
             got = jax.tree.map(lambda x: np.asarray(x)[lane], run.params["aux"][part])
             base = jax.tree.map(lambda x: np.asarray(x)[lane], fresh.params["aux"][part])
             far = max(float(np.abs(a - b).max()) for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(saved[part])))
             near = max(float(np.abs(a - b).max()) for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(saved[part])))
-            assert near < 1e-3 * far, (lane, part, near, far)     # auxiliary.lr ~ 0: still the saved network
+            assert near <= bound < 0.1 * far, (lane, part, near, bound, far)
 
     # what does not fit is a ConfigError naming it
     with pytest.raises(jaxnav.ConfigError, match="hidden: saved 8, the run's 16"):

@@ -17,9 +17,14 @@ def _episode_ends(r):
 
 def test_api_shapes(env):
     params = env.default_params
-    obs, st = env.reset(jax.random.key(0), params)
+    obs, st0 = env.reset(jax.random.key(0), params)
     assert obs.shape == (13, 7) and obs.dtype == jnp.float32
-    obs, st, rew, te, tr, info = env.step(jax.random.key(1), st, 2, params)
+    obs, st, rew, te, tr, info = env.step(jax.random.key(1), st0, 2, params)
+    # no state leaf is weak-typed: a state that went through the host (a checkpoint, a resume)
+    # keeps its types, so the programs compiled for it are reused, not traced again
+    for s in (st0, st):
+        weak = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_leaves_with_path(s) if x.aval.weak_type]
+        assert not weak, weak
     assert rew.shape == () and te.dtype == jnp.bool_ and tr.dtype == jnp.bool_
     assert info["trait"].shape == (8,) and info["trait"].dtype == jnp.int32
     assert info["intention"].shape == (8,) and info["true_agents"].shape == (13, 4)
