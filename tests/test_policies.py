@@ -23,9 +23,10 @@ SMALL = dict(n_vehicles=4, n_pedestrians=2)
 @pytest.fixture(scope="module")
 def tables():
     opts = Pol.PolicyOptions(horizon_s=3.0, copies=2)
-    # the planner_knows_* run blind's program with other redraws (tested below, unit by unit):
-    # leaving them out saves two compiles
-    names = [n for n in Pol.POLICIES if not n.startswith("planner_knows_")]
+    # planner_blind and the planner_knows_* run one program with different redraws of the
+    # internal states (tested below, unit by unit), and planner_motion runs it with the filter's
+    # draws: leaving the first three out saves three planner compiles (~15 s each)
+    names = [n for n in Pol.POLICIES if n not in Pol.PLANNERS or n == "planner_informed"]
     return {name: evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
             for name in names}
 

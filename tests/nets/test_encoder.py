@@ -386,13 +386,16 @@ def test_encode_sequence_is_the_encoder_stepped(kind, with_ego):
         step = jax.vmap(lambda c, o, r: enc.apply({"params": p}, c, o, r))
         return jax.lax.scan(lambda c, xs: step(c, *xs), carry0, (obs, reset))
 
-    want_carry, want = stepped(params)
-    got_carry, got = nets.encode_sequence(enc, params, carry0, obs, reset, tile=3)
+    sequence = lambda p: nets.encode_sequence(enc, p, carry0, obs, reset, tile=3)
+    loss = lambda f: lambda p: jnp.sum(jnp.sin(3.0 * f(p)[1])) + sum(jnp.sum(x) for x in jax.tree.leaves(f(p)[0]))
+
+    @jax.jit                                 # one compile: faster than the ops one by one
+    def both(p):
+        return stepped(p), sequence(p), jax.grad(loss(stepped))(p), jax.grad(loss(sequence))(p)
+
+    (want_carry, want), (got_carry, got), g_want, g_got = both(params)
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
     for a, b in zip(jax.tree.leaves(got_carry), jax.tree.leaves(want_carry)):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    loss = lambda f: lambda p: jnp.sum(jnp.sin(3.0 * f(p)[1])) + sum(jnp.sum(x) for x in jax.tree.leaves(f(p)[0]))
-    g_want = jax.grad(loss(stepped))(params)
-    g_got = jax.grad(loss(lambda p: nets.encode_sequence(enc, p, carry0, obs, reset, tile=3)))(params)
     for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
