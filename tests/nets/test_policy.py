@@ -266,23 +266,30 @@ def test_lstm_sequence_is_the_cell_stepped():
     p1 = cell.init(jax.random.key(1), carry, xs[0])["params"]
     p2 = cell.init(jax.random.key(2), carry, xs[0])["params"]
     stepped = lambda p, c, x=xs: _stepped_on(cell, p, c, x, resets)
-    want_c, want_h = stepped(p1, carry)
-    got_c, got_h = nets.lstm_sequence(p1, carry, xs, resets)
+    # the hand-written gradient is autodiff's through the stepped cell (weights, inputs, carry)
+    loss = lambda f: lambda p, c, x: jnp.sum(jnp.sin(f(p, c, x)[1])) + jnp.sum(f(p, c, x)[0][0] ** 2)
+
+    @jax.jit                                 # one compile: faster than the ops one by one
+    def compared(p1, p2):
+        return dict(
+            want=stepped(p1, carry), got=nets.lstm_sequence(p1, carry, xs, resets),
+            g_want=jax.grad(loss(lambda p, c, x: stepped(p, c)), argnums=(0, 1))(p1, carry, xs),
+            g_got=jax.grad(loss(lambda p, c, x: nets.lstm_sequence(p, c, x, resets)), argnums=(0, 1))(p1, carry, xs),
+            g_x=jax.grad(lambda x: jnp.sum(jnp.sin(nets.lstm_sequence(p1, carry, x, resets)[1])))(xs),
+            g_x_want=jax.grad(lambda x: jnp.sum(jnp.sin(stepped(p1, carry, x)[1])))(xs),
+            two=nets.lstm_sequence((p1, p2), (carry, carry), (xs, xs), resets), want2=stepped(p2, carry)[1])
+
+    out = compared(p1, p2)
+    (want_c, want_h), (got_c, got_h) = out["want"], out["got"]
     np.testing.assert_allclose(got_h, want_h, rtol=1e-5, atol=1e-6)
     for a, b in zip(got_c, want_c):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
-    # the hand-written gradient is autodiff's through the stepped cell (weights, inputs, carry)
-    loss = lambda f: lambda p, c, x: jnp.sum(jnp.sin(f(p, c, x)[1])) + jnp.sum(f(p, c, x)[0][0] ** 2)
-    g_want = jax.grad(loss(lambda p, c, x: stepped(p, c)), argnums=(0, 1))(p1, carry, xs)
-    g_got = jax.grad(loss(lambda p, c, x: nets.lstm_sequence(p, c, x, resets)), argnums=(0, 1))(p1, carry, xs)
-    for a, b in zip(jax.tree.leaves(g_got), jax.tree.leaves(g_want)):
+    for a, b in zip(jax.tree.leaves(out["g_got"]), jax.tree.leaves(out["g_want"])):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
-    g_x = jax.grad(lambda x: jnp.sum(jnp.sin(nets.lstm_sequence(p1, carry, x, resets)[1])))(xs)
-    g_x_want = jax.grad(lambda x: jnp.sum(jnp.sin(stepped(p1, carry, x)[1])))(xs)
-    np.testing.assert_allclose(g_x, g_x_want, rtol=1e-4, atol=1e-5)
-    (c1, c2), (h1, h2) = nets.lstm_sequence((p1, p2), (carry, carry), (xs, xs), resets)
+    np.testing.assert_allclose(out["g_x"], out["g_x_want"], rtol=1e-4, atol=1e-5)
+    (c1, c2), (h1, h2) = out["two"]
     np.testing.assert_allclose(h1, want_h, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(h2, stepped(p2, carry)[1], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(h2, out["want2"], rtol=1e-5, atol=1e-6)
 
 
 def _stepped_on(cell, p, c, xs, resets):
