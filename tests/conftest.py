@@ -29,15 +29,15 @@ for _flag, _value in SUITE_XLA_FLAGS.items():
 # late. Seconds on one worker, as measured (`docs/performance.md#tests`); a file not named here
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
-    "tests/learn/test_trainer.py": 141, "tests/test_policies.py": 114,
-    "tests/learn/test_variants.py": 95, "tests/learn/test_distribute.py": 74,
-    "tests/test_evaluate.py": 54, "tests/learn/test_multihost.py": 54, "tests/test_notebook.py": 45,
-    "tests/test_study.py": 39, "tests/learn/test_run_cli.py": 34, "tests/test_golden.py": 32,
-    "tests/nets/test_encoder.py": 29, "tests/learn/test_identify.py": 26,
-    "tests/nets/test_policy.py": 20, "tests/sim/test_driver.py": 17, "tests/learn/test_sweep.py": 17,
-    "tests/test_belief.py": 15, "tests/nets/test_graph.py": 14, "tests/sim/test_env.py": 14,
-    "tests/learn/test_pretrain.py": 11, "tests/sim/test_world.py": 9,
-    "tests/learn/test_checkpoint.py": 7,
+    "tests/learn/test_trainer.py": 151, "tests/learn/test_variants.py": 130,
+    "tests/test_evaluate.py": 115, "tests/test_policies.py": 113, "tests/learn/test_distribute.py": 108,
+    "tests/learn/test_multihost.py": 71, "tests/test_notebook.py": 69, "tests/test_study.py": 40,
+    "tests/learn/test_run_cli.py": 40, "tests/test_golden.py": 38, "tests/learn/test_identify.py": 28,
+    "tests/nets/test_encoder.py": 27, "tests/sim/test_driver.py": 25, "tests/learn/test_sweep.py": 25,
+    "tests/nets/test_policy.py": 24, "tests/test_belief.py": 22, "tests/nets/test_graph.py": 20,
+    "tests/sim/test_env.py": 16, "tests/sim/test_world.py": 11, "tests/learn/test_checkpoint.py": 11,
+    "tests/learn/test_pretrain.py": 10, "tests/nets/test_heads.py": 9,
+    "tests/sim/test_interactions.py": 9, "tests/learn/test_config.py": 9,
 }
 
 
