@@ -11,6 +11,8 @@ checks started in fresh processes (``tests/learn/procs.py``) inherit both.
 """
 
 import os
+import shutil
+import tempfile
 
 import pytest
 
@@ -21,6 +23,21 @@ SUITE_XLA_FLAGS = {"--xla_backend_optimization_level": "0", "--xla_cpu_use_fusio
 for _flag, _value in SUITE_XLA_FLAGS.items():
     if _flag not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_flag}={_value}".strip()
+
+# One persistent compilation cache per run of the suite, shared by the xdist workers and the
+# checks they start in fresh processes (they inherit the variable): a program that one of them
+# compiled (the tiny full method's chunk, its pre-trainer, a scripted policy's evaluation) the
+# others read from disk instead of compiling it again. The process that made the directory
+# removes it when the run ends; a JAX_COMPILATION_CACHE_DIR you set is used as it is, and kept.
+_OWN_JIT_CACHE = None
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _OWN_JIT_CACHE = os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxnav-suite-jit-cache-")
+
+
+def pytest_unconfigure(config):
+    if _OWN_JIT_CACHE:
+        shutil.rmtree(_OWN_JIT_CACHE, ignore_errors=True)
+
 
 # Longest files first. xdist's `--dist loadfile` hands each worker whole files from a queue in
 # collection order (`--no-loadscope-reorder`, pyproject.toml; its default orders files by their
