@@ -50,10 +50,11 @@ def print_plan(p, results_dir: str) -> None:
     from jaxnav.study.cells import BASELINES, is_finished, reusable_baselines
 
     print(f"study {p.spec_path}, tier {p.tier}: {len(p.cells)} cell(s), {p.episodes} scenarios per test condition")
-    print(f"{'cell':18s} {'method':24s} {'seeds':>5s} {'env-steps':>10s} {'expected h':>10s}  tests  state")
+    mw = max([len("method")] + [len(c.cfg.label) for c in p.cells])
+    print(f"{'cell':18s} {'method':{mw}s} {'seeds':>5s} {'all steps':>10s} {'expected h':>10s}  tests  state")
     for c in p.cells:
         state = "done" if is_finished(results_dir, c.name) else "to run"
-        print(f"{c.name:18s} {c.cfg.label:24s} {c.cfg.run.num_seeds:5d} {c.env_steps:10.3g} "
+        print(f"{c.name:18s} {c.cfg.label:{mw}s} {c.cfg.run.num_seeds:5d} {c.env_steps:10.3g} "
               f"{c.env_steps / c.steps_per_s / 3600:10.2f}  {','.join(t.name for t in c.tests)}  {state}")
     if p.baselines:
         state = "done" if is_finished(results_dir, BASELINES) else "to run"
