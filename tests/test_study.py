@@ -194,6 +194,17 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     why = {c["claim"]: c["reason"] for c in R.claims(res_stuck)}["ISI(a) beats ISI(a)-LSTM"]
     assert why.startswith(f"{R.NOISE}, widened by 1 of 3 seeds of `isi_a_lstm` stuck in training"), why
     assert "stuck" not in {c["claim"]: c["reason"] for c in R.claims(res)}["ISI(a) beats ISI(a)-LSTM"]
+    # cells with identical training curves are named as one training, in the table's text and the reasons
+    curve = {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.6, 0.9], [0.4, 0.9]]}
+    other = {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.6, 0.9], [0.4, 0.8]]}
+    shared = R.Results({**res.cells, "isi_a": {**res.trained["isi_a"], "curve": curve},
+                        "isi_a_lstm": {**res.trained["isi_a_lstm"], "curve": dict(curve)},
+                        "isi_a_tp": {**res.trained["isi_a_tp"], "curve": other}})
+    assert R.same_training(shared) == [["isi_a", "isi_a_lstm"]] and R.same_training(res) == []
+    why = {c["claim"]: c["reason"] for c in R.claims(shared)}
+    assert "`isi_a` and `isi_a_lstm` train the same policy" in why["ISI(a) beats ISI(a)-LSTM"]
+    assert "same policy" not in why["TP adds to ISI(a)"]
+    assert "`isi_a`, `isi_a_lstm` (configuration (a)" in R._shared_text(shared) and R._shared_text(res) == ""
     # transfer: Base's pair alone gives at most "partly"; the full method's pair decides
     def t_cells(transferred, there, name):
         four = _cell(name, [0.9, 0.9, 0.9])

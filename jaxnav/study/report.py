@@ -223,6 +223,17 @@ def robustness_table(res: Results) -> list[str]:
     return _table(head, rows)
 
 
+def _shared_text(res: Results) -> str:
+    groups = same_training(res)
+    if not groups:
+        return ""
+    names = "; ".join(", ".join(f"`{n}`" for n in g) for g in groups)
+    return (". Cells with identical training curves, seed by seed, trained the same policy: " + names +
+            " (configuration (a) trains the policy on the true internal states, and an inference network "
+            "that never acts on the rollouts leaves that training unchanged); they differ only in the "
+            "states the policy is given at test time, so their completion gaps measure inference alone")
+
+
 def learning_table(res: Results) -> list[str]:
     rows = []
     for n in _cells(res):
@@ -328,7 +339,31 @@ def _better(res, claim, paper, a, b, metric="completion_rate", test="p_sweep", p
         return dict(claim=claim, paper=paper, measured=text, verdict=NOT, reason=f"the opposite is shown; {why_not}")
     stuck_seeds = _stuck_note(res, a, b)
     noise = f"{NOISE}, widened by {stuck_seeds}" if stuck_seeds else NOISE
-    return dict(claim=claim, paper=paper, measured=text, verdict=NOT, reason=f"{noise}; {why_not}")
+    return dict(claim=claim, paper=paper, measured=text, verdict=NOT,
+                reason=f"{noise}; {_shared_note(res, a, b)}{why_not}")
+
+
+def same_training(res: Results) -> list[list[str]]:
+    """Groups (two or more, in report order) of finished cells whose training curves are equal
+    seed by seed and point by point: they trained the same policy. Under configuration (a) the
+    policy trains on the true internal states and the inference network never acts on the
+    rollouts, so Base+ISI(GT), Base+ISI(a), its -LSTM encoder and +TP(E) share one training
+    (same keys, same arithmetic) and differ only in the states their policy is given at test."""
+    groups: dict[str, list[str]] = {}
+    for n in _cells(res):
+        c = res.trained[n].get("curve")
+        if c and c.get("per_seed") and c.get("env_steps"):
+            key = repr((c["env_steps"], c["per_seed"], c.get("collision_rate"), c.get("timeout_rate")))
+            groups.setdefault(key, []).append(n)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def _shared_note(res, a, b) -> str:
+    """Words for the case that cells ``a`` and ``b`` trained the same policy; empty otherwise."""
+    if any(a in g and b in g for g in same_training(res)):
+        return (f"`{a}` and `{b}` train the same policy (identical training curves), so they differ only "
+                "in the inferred states it is given at test time; ")
+    return ""
 
 
 def _stuck_note(res, *cells) -> str:
@@ -623,7 +658,7 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
         ("Learning speed and stability", f"Fig. 8, from the logged training curves: env-steps until a seed's "
          f"training completion (moving average of 5 points) first reaches {LEARN_LEVEL}, and seeds whose "
          f"completion over the last tenth of training stays below {STUCK_BELOW}; figure: "
-         f"`learning_curves.png`", learning_table(res)),
+         f"`learning_curves.png`" + _shared_text(res), learning_table(res)),
         ("Internal-state manipulation", "Fig. 6, p(Aggressive) 0.5: the inferred trait of conservative "
          "(aggressive) vehicles flipped with probability 0.5, one draw per vehicle slot", manipulation_table(res)),
         ("With and without pedestrians", "Fig. 10: trained with pedestrians, tested without", pedestrians_table(res)),
