@@ -34,7 +34,7 @@ def compute(run_dir: str) -> dict:
 
     import jaxnav
 
-    cfg = jaxnav.load_config(os.path.join(ROOT, "configs", "smoke.yaml"), overrides={"run_dir": run_dir, **EXTRA})
+    cfg = jaxnav.load_config(os.path.join(ROOT, "configs", "smoke.yaml"), overrides={"run.run_dir": run_dir, **EXTRA})
     result = jaxnav.train(cfg, quiet=True)
     leaves = jax.tree_util.tree_flatten_with_path(result.params)[0]
     params = {}

@@ -13,7 +13,7 @@ from tests.learn.conftest import TINY
 
 pytestmark = pytest.mark.slow   # compiles a pre-training chunk and a held-out rollout
 
-OVERRIDES = [f"{k}={v}" for k, v in TINY.items() if k != "name"] + ["name=cf_fit"]
+OVERRIDES = [f"{k}={v}" for k, v in TINY.items() if k != "run.name"] + ["run.name=cf_fit"]
 
 
 def test_displacement_error_by_hand():
