@@ -215,6 +215,16 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     assert base_only["verdict"] == R.PARTLY and base_only["measured"].startswith("base: transferred 0.920")
     worse = {**t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"), **t_cells([0.5, 0.52, 0.51], [0.9, 0.91, 0.92], "full")}
     assert transfer(worse)["verdict"] == R.NOT
+    # the GNNs: completion averaged over the p levels, one test per pair
+    gnn = lambda sage: {c["claim"]: c for c in R.claims(R.Results(
+        {"full": _cell("full", [0.85, 0.86, 0.84]), "full_gcn": _cell("full_gcn", [0.84, 0.86, 0.83]),
+         "full_sage": _cell("full_sage", sage)}))}["GAT beats GCN / SAGE"]
+    assert gnn([0.83, 0.85, 0.84])["verdict"] == R.HOLDS
+    assert gnn([0.86, 0.85, 0.87])["verdict"] == R.PARTLY                 # better by mean, inside the noise
+    better = gnn([0.90, 0.91, 0.905])
+    assert better["verdict"] == R.NOT and better["reason"] == "ST-SAGE shown better"
+    assert better["measured"].startswith("completion averaged over p(Aggr) 0.5 / 0.7 / 0.9: vs GCN Δ = +0.007")
+    assert "vs SAGE Δ = -0.055" in better["measured"] and "at p(Aggr) 0.5: -0.055, 0.7: -0.055, 0.9: -0.055" in better["measured"]
     # one line per machine as described (the kernel build differs from one VM to the next)
     hw = dict(processor="x86_64", cpu_count=2, devices=["cpu"], jax="0.10.2")
     two = R.Results({n: {**_cell(n, a), "hardware": {**hw, "platform": f"Linux-{n}"}} for n in ("base", "isi_a")})

@@ -558,18 +558,41 @@ def _pedestrian_claim(res):
                 reason="" if v == HOLDS else "pedestrians here cross once per episode and rarely block the turn")
 
 
+def _p_average(res, cell, test="p_sweep", metric="completion_rate"):
+    """Per-seed ``metric`` averaged over the p(Aggressive) levels of ``test`` (:data:`P_LEVELS`
+    that the cell has), or None where it has none."""
+    per_p = [v for v in (res.values(cell, test, p, metric) for p in P_LEVELS) if v]
+    if not per_p or len({len(v) for v in per_p}) != 1:
+        return None
+    return [float(x) for x in np.mean(per_p, axis=0)]
+
+
 def _gnn_claim(res):
+    """ST-GAT against ST-GCN and ST-SAGE (the full method with each encoder): the paper compares
+    average completion rates (Fig. 11), so the verdict tests the per-seed completion averaged over
+    p(Aggressive) 0.5 / 0.7 / 0.9, one test per pair; the text gives each level's Δ as well."""
+    claim = "GAT beats GCN / SAGE"
     paper = "ST-GAT achieves the best performance (no significant gap between the GNNs)"
+    others = (("full_gcn", "GCN"), ("full_sage", "SAGE"))
     if not all(n in res.trained for n in ("full", "full_gcn", "full_sage")):
-        return _unmeasured(res, "GAT beats GCN / SAGE", paper, ["full", "full_gcn", "full_sage"])
-    cg, cs = _pair(res, "full", "full_gcn"), _pair(res, "full", "full_sage")
-    text = f"vs GCN Δ = {cg['d']:+.3f} (p = {fmt_p(cg['p'])}); vs SAGE Δ = {cs['d']:+.3f} (p = {fmt_p(cs['p'])})"
-    best = cg["d"] >= 0 and cs["d"] >= 0
-    sig_worse = shown(cg["d"], cg["p"], -1) or shown(cs["d"], cs["p"], -1)
-    v = NOT if sig_worse else (HOLDS if best else PARTLY)
-    return dict(claim="GAT beats GCN / SAGE", paper=paper, measured=text, verdict=v,
-                reason="" if v == HOLDS else ("GAT is not the best by mean; the paper too saw no significant gap"
-                                             if v == PARTLY else "another encoder is shown better"))
+        return _unmeasured(res, claim, paper, ["full", "full_gcn", "full_sage"])
+    gat = _p_average(res, "full")
+    if gat is None or any(_p_average(res, c) is None for c, _ in others):
+        return _unmeasured(res, claim, paper, ["full", "full_gcn", "full_sage"])
+    texts, worse, best = [], [], True
+    for cell, name in others:
+        d, pv = welch(gat, _p_average(res, cell))
+        levels = ", ".join(f"{p}: {_pair(res, 'full', cell, p=p)['d']:+.3f}" for p in P_LEVELS
+                           if _pair(res, "full", cell, p=p))
+        texts.append(f"vs {name} Δ = {d:+.3f} (Welch p = {fmt_p(pv)}; at p(Aggr) {levels})")
+        best &= d >= 0
+        if shown(d, pv, -1):
+            worse.append(f"ST-{name}")
+    text = "completion averaged over p(Aggr) 0.5 / 0.7 / 0.9: " + "; ".join(texts)
+    v = NOT if worse else (HOLDS if best else PARTLY)
+    reason = {HOLDS: "", PARTLY: "GAT is not the best by mean; the paper too saw no significant gap",
+              NOT: f"{' and '.join(worse)} shown better"}[v]
+    return dict(claim=claim, paper=paper, measured=text, verdict=v, reason=reason)
 
 
 def _transfer_claim(res):
