@@ -574,16 +574,14 @@ def _gnn_claim(res):
     claim = "GAT beats GCN / SAGE"
     paper = "ST-GAT achieves the best performance (no significant gap between the GNNs)"
     others = (("full_gcn", "GCN"), ("full_sage", "SAGE"))
-    if not all(n in res.trained for n in ("full", "full_gcn", "full_sage")):
-        return _unmeasured(res, claim, paper, ["full", "full_gcn", "full_sage"])
-    gat = _p_average(res, "full")
-    if gat is None or any(_p_average(res, c) is None for c, _ in others):
-        return _unmeasured(res, claim, paper, ["full", "full_gcn", "full_sage"])
+    avg = {c: _p_average(res, c) for c in ("full", "full_gcn", "full_sage")}
+    if any(v is None for v in avg.values()):
+        return _unmeasured(res, claim, paper, list(avg))
     texts, worse, best = [], [], True
     for cell, name in others:
-        d, pv = welch(gat, _p_average(res, cell))
-        levels = ", ".join(f"{p}: {_pair(res, 'full', cell, p=p)['d']:+.3f}" for p in P_LEVELS
-                           if _pair(res, "full", cell, p=p))
+        d, pv = welch(avg["full"], avg[cell])
+        pairs = [(p, _pair(res, "full", cell, p=p)) for p in P_LEVELS]
+        levels = ", ".join(f"{p}: {c['d']:+.3f}" for p, c in pairs if c)
         texts.append(f"vs {name} Δ = {d:+.3f} (Welch p = {fmt_p(pv)}; at p(Aggr) {levels})")
         best &= d >= 0
         if shown(d, pv, -1):
