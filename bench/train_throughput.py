@@ -4,10 +4,14 @@ full method (and Base+ISI(GT), ``--methods isi_gt``), at one or several decision
 policy inputs (``--inputs flat ego_attention``).
 
     python bench/train_throughput.py [--config configs/default.yaml] [--updates 3] [--methods base full]
-                                     [--intervals 1 3] [--inputs flat ego_attention] [--breakdown] [key=value ...]
+                                     [--intervals 1 3] [--inputs flat ego_attention] [--breakdown | --profile]
+                                     [key=value ...]
 
 ``--breakdown`` times the phases of one update instead, each jitted alone: the rollout (collect
 and targets), the auxiliary update and the PPO update (seconds per update and their shares).
+``--profile`` traces one compiled update with ``jax.profiler`` and attributes each operation's
+time to its phase (the update's named scopes) and network part (the operation's name), so the
+shares are those of the whole program, not of phases compiled alone.
 
 Each (method, interval, input) runs in its own process, so its peak memory (max RSS) is its own.
 
@@ -19,9 +23,15 @@ float32 product, or given by --peak-gflops).
 from __future__ import annotations
 
 import argparse
+import collections
+import glob
+import gzip
+import json
+import re
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 
 import jax
@@ -124,10 +134,63 @@ def breakdown(cfg, repeats):
     return out
 
 
+#: the phases of an update: the named scopes of :meth:`jaxnav.learn.trainer.Trainer.update`
+PROFILE_PHASES = ("rollout", "auxiliary_update", "ppo_update")
+#: the network parts an operation is placed in, by a substring of its name (first match wins)
+PROFILE_PARTS = (("policy inputs (ego attention)", "Policy.inputs"), ("policy LSTMs and heads", "Policy"),
+                 ("encoder bottom LSTMs", "bottom_lstm"), ("encoder message passing", "graph"),
+                 ("encoder top LSTMs", "top_lstm"), ("ISI and TP heads", "Head"))
+
+
+def _op_names(hlo_text: str) -> dict:
+    """``{instruction name: op_name metadata}`` of a compiled program's text."""
+    names = {}
+    for line in hlo_text.splitlines():
+        m = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = .*?metadata=\{[^}]*op_name=\"([^\"]*)\"", line)
+        if m:
+            names[m.group(1)] = m.group(2)
+    return names
+
+
+def profile(cfg):
+    """Seconds of one traced update by (phase, network part): ``({(phase, part): s}, wall s of the
+    traced update)``.
+    Loops and conditionals are left out (their time is their bodies'), so the sum is the time the
+    operations ran, on either core."""
+    tr, runner = _trainer_and_runner(cfg)
+    compiled = tr.update_fn().lower(runner).compile()
+    names = _op_names(compiled.as_text())
+    runner, _ = compiled(runner)
+    jax.block_until_ready(runner.params)
+    with tempfile.TemporaryDirectory() as d:
+        with jax.profiler.trace(d, create_perfetto_trace=True):
+            t0 = time.perf_counter()
+            runner, _ = compiled(runner)
+            jax.block_until_ready(runner.params)
+            wall = time.perf_counter() - t0
+        with gzip.open(sorted(glob.glob(f"{d}/**/*.trace.json.gz", recursive=True))[-1]) as f:
+            trace = json.load(f)
+    events = trace["traceEvents"] if isinstance(trace, dict) else trace
+    out = collections.Counter()
+    for e in events:
+        name = e.get("name", "")
+        if e.get("ph") != "X" or name not in names or name.startswith(("while", "cond", "conditional")):
+            continue
+        op = names[name]
+        phase = next((p for p in PROFILE_PHASES if p in op), "other")
+        part = next((label for label, key in PROFILE_PARTS if key in op), "the rest")
+        out[(phase, part)] += e.get("dur", 0) / 1e6
+    return dict(out), wall
+
+
 def _child(args):
     """One (method, interval) measurement; prints one machine-readable line."""
     cfg = load_config(args.config, overrides=args.overrides).replace(
         method=METHODS[args.child[0]], policy={"decision_interval": int(args.child[1]), "input": args.child[2]})
+    if args.profile:
+        parts, wall = profile(cfg)
+        print("PROFILE " + json.dumps({"wall": wall, "parts": [[p, q, v] for (p, q), v in parts.items()]}), flush=True)
+        return
     if args.breakdown:
         parts = breakdown(cfg, args.updates)
         print("PHASES " + " ".join(f"{k.replace(' ', '_')}={v}" for k, v in parts.items()), flush=True)
@@ -143,6 +206,19 @@ def _child(args):
     print(f"RESULT {sps} {sps / cfg.policy.decision_interval} {tc} {peak} {gflops}", flush=True)
 
 
+def _print_profile(title, result):
+    parts = result["parts"]
+    total = sum(v for _, _, v in parts)
+    print(f"{title}: one traced update {result['wall']:.2f} s wall, operations {total:.2f} s")
+    for phase in PROFILE_PHASES + ("other",):
+        rows = sorted([(v, q) for p, q, v in parts if p == phase], reverse=True)
+        if not rows or sum(v for v, _ in rows) < 0.005:
+            continue
+        s = sum(v for v, _ in rows)
+        print(f"  {phase.replace('_', ' '):18s} {s:6.2f} s ({s / total:4.0%}): "
+              + ", ".join(f"{q} {v:.2f} s ({v / total:.0%})" for v, q in rows), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/default.yaml")
@@ -156,6 +232,8 @@ def main():
                     help="policy inputs to measure (default: the config's policy.input)")
     ap.add_argument("--breakdown", action="store_true",
                     help="instead: seconds per update of the rollout, the auxiliary and the PPO update, each alone")
+    ap.add_argument("--profile", action="store_true",
+                    help="instead: one traced update's operation time by phase and network part")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args()
@@ -177,8 +255,13 @@ def main():
         for k in intervals:
             for inp in inputs:
                 cmd = [sys.executable, __file__, "--config", args.config, "--updates", str(args.updates),
-                       "--child", name, str(k), inp, *(["--breakdown"] if args.breakdown else []), *args.overrides]
+                       "--child", name, str(k), inp, *(["--breakdown"] if args.breakdown else []),
+                       *(["--profile"] if args.profile else []), *args.overrides]
                 out = subprocess.run(cmd, capture_output=True, text=True)
+                prof = [x for x in out.stdout.splitlines() if x.startswith("PROFILE ")]
+                if prof:
+                    _print_profile(f"{name} k={k} {inp}", json.loads(prof[-1][len("PROFILE "):]))
+                    continue
                 phases = [x for x in out.stdout.splitlines() if x.startswith("PHASES ")]
                 if phases:
                     parts = dict(x.split("=") for x in phases[-1].split()[1:])

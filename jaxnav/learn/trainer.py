@@ -306,13 +306,17 @@ class Trainer:
         runs in ``env_params`` (default: the config's world)."""
         key, k_roll, k_last, k_aux, k_ppo = jax.random.split(runner.key, 5)
         carry0 = runner.env["carry"]            # the segment's initial recurrent state
-        env_out, traj = self._collect(runner, k_roll, env_params)
-        data = self._targets(runner, env_out, traj, k_last)
+        # the named scopes label each phase's operations in profiles (bench/train_throughput.py --profile)
+        with jax.named_scope("rollout"):
+            env_out, traj = self._collect(runner, k_roll, env_params)
+            data = self._targets(runner, env_out, traj, k_last)
         params, opt_state, aux_info = runner.params, runner.opt_state, {}
         if self.spec.separate_aux_update:
-            params, opt_state, aux_info = self._update_auxiliary(params, opt_state, carry0, data, k_aux)
+            with jax.named_scope("auxiliary_update"):
+                params, opt_state, aux_info = self._update_auxiliary(params, opt_state, carry0, data, k_aux)
         ent_coef = self.ent_coef(runner.update)
-        params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef)
+        with jax.named_scope("ppo_update"):
+            params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef)
         metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info, "ent_coef": ent_coef}
         runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
                         key=key, update=runner.update + 1)

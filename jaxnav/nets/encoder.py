@@ -329,7 +329,8 @@ def encode_sequence(encoder: Encoder, params, carry, obs: jax.Array, reset: jax.
         return c_end, jnp.where(present[..., None], jnp.concatenate(hs, axis=2), 0.0)
 
     x = jnp.where(present[..., None], normalised_kinematics(obs), 0.0)
-    bottom_carry, v = level("bottom_lstm", carry["bottom"], x)          # [T, B, A, H]
+    with jax.named_scope("bottom_lstm"):
+        bottom_carry, v = level("bottom_lstm", carry["bottom"], x)      # [T, B, A, H]
     if encoder.kind == "lstm":
         v_bar = v
     else:
@@ -340,7 +341,9 @@ def encode_sequence(encoder: Encoder, params, carry, obs: jax.Array, reset: jax.
             extra = (jnp.where(present_g[:, None], normalised_kinematics(obs_g), 0.0),) if relative else ()
             return layer.apply({"params": params["graph"]}, v_g, present_g, *extra)[0]
 
-        v_bar = time_tiled(jax.vmap(jax.vmap(one_graph)), (v, present, obs), tile)
-    top_carry, v_tilde = level("top_lstm", carry["top"], v_bar)
+        with jax.named_scope("graph"):
+            v_bar = time_tiled(jax.vmap(jax.vmap(one_graph)), (v, present, obs), tile)
+    with jax.named_scope("top_lstm"):
+        top_carry, v_tilde = level("top_lstm", carry["top"], v_bar)
     emb = jnp.where(present[..., None], jnp.concatenate([v, v_tilde], axis=-1), 0.0)
     return {"bottom": bottom_carry, "top": top_carry}, emb
