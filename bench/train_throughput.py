@@ -154,9 +154,8 @@ def _op_names(hlo_text: str) -> dict:
 
 def profile(cfg):
     """Seconds of one traced update by (phase, network part): ``({(phase, part): s}, wall s of the
-    traced update)``.
-    Loops and conditionals are left out (their time is their bodies'), so the sum is the time the
-    operations ran, on either core."""
+    traced update)``. Loops and conditionals are left out (their time is their bodies'), so the
+    sum is the time the operations ran, on either core."""
     tr, runner = _trainer_and_runner(cfg)
     compiled = tr.update_fn().lower(runner).compile()
     names = _op_names(compiled.as_text())
