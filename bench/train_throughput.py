@@ -173,7 +173,7 @@ def profile(cfg):
     out = collections.Counter()
     for e in events:
         name = e.get("name", "")
-        if e.get("ph") != "X" or name not in names or name.startswith(("while", "cond", "conditional")):
+        if e.get("ph") != "X" or name not in names or name.startswith(("while", "cond")):
             continue
         op = names[name]
         phase = next((p for p in PROFILE_PHASES if p in op), "other")
@@ -211,9 +211,9 @@ def _print_profile(title, result):
     print(f"{title}: one traced update {result['wall']:.2f} s wall, operations {total:.2f} s")
     for phase in PROFILE_PHASES + ("other",):
         rows = sorted([(v, q) for p, q, v in parts if p == phase], reverse=True)
-        if not rows or sum(v for v, _ in rows) < 0.005:
-            continue
         s = sum(v for v, _ in rows)
+        if s < 0.005:
+            continue
         print(f"  {phase.replace('_', ' '):18s} {s:6.2f} s ({s / total:4.0%}): "
               + ", ".join(f"{q} {v:.2f} s ({v / total:.0%})" for v, q in rows), flush=True)
 
