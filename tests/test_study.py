@@ -94,9 +94,17 @@ def test_kill_inside_and_between_cells_resumes(smoke, tmp_path, monkeypatch):
     assert C.read_summary(out, "base") is None
     ckpt = os.path.join(p.cells[0].cfg.run.run_dir, p.cells[0].cfg.run.name, "checkpoints")
     assert os.listdir(ckpt)                                     # the interrupted cell left a checkpoint
+    spent, processes = C.earlier_training(os.path.dirname(ckpt))  # and its training time to that chunk
+    assert spent > 0 and processes == 1
     resumed = C.run_cell(p.cells[0], p, out)                    # resumes from it
     whole = C.read_summary(results, "base")                     # the uninterrupted smoke cell
     assert resumed["curve"] == whole["curve"] and resumed["eval"] == whole["eval"]
+    # the resumed summary's training time adds both processes' time
+    assert (whole["train_processes"], resumed["train_processes"]) == (1, 2)
+    assert resumed["train_seconds"] > spent
+    assert resumed["wall_seconds"] == pytest.approx(resumed["train_seconds"] + resumed["eval_seconds"])
+    assert R.wall_hours(resumed).endswith(" (2)") and not R.wall_hours(whole).endswith(")")
+    assert R.wall_hours({"wall_seconds": 5400.0}) == "1.50*"   # a summary without the count: last process only
     same = compare_dirs(results, out, only=["base"])            # the retraining reproduces the cell
     assert same["within"] and all(r["identical"] for r in same["cells"]["base"]["rows"])
     # killed between cells: the finished one is kept, the next runs on the second call

@@ -25,6 +25,7 @@ from jaxnav.evaluate import evaluate, render
 from jaxnav.evaluate.baselines import evaluate_policy
 from jaxnav.evaluate.metrics import METRICS
 from jaxnav.files import atomic_write
+from jaxnav.learn import distribute
 from jaxnav.learn.run import train
 from jaxnav.study.spec import Cell, Plan
 
@@ -145,23 +146,53 @@ def _write(results_dir: str, name: str, summary: dict) -> str:
     return path
 
 
+CLOCK_FILE = "study_clock.json"
+
+
+def earlier_training(run_dir: str) -> tuple[float, int]:
+    """``(seconds, processes)`` that earlier, interrupted processes spent training the cell whose
+    run directory is ``run_dir``, up to the last chunk each one saved (``run_dir/study_clock.json``,
+    written after every chunk); ``(0.0, 0)`` when the run directory has no checkpoint to resume."""
+    ckpt, path = os.path.join(run_dir, "checkpoints"), os.path.join(run_dir, CLOCK_FILE)
+    if not (os.path.isdir(ckpt) and os.listdir(ckpt)) or not os.path.exists(path):
+        return 0.0, 0
+    with open(path) as f:
+        clock = json.load(f)
+    return float(clock["train_seconds"]), int(clock["processes"])
+
+
 def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_chunk=None) -> dict:
     """Train ``cell`` (resuming its run directory), evaluate it on each of its test conditions,
     and write its summary. Training that goes non-finite (``FloatingPointError``, naming the
     updates) is recorded as a failed summary and returned, not raised; an interrupt
     (``KeyboardInterrupt``) propagates, and running the cell again resumes from its newest
-    checkpoint."""
+    checkpoint.
+
+    The summary's ``train_seconds`` add up every process that trained the cell (an interrupted
+    one counted to its last saved chunk, see :func:`earlier_training`), ``train_processes`` says
+    how many; ``eval_seconds`` are the last process's, ``wall_seconds`` the sum of the two."""
     cfg = cell.cfg
     base = {"schema": SCHEMA, "cell": cell.name, "tier": plan.tier, "method": cfg.label,
             "config_path": cell.config_path, "config": cfg.to_dict(), "git_commit": RUNNING_COMMIT,
             "hardware": hardware(), "env_steps": cell.env_steps}
+    run_dir = os.path.join(cfg.run.run_dir, cfg.run.name)
+    before, processes = earlier_training(run_dir)
     t0 = time.perf_counter()
+
+    def chunk(done, rows):
+        if distribute.is_main():
+            with atomic_write(os.path.join(run_dir, CLOCK_FILE)) as f:
+                json.dump({"train_seconds": before + time.perf_counter() - t0, "processes": processes + 1}, f)
+        if on_chunk is not None:
+            on_chunk(done, rows)
+
     with PeakMemory() as mem:
         try:
-            result = train(cfg, resume=True, quiet=quiet, on_chunk=on_chunk)
+            result = train(cfg, resume=True, quiet=quiet, on_chunk=chunk)
         except FloatingPointError as e:
-            summary = {**base, "status": "failed", "error": str(e), "wall_seconds": time.perf_counter() - t0,
-                       "peak_rss_mib": mem.peak}
+            spent = before + time.perf_counter() - t0
+            summary = {**base, "status": "failed", "error": str(e), "train_seconds": spent,
+                       "train_processes": processes + 1, "wall_seconds": spent, "peak_rss_mib": mem.peak}
             _write(results_dir, cell.name, summary)
             return summary
         t_train = time.perf_counter() - t0
@@ -171,8 +202,10 @@ def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_ch
                              layout=test.layout, pedestrians=test.pedestrians, manipulate=test.manipulate)
             evals[test.name] = [_row(r) for r in table.rows]
         figure = _figure(result, cell.name, results_dir) if cell.name in plan.render else None
-    summary = {**base, "status": "done", "error": None, "train_seconds": t_train, "figure": figure,
-               "eval_seconds": time.perf_counter() - t0 - t_train, "wall_seconds": time.perf_counter() - t0,
+    t_eval = time.perf_counter() - t0 - t_train
+    summary = {**base, "status": "done", "error": None, "train_seconds": before + t_train,
+               "train_processes": processes + 1, "figure": figure, "eval_seconds": t_eval,
+               "wall_seconds": before + t_train + t_eval,
                "peak_rss_mib": mem.peak, "curve": _curve(result.metrics, cfg.run.num_seeds), "eval": evals}
     _write(results_dir, cell.name, summary)
     return summary

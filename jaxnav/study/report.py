@@ -639,6 +639,14 @@ def machine_lines(res: Results) -> list[str]:
             for m, names in sorted(machines.items())]
 
 
+def wall_hours(summary: dict) -> str:
+    """A cell's wall time in hours: ``1.52``, ``1.52 (2)`` when two processes trained it,
+    ``0.78*`` for a summary that holds its last process's time only (no ``train_processes``)."""
+    text = f"{summary['wall_seconds'] / 3600:.2f}"
+    n = summary.get("train_processes")
+    return text + "*" if n is None else text + (f" ({n})" if n > 1 else "")
+
+
 def verdict_count(verdicts: list[dict]) -> str:
     """One line: how many claims there are and how many got each verdict."""
     n = {v: sum(c["verdict"] == v for c in verdicts) for v in (HOLDS, PARTLY, NOT, UNMEASURED)}
@@ -669,8 +677,12 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
         for n, s in sec:
             cfg = s["config"]
             lines.append(f"| `{n}` | {s['method']} | {cfg['run']['num_seeds']} | {cfg['ppo']['total_env_steps']:,} | "
-                         f"{s['wall_seconds'] / 3600:.2f} | {(s.get('peak_rss_mib') or 0) / 1024:.2f} | "
+                         f"{wall_hours(s)} | {(s.get('peak_rss_mib') or 0) / 1024:.2f} | "
                          f"{s['git_commit'][:10]} |")
+        note = "wall h: the cell's training over every process that ran it, then its evaluation; (n): n processes"
+        if any("train_processes" not in s for _, s in sec):
+            note += "; *: the summary holds the last process's time only, a lower bound if the cell was resumed"
+        lines += ["", note + "."]
     sections = [
         ("Completion at p(Aggressive) 0.5 / 0.7 / 0.9", "the paper's Figs. 7–9 and Table III", headline(res)),
         ("Every metric at p(Aggressive) 0.5", "Figs. 7(a)–(b): rates, time to completion, trait and intention "
