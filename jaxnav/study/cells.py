@@ -21,6 +21,7 @@ import time
 import jax
 import numpy as np
 
+from jaxnav import checkpoint
 from jaxnav.evaluate import evaluate, render
 from jaxnav.evaluate.baselines import evaluate_policy
 from jaxnav.evaluate.metrics import METRICS
@@ -152,9 +153,10 @@ CLOCK_FILE = "study_clock.json"
 def earlier_training(run_dir: str) -> tuple[float, int]:
     """``(seconds, processes)`` that earlier, interrupted processes spent training the cell whose
     run directory is ``run_dir``, up to the last chunk each one saved (``run_dir/study_clock.json``,
-    written after every chunk); ``(0.0, 0)`` when the run directory has no checkpoint to resume."""
-    ckpt, path = os.path.join(run_dir, "checkpoints"), os.path.join(run_dir, CLOCK_FILE)
-    if not (os.path.isdir(ckpt) and os.listdir(ckpt)) or not os.path.exists(path):
+    written after every chunk); ``(0.0, 0)`` when the run directory has no complete checkpoint
+    to resume (:func:`jaxnav.checkpoint.all_steps`, what training resumes from)."""
+    path = os.path.join(run_dir, CLOCK_FILE)
+    if not checkpoint.all_steps(os.path.join(run_dir, "checkpoints")) or not os.path.exists(path):
         return 0.0, 0
     with open(path) as f:
         clock = json.load(f)
