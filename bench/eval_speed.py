@@ -7,11 +7,12 @@
 ``--run`` evaluates a trained run's first seed; without it the config's method runs on freshly
 initialised (untrained) params. Without a queue (``--slots none``) every scenario is simulated
 for all 250 steps (finished episodes masked), so the cost does not depend on the params; the
-work queue (``auto``: an eighth as many environments as scenarios, each taking the next
-scenario when its episode ends) costs what the episodes take, so time it on a trained run:
-untrained params drive episodes of other lengths. Prints, per setting, compile + first run, a
-second (compiled) run, the simulator steps the episodes took and per second, and checks that
-every setting gave the same per-episode statistics.
+work queue (``auto``: an eighth as many environments as scenarios, one queue for the three
+worlds, each environment taking the next scenario when its episode ends) costs what the
+episodes take, so time it on a trained run: untrained params drive episodes of other lengths.
+Prints, per setting, compile + first run, a second (compiled) run, the simulator steps the
+episodes took and per second, and checks that every setting gave the same per-episode
+statistics (counts and outcomes exactly, float sums to 1e-5 relative).
 """
 
 from __future__ import annotations
@@ -79,7 +80,10 @@ def main(argv=None):
             print(table)
             print(f"the episodes take {taken / np.asarray(stats['steps']).size:.1f} of "
                   f"{int(np.asarray(result.cfg.env_params().max_steps))} steps on average")
-        same = all(np.array_equal(np.asarray(ref[k]), np.asarray(stats[k])) for k in ref)
+        # counts and outcomes exactly; float sums (ADE / FDE) up to the rounding of batched products
+        same = all(np.allclose(np.asarray(ref[k]), np.asarray(stats[k]), rtol=1e-5, atol=0)
+                   if np.issubdtype(np.asarray(ref[k]).dtype, np.floating)
+                   else np.array_equal(np.asarray(ref[k]), np.asarray(stats[k])) for k in ref)
         print(f"slots={name:>5}: compile + first run {first:6.1f} s (compile ~ {first - run:5.1f} s)   "
               f"compiled run {run:6.1f} s   {taken / run:10,.0f} steps/s   same stats: {same}")
 

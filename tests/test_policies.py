@@ -296,3 +296,31 @@ def test_work_queue_runs_every_scenario_once_with_its_own_keys():
     with pytest.raises(ValueError, match="trace"):
         run_scenarios(env, policy, jnp.zeros((7,), jnp.int32), p, keys, 30, horizon=1,
                       step_record=no_extras, slots=3, trace=True)
+
+
+def test_one_work_queue_serves_a_sweep_over_worlds():
+    # 7 scenarios in each of two worlds (p(Aggressive) 0.1 and 0.9) as one queue on 2 x 2
+    # environments, a world per scenario: each world's episodes are those of its own queue
+    # side by side, and the worlds differ (the world is not shared by mistake)
+    from jaxnav.evaluate.scenarios import run_queued, run_scenarios, sweep_queued
+    from jaxnav.sim.scenarios import batched_params
+    env = jaxnav.make("four_way", **SMALL)
+    base = env.default_params.replace(max_steps=30)
+    keys = scenario_keys(7)
+    policy, _ = Pol.make_policy("always_go", env, base, Pol.PolicyOptions())
+    no_extras = lambda ob, a, ex, res: dict(trait_correct=jnp.zeros(4, bool), intention_correct=jnp.zeros(4, bool))
+
+    def run(worlds, k, slots):
+        return run_scenarios(env, policy, jnp.zeros((k.shape[0],), jnp.int32), worlds, k, 30, horizon=1,
+                             step_record=no_extras, slots=slots)[0]
+
+    swept = jax.tree.map(np.asarray, jax.jit(lambda: sweep_queued(run, batched_params(base, [0.1, 0.9]), keys, 2))())
+    assert swept["steps"].shape == (2, 7)
+    for i, pa in enumerate((0.1, 0.9)):
+        ref = jax.jit(lambda: run(base.replace(p_aggressive=jnp.float32(pa)), keys, None))()
+        for k in ref:
+            np.testing.assert_array_equal(swept[k][i], np.asarray(ref[k]), err_msg=f"{k}, p={pa}")
+    assert swept["entered_aggressive"][1].sum() > swept["entered_aggressive"][0].sum()
+    with pytest.raises(ValueError, match="2 worlds for 7 scenarios"):
+        run_queued(env, policy, jnp.zeros((7,), jnp.int32), batched_params(base, [0.1, 0.9]), keys, 10,
+                   fold=lambda s, *a: s, stats0={}, slots=2)

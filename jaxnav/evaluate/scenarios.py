@@ -203,6 +203,11 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
     (:func:`~jaxnav.sim.scenarios.scenario_step_key`, split into the policy's and the
     simulator's key as :func:`jaxnav.sim.driver.drive` does), so a scenario's episode is the
     one :func:`run_scenarios` simulates without a queue.
+
+    ``env_params`` is one world for every scenario, or batched ``[B]``: scenario ``i`` then runs
+    in world ``i`` (a slot carries its scenario's world), so that one queue serves a whole sweep
+    over worlds (see :func:`sweep_queued`) and no world's slots wait for another's.
+
     A ``lax.while_loop`` runs until every scenario has ended. Under ``jax.vmap`` (a sweep) name
     the mapped axis (``vmap(..., axis_name=sweep_axis)``): the loop then runs until every
     member's scenarios have ended with one unbatched condition; without it ``vmap`` turns the
@@ -217,20 +222,26 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
     if not 1 <= s <= b:
         raise ValueError(f"slots must be in [1, {b}] (the scenarios of the batch), got {slots!r}")
     r = max(1, s // 8) if refills is None else int(refills)
+    per_scenario = jnp.ndim(env_params.p_aggressive) > 0
+    if per_scenario and jnp.shape(env_params.p_aggressive)[0] != b:
+        raise ValueError(f"env_params batched over {jnp.shape(env_params.p_aggressive)[0]} worlds for {b} scenarios")
     reset_state, reset_ob = driver.reset(env, scenario_reset_keys(keys), env_params)      # [B]
-    step = driver.act_step(env, policy, env_params, privileged=privileged, decision_interval=decision_interval)
     fold_batch = jax.vmap(fold, in_axes=(0, 0, 0, 0, 0, 0))
     take = lambda tree, idx: jax.tree.map(lambda x: x[idx], tree)
     broadcast = lambda tree, m: jax.tree.map(lambda x: jnp.broadcast_to(x, (m,) + x.shape), tree)
     put = lambda tree, idx, rows: jax.tree.map(lambda x, y: x.at[idx].set(y, mode="drop"), tree, rows)
+    scenario_rows = dict(state=reset_state, ob=reset_ob, carry=carry0)
+    if per_scenario:
+        scenario_rows["params"] = env_params
 
     first = jnp.arange(s)
     init = dict(sid=first, t=jnp.zeros((s,), jnp.int32), running=jnp.ones((s,), bool),
-                state=take(reset_state, first), ob=take(reset_ob, first), carry=take(carry0, first),
                 stats=broadcast(stats0, s), next=jnp.asarray(s, jnp.int32),
-                out=broadcast(public_stats(stats0), b))
+                out=broadcast(public_stats(stats0), b), **take(scenario_rows, first))
 
     def body(c):
+        step = driver.act_step(env, policy, c["params"] if per_scenario else env_params, privileged=privileged,
+                               decision_interval=decision_interval)
         k = jax.vmap(scenario_step_key)(keys[c["sid"]], c["t"])
         k_pol, k_env = driver.split_decision_keys(k)
         seen, action, extras, carry, state, ob, result = step(c["state"], c["ob"], c["carry"], k_pol, k_env)
@@ -245,17 +256,33 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
         ok = (vacant < s) & (new_sid < b)
         dst = jnp.where(ok, vacant, s)
         src = jnp.minimum(new_sid, b - 1)
-        return dict(sid=put(c["sid"], dst, new_sid), t=put(c["t"] + 1, dst, jnp.zeros((r,), jnp.int32)),
-                    running=put(running, dst, jnp.ones((r,), bool)),
-                    state=put(state, dst, take(reset_state, src)), ob=put(ob, dst, take(reset_ob, src)),
-                    carry=put(carry, dst, take(carry0, src)), stats=put(stats, dst, broadcast(stats0, r)),
-                    next=c["next"] + ok.sum(dtype=jnp.int32), out=out)
+        moved = dict(state=state, ob=ob, carry=carry, params=c.get("params"))
+        return dict(sid=put(c["sid"], dst, new_sid), t=put(c["t"] + 1, dst, jnp.zeros_like(new_sid)),
+                    running=put(running, dst, jnp.ones_like(ok)), stats=put(stats, dst, broadcast(stats0, r)),
+                    next=c["next"] + ok.sum(dtype=jnp.int32), out=out,
+                    **{k: put(moved[k], dst, take(rows, src)) for k, rows in scenario_rows.items()})
 
     def more(c):
         left = (c["running"].any() | (c["next"] < b)).astype(jnp.int32)
         return (left if sweep_axis is None else jax.lax.psum(left, sweep_axis)) > 0
 
     return jax.lax.while_loop(more, body, init)["out"]
+
+
+def sweep_queued(run: Callable, env_params, keys, slots: int):
+    """A sweep over ``P`` worlds (``env_params`` batched ``[P]``) of the scenarios ``keys``
+    ``[B, 2]`` as *one* work queue: ``run(env_params [P * B], keys [P * B], slots) -> stats
+    [P * B]`` (world-major: world ``p``'s scenario ``i`` is row ``p * B + i``) on ``P * slots``
+    environments (:func:`run_queued` with a world per scenario). Returns stats ``[P, B]``.
+
+    Each world's scenarios keep their keys, so their statistics are those of a queue per world;
+    but a world whose episodes run long (more time-outs) no longer holds the others' slots idle
+    until it is done, which a ``vmap`` of one queue per world does."""
+    p = int(jnp.shape(env_params.p_aggressive)[0])
+    b = keys.shape[0]
+    worlds = jax.tree.map(lambda x: jnp.repeat(x, b, axis=0), env_params)
+    stats = run(worlds, jnp.tile(keys, (p, 1)), p * int(slots))
+    return jax.tree.map(lambda x: x.reshape((p, b) + x.shape[1:]), stats)
 
 
 # ================================================================================================
@@ -283,21 +310,25 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
             rec["flipped"] = ex["states"][:, 0] != inferred[:, 0]
         return rec
 
-    def run(params, cf_params, env_params, keys, override):
+    def run(params, cf_params, env_params, keys, override, slots=slots, sweep_axis=SWEEP_AXIS):
+        """``env_params`` one world, or batched ``[B]`` (a world per scenario; work queue only)."""
         def policy(c, ob, k):
-            # one manipulation draw per slot per scenario (the key rides in the carry)
+            # one manipulation draw per slot per scenario (the key rides in the carry, and so does
+            # the scenario's world prior, which the hiding manipulations read)
             carry, action, ex = R.act(cfg, networks, params, cf_params, c["net"], ob, k, phase="test",
                                       manipulate=manipulate, greedy=greedy, manipulate_key=c["manip"],
-                                      prior=R.state_prior(env_params), with_value=False)
+                                      prior=c["prior"], with_value=False)
             action = jnp.where(override >= 0, override, action).astype(action.dtype)
             ex = {**ex, "p_conservative": jax.nn.softmax(ex["trait_logits"], -1)[:, 0]}
-            return {"net": carry, "manip": c["manip"]}, action, ex
+            return {**c, "net": carry}, action, ex
 
-        carry0 = {"net": jax.vmap(lambda _: R.initial_carry(cfg, networks, env.num_agents))(jnp.arange(keys.shape[0])),
-                  "manip": jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)}
+        b = keys.shape[0]
+        carry0 = {"net": jax.vmap(lambda _: R.initial_carry(cfg, networks, env.num_agents))(jnp.arange(b)),
+                  "manip": jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys),
+                  "prior": tuple(jnp.broadcast_to(x, (b,)) for x in R.state_prior(env_params))}
         return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=horizon,
                              step_record=step_record, trace=trace, decision_interval=cfg.policy.decision_interval,
-                             slots=slots, sweep_axis=SWEEP_AXIS)
+                             slots=slots, sweep_axis=sweep_axis)
 
     return run
 
@@ -315,6 +346,12 @@ def compiled_method(cfg, layout, manipulate, greedy, max_steps, slots=None):
     :func:`jaxnav.learn.run.compiled_config`'s (configs that compute the same share code)."""
     env, networks = _env_and_networks(cfg, layout)
     run = method_scenarios(cfg, env, networks, manipulate, greedy, max_steps, False, slots)
+    if slots is not None:
+        # one work queue for the whole sweep (a world per scenario), not one per world
+        def queued(p, c, e, k, o):
+            return sweep_queued(lambda worlds, keys, s: run(p, c, worlds, keys, o, slots=s, sweep_axis=None)[0],
+                                e, k, slots)
+        return jax.jit(queued)
     stats_only = lambda p, c, e, k, o: run(p, c, e, k, o)[0]
     return jax.jit(jax.vmap(stats_only, in_axes=(None, None, 0, None, None), axis_name=SWEEP_AXIS))
 
