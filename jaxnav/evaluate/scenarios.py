@@ -277,9 +277,13 @@ def sweep_queued(run: Callable, env_params, keys, slots: int):
 
     Each world's scenarios keep their keys, so their statistics are those of a queue per world;
     but a world whose episodes run long (more time-outs) no longer holds the others' slots idle
-    until it is done, which a ``vmap`` of one queue per world does."""
+    until it is done, which a ``vmap`` of one queue per world does. One world (``P = 1``) runs
+    as a shared world."""
     p = int(jnp.shape(env_params.p_aggressive)[0])
     b = keys.shape[0]
+    if p == 1:
+        stats = run(jax.tree.map(lambda x: x[0], env_params), keys, int(slots))
+        return jax.tree.map(lambda x: x[None], stats)
     worlds = jax.tree.map(lambda x: jnp.repeat(x, b, axis=0), env_params)
     stats = run(worlds, jnp.tile(keys, (p, 1)), p * int(slots))
     return jax.tree.map(lambda x: x.reshape((p, b) + x.shape[1:]), stats)
@@ -341,8 +345,9 @@ def _env_and_networks(cfg, layout):
 @functools.lru_cache(maxsize=32)
 def compiled_method(cfg, layout, manipulate, greedy, max_steps, slots=None):
     """jit(vmap_p(run)): (one seed's params, cf, env_params [P], keys [B], override) -> stats
-    [P, B]. Seeds are separate calls of the same executable: the params then stay unbatched, so
-    every layer is one plain matmul over all P x B scenarios. ``cfg`` should be
+    [P, B]; with a work queue (``slots``) the P worlds' scenarios run as one queue instead
+    (:func:`sweep_queued`). Seeds are separate calls of the same executable: the params then stay
+    unbatched, so every layer is one plain matmul over all P x B scenarios. ``cfg`` should be
     :func:`jaxnav.learn.run.compiled_config`'s (configs that compute the same share code)."""
     env, networks = _env_and_networks(cfg, layout)
     run = method_scenarios(cfg, env, networks, manipulate, greedy, max_steps, False, slots)
