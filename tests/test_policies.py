@@ -272,55 +272,51 @@ def test_trait_cue_diagnostic_runs(capsys):
     assert e.value.code == 2
 
 
-def test_work_queue_runs_every_scenario_once_with_its_own_keys():
-    # 7 scenarios of a 30-step world (most end by the time limit) on 1 and 3 environments,
-    # against all 7 side by side: the same episode of every scenario, whatever took it
+def _queue_world(policy_name: str):
+    """A 30-step four-way world (most episodes end by the time limit), 7 scenario keys, a scripted
+    policy, and ``run(world, keys, slots)``: run_scenarios' per-episode stats."""
     from jaxnav.evaluate.scenarios import run_scenarios
     env = jaxnav.make("four_way", **SMALL)
-    p = env.default_params.replace(max_steps=30)
-    keys = scenario_keys(7)
-    policy, _ = Pol.make_policy("gap", env, p, Pol.PolicyOptions())
+    world = env.default_params.replace(max_steps=30)
+    policy, _ = Pol.make_policy(policy_name, env, world, Pol.PolicyOptions())
     no_extras = lambda ob, a, ex, res: dict(trait_correct=jnp.zeros(4, bool), intention_correct=jnp.zeros(4, bool))
 
-    def run(slots):
-        return run_scenarios(env, policy, jnp.zeros((7,), jnp.int32), p, keys, 30, horizon=1,
-                             step_record=no_extras, slots=slots)[0]
+    def run(w, keys, slots, **kw):
+        return run_scenarios(env, policy, jnp.zeros((keys.shape[0],), jnp.int32), w, keys, 30, horizon=1,
+                             step_record=no_extras, slots=slots, **kw)
 
-    ref = jax.tree.map(np.asarray, jax.jit(lambda: run(None))())
+    return env, world, scenario_keys(7), policy, run
+
+
+def test_work_queue_runs_every_scenario_once_with_its_own_keys():
+    # 7 scenarios on 1 and 3 environments, against all 7 side by side: the same episode of
+    # every scenario, whatever took it
+    _, p, keys, _, run = _queue_world("gap")
+    ref = jax.tree.map(np.asarray, jax.jit(lambda: run(p, keys, None)[0])())
     assert ref["timeout"].any() and ref["steps"].max() == 30
     assert ((ref["goal"].astype(int) + ref["collision"] + ref["timeout"]) == 1).all()
     for slots in (1, 3):
-        out = jax.jit(lambda: run(slots))()
+        out = jax.jit(lambda: run(p, keys, slots)[0])()
         for k in ref:
             np.testing.assert_array_equal(np.asarray(out[k]), ref[k], err_msg=f"{k}, slots={slots}")
     with pytest.raises(ValueError, match="trace"):
-        run_scenarios(env, policy, jnp.zeros((7,), jnp.int32), p, keys, 30, horizon=1,
-                      step_record=no_extras, slots=3, trace=True)
+        run(p, keys, 3, trace=True)
 
 
 def test_one_work_queue_serves_a_sweep_over_worlds():
     # 7 scenarios in each of two worlds (p(Aggressive) 0.1 and 0.9) as one queue on 2 x 2
     # environments, a world per scenario: each world's episodes are those of its own queue
     # side by side, and the worlds differ (the world is not shared by mistake)
-    from jaxnav.evaluate.scenarios import run_queued, run_scenarios, sweep_queued
+    from jaxnav.evaluate.scenarios import run_queued, sweep_queued
     from jaxnav.sim.scenarios import batched_params
-    env = jaxnav.make("four_way", **SMALL)
-    base = env.default_params.replace(max_steps=30)
-    keys = scenario_keys(7)
-    policy, _ = Pol.make_policy("always_go", env, base, Pol.PolicyOptions())
-    no_extras = lambda ob, a, ex, res: dict(trait_correct=jnp.zeros(4, bool), intention_correct=jnp.zeros(4, bool))
-
-    def run(worlds, k, slots):
-        return run_scenarios(env, policy, jnp.zeros((k.shape[0],), jnp.int32), worlds, k, 30, horizon=1,
-                             step_record=no_extras, slots=slots)[0]
-
-    swept = jax.tree.map(np.asarray, jax.jit(lambda: sweep_queued(run, batched_params(base, [0.1, 0.9]), keys, 2))())
+    env, base, keys, policy, run = _queue_world("always_go")
+    worlds = batched_params(base, [0.1, 0.9])
+    swept = jax.tree.map(np.asarray, jax.jit(lambda: sweep_queued(lambda w, k, s: run(w, k, s)[0], worlds, keys, 2))())
     assert swept["steps"].shape == (2, 7)
     for i, pa in enumerate((0.1, 0.9)):
-        ref = jax.jit(lambda: run(base.replace(p_aggressive=jnp.float32(pa)), keys, None))()
+        ref = jax.jit(lambda: run(base.replace(p_aggressive=jnp.float32(pa)), keys, None)[0])()
         for k in ref:
             np.testing.assert_array_equal(swept[k][i], np.asarray(ref[k]), err_msg=f"{k}, p={pa}")
     assert swept["entered_aggressive"][1].sum() > swept["entered_aggressive"][0].sum()
     with pytest.raises(ValueError, match="2 worlds for 7 scenarios"):
-        run_queued(env, policy, jnp.zeros((7,), jnp.int32), batched_params(base, [0.1, 0.9]), keys, 10,
-                   fold=lambda s, *a: s, stats0={}, slots=2)
+        run_queued(env, policy, jnp.zeros((7,), jnp.int32), worlds, keys, 10, fold=lambda s, *a: s, stats0={}, slots=2)
