@@ -92,7 +92,7 @@ def observe(obs, labels: dict, episode_start) -> Observation:
                        episode_start=jnp.asarray(episode_start))
 
 
-def _params_axis(env_params):
+def params_axis(env_params):
     """0 when ``env_params`` is batched (one world per environment), else ``None`` (shared)."""
     return 0 if jnp.ndim(env_params.p_aggressive) > 0 else None
 
@@ -107,7 +107,7 @@ def reset(env, keys: jax.Array, env_params) -> tuple[EnvState, Observation]:
         obs, state, labels = env.reset_with_labels(k, p)
         return state, observe(obs, labels, True)
 
-    return jax.vmap(one, in_axes=(0, _params_axis(env_params)))(keys, env_params)
+    return jax.vmap(one, in_axes=(0, params_axis(env_params)))(keys, env_params)
 
 
 def step_keys(key: jax.Array, steps: int, batch: int) -> jax.Array:
@@ -185,7 +185,7 @@ def act_step(env, policy: Callable, env_params, *, privileged: bool = False, dec
                             steps=steps, final=final)
         return seen, action, extras, carry, state2, observe(obs2, info, done), result
 
-    batched = jax.vmap(act_and_step, in_axes=(0, 0, 0, 0, 0, _params_axis(env_params)))
+    batched = jax.vmap(act_and_step, in_axes=(0, 0, 0, 0, 0, params_axis(env_params)))
     return lambda state, ob, carry, k_pol, k_env: batched(state, ob, carry, k_pol, k_env, env_params)
 
 
