@@ -5,7 +5,7 @@ policy inputs (``--inputs flat ego_attention``).
 
     python bench/train_throughput.py [--config configs/default.yaml] [--updates 3] [--methods base full]
                                      [--intervals 1 3] [--inputs flat ego_attention] [--breakdown | --profile]
-                                     [key=value ...]
+                                     [--cpus 0] [key=value ...]
 
 ``--breakdown`` times the phases of one update instead, each jitted alone: the rollout (collect
 and targets), the auxiliary update and the PPO update (seconds per update and their shares).
@@ -14,6 +14,9 @@ time to its phase (the update's named scopes) and network part (the operation's 
 shares are those of the whole program, not of phases compiled alone.
 
 Each (method, interval, input) runs in its own process, so its peak memory (max RSS) is its own.
+``--cpus 0`` pins each of those processes to the listed CPUs (``os.sched_setaffinity``, before
+XLA sizes its thread pools): the update's work on one core against the same on all of them
+shows how much of the machine the update uses.
 
 Also counts the network work: encoder FLOPs per graph-step measured by XLA's cost analysis, and
 reports the encoder's arithmetic rate against the CPU's matmul ceiling (measured on a 1024^2
@@ -27,6 +30,7 @@ import collections
 import glob
 import gzip
 import json
+import os
 import re
 import resource
 import subprocess
@@ -184,6 +188,8 @@ def profile(cfg):
 
 def _child(args):
     """One (method, interval) measurement; prints one machine-readable line."""
+    if args.cpus:
+        os.sched_setaffinity(0, args.cpus)
     cfg = load_config(args.config, overrides=args.overrides).replace(
         method=METHODS[args.child[0]], policy={"decision_interval": int(args.child[1]), "input": args.child[2]})
     if args.profile:
@@ -233,6 +239,8 @@ def main():
                     help="instead: seconds per update of the rollout, the auxiliary and the PPO update, each alone")
     ap.add_argument("--profile", action="store_true",
                     help="instead: one traced update's operation time by phase and network part")
+    ap.add_argument("--cpus", type=int, nargs="+", default=None,
+                    help="pin each measurement's process to these CPUs (e.g. 0: one core)")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args()
@@ -255,7 +263,8 @@ def main():
             for inp in inputs:
                 cmd = [sys.executable, __file__, "--config", args.config, "--updates", str(args.updates),
                        "--child", name, str(k), inp, *(["--breakdown"] if args.breakdown else []),
-                       *(["--profile"] if args.profile else []), *args.overrides]
+                       *(["--profile"] if args.profile else []),
+                       *(["--cpus", *map(str, args.cpus)] if args.cpus else []), *args.overrides]
                 out = subprocess.run(cmd, capture_output=True, text=True)
                 prof = [x for x in out.stdout.splitlines() if x.startswith("PROFILE ")]
                 if prof:
