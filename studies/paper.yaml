@@ -33,9 +33,10 @@ tiers:
 
 # simulator steps per second of training, all seeds together, on the 2-core CPU: what the default
 # tier's cells took (3 seeds x 5e6 steps over their summary's train_seconds; isi_gt and isi_a ran
-# beside other work); the plan's expected wall time divides by these, by cell name or a cell's
-# `throughput` key, else `default`
-throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, default: 5500}
+# beside other work), and the paper protocol's (a decision every 0.1 s: its Base and Base+ISI(GT)
+# 3e7 steps in 0.58 h, its full method's progress bar); the plan's expected wall time divides by
+# these, by cell name or a cell's `throughput` key, else `default`
+throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_full: 3400, default: 5500}
 
 cells:
   base:          {config: configs/variants/base.yaml}
@@ -58,8 +59,8 @@ cells:
   full_t_junction:  {config: configs/variants/full.yaml, overrides: {world.layout: t_junction}}
   base_t_junction:  {config: configs/variants/base.yaml, overrides: {world.layout: t_junction}, throughput: base}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
-  paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}}
-  paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}}
+  paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
+  paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_full:    {config: configs/paper.yaml}
 
 # test conditions; each cell is evaluated on those that apply to it (a manipulation needs a

@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+import yaml
 from scipy import stats
 
 import study as study_cli
@@ -152,6 +153,15 @@ def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys, tmp_p
     assert {c.name for c in p.cells} >= {"base", "isi_gt", "isi_a", "full"}
     assert all(c.cfg.ppo.total_env_steps == 10_000_000 and c.cfg.run.num_seeds == 3 for c in p.cells)
     assert next(c for c in p.cells if c.name == "paper_full").cfg.policy.input == "flat"
+    # a cell's expected time divides by its own throughput entry: its name, its key, else default
+    table = yaml.safe_load(open(SPEC))["throughput"]
+    sps = {c.name: c.steps_per_s for c in p.cells}
+    assert sps["paper_base"] == table["paper_flat"] and sps["paper_full"] == table["paper_full"]
+    assert sps["isi_a"] == table["default"] and sps["base"] == table["base"]
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(open(SPEC).read().replace("throughput: paper_flat}", "throughput: paper_flt}", 1))
+    with pytest.raises(SpecError, match=r"cell 'paper_base' names throughput 'paper_flt'"):
+        plan(str(typo), "paper")
     bad = tmp_path / "spec.yaml"
     bad.write_text(open(SPEC).read().replace("baselines_from: default", "baselines_from: nope"))
     with pytest.raises(SpecError, match=r"tier 'paper' baselines_from must name another tier, got 'nope'"):

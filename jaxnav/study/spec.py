@@ -117,6 +117,10 @@ def load_spec(path: str) -> dict:
     for name, cell in spec["cells"].items():
         if not isinstance(cell, dict) or "config" not in cell or set(cell) - {"config", "overrides", "throughput"}:
             raise SpecError(f"{path}: cell {name!r} needs 'config' (and optionally 'overrides', 'throughput')")
+        key = cell.get("throughput")
+        if key is not None and key not in (spec.get("throughput") or {}):
+            raise SpecError(f"{path}: cell {name!r} names throughput {key!r}, which the spec's throughput "
+                            f"table does not have ({sorted(spec.get('throughput') or {})})")
     bad = [b for b in spec.get("baselines", []) if b not in POLICIES]
     if bad:
         raise SpecError(f"{path}: unknown baseline(s) {bad}; choose from {list(POLICIES)}")
