@@ -46,22 +46,35 @@ def parse_args(argv=None):
     return args
 
 
-def print_plan(p, results_dir: str) -> None:
-    from jaxnav.study.cells import BASELINES, is_finished, reusable_baselines
+def print_plan(p, results_dir: str, fresh: bool = False) -> None:
+    """The plan as a table: each cell's expected training hours and its state (done, to run, or
+    where an interrupted cell's training resumes; with ``fresh`` every cell is retrained); the hours
+    still to run count only the updates that remain."""
+    from jaxnav.study.cells import BASELINES, is_finished, resume_update, reusable_baselines
 
     print(f"study {p.spec_path}, tier {p.tier}: {len(p.cells)} cell(s), {p.episodes} scenarios per test condition")
     mw = max([len("method")] + [len(c.cfg.label) for c in p.cells])
     print(f"{'cell':18s} {'method':{mw}s} {'seeds':>5s} {'all steps':>10s} {'expected h':>10s}  tests  state")
+    todo = 0.0
     for c in p.cells:
-        state = "done" if is_finished(results_dir, c.name) else "to run"
+        seconds = c.env_steps / c.steps_per_s
+        if fresh:
+            state = "to retrain"
+            todo += seconds
+        elif is_finished(results_dir, c.name):
+            state = "done"
+        else:
+            done = min(resume_update(c), c.cfg.num_updates)
+            state = ("to run" if not done else "trained, to evaluate" if done == c.cfg.num_updates
+                     else f"resumes at update {done} of {c.cfg.num_updates}")
+            todo += seconds * (1 - done / c.cfg.num_updates)
         print(f"{c.name:18s} {c.cfg.label:{mw}s} {c.cfg.run.num_seeds:5d} {c.env_steps:10.3g} "
-              f"{c.env_steps / c.steps_per_s / 3600:10.2f}  {','.join(t.name for t in c.tests)}  {state}")
+              f"{seconds / 3600:10.2f}  {','.join(t.name for t in c.tests)}  {state}")
     if p.baselines:
         state = "done" if is_finished(results_dir, BASELINES) else "to run"
         if state == "to run" and reusable_baselines(p, results_dir)[1] is not None:
             state = f"to take over from tier {p.baselines_from} where it finished them"
         print(f"{BASELINES:18s} {', '.join(p.baselines)}  {state}")
-    todo = sum(c.env_steps / c.steps_per_s for c in p.cells if not is_finished(results_dir, c.name))
     print(f"expected training time: {p.expected_seconds / 3600:.1f} h in all, {todo / 3600:.1f} h still to run "
           f"(evaluation extra)")
 
@@ -91,7 +104,7 @@ def main(argv=None) -> int:
     if args.report:
         print(f"-> {write_report(results_dir, args.spec, args.tier)}")
         return 0
-    print_plan(p, results_dir)
+    print_plan(p, results_dir, fresh=args.fresh)
     if args.dry_run:
         return 0
     failed = []

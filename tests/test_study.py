@@ -2,6 +2,7 @@
 after a kill inside and between cells, a non-finite cell recorded as failed; the verdict logic
 on hand-made summaries."""
 
+import dataclasses
 import json
 import math
 import os
@@ -82,7 +83,7 @@ def test_finished_cells_are_skipped_and_the_plan_says_so(smoke, capsys):
     assert out.count(" done") >= 3 and "0.0 h still to run" in out
 
 
-def test_kill_inside_and_between_cells_resumes(smoke, tmp_path, monkeypatch):
+def test_kill_inside_and_between_cells_resumes(smoke, tmp_path, monkeypatch, capsys):
     results, _ = smoke
     p = plan(SPEC, "smoke", only=["base"], run_dir=str(tmp_path / "runs"))
     out = str(tmp_path / "results")
@@ -97,6 +98,18 @@ def test_kill_inside_and_between_cells_resumes(smoke, tmp_path, monkeypatch):
     assert os.listdir(ckpt)                                     # the interrupted cell left a checkpoint
     spent, processes = C.earlier_training(os.path.dirname(ckpt))  # and its training time to that chunk
     assert spent > 0 and processes == 1
+    # the plan says where it resumes and counts only the updates left as still to run
+    cell = p.cells[0]
+    done, total = C.resume_update(cell), cell.cfg.num_updates
+    assert 0 < done < total and done == cell.cfg.run.updates_per_chunk
+    hour = dataclasses.replace(p, cells=(dataclasses.replace(cell, steps_per_s=cell.env_steps / 3600),))
+    capsys.readouterr()
+    study_cli.print_plan(hour, out)                             # the cell expects one hour in all
+    text = capsys.readouterr().out
+    assert f"resumes at update {done} of {total}" in text
+    assert f"1.0 h in all, {1 - done / total:.1f} h still to run" in text
+    study_cli.print_plan(hour, out, fresh=True)
+    assert "to retrain" in (text := capsys.readouterr().out) and "1.0 h still to run" in text
     resumed = C.run_cell(p.cells[0], p, out)                    # resumes from it
     whole = C.read_summary(results, "base")                     # the uninterrupted smoke cell
     assert resumed["curve"] == whole["curve"] and resumed["eval"] == whole["eval"]

@@ -163,6 +163,13 @@ def earlier_training(run_dir: str) -> tuple[float, int]:
     return float(clock["train_seconds"]), int(clock["processes"])
 
 
+def resume_update(cell: Cell) -> int:
+    """The update ``cell``'s training resumes from: its run directory's newest complete
+    checkpoint (``0``: it starts afresh)."""
+    steps = checkpoint.all_steps(os.path.join(cell.cfg.run.run_dir, cell.cfg.run.name, "checkpoints"))
+    return steps[-1] if steps else 0
+
+
 def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_chunk=None) -> dict:
     """Train ``cell`` (resuming its run directory), evaluate it on each of its test conditions,
     and write its summary. Training that goes non-finite (``FloatingPointError``, naming the
