@@ -34,9 +34,9 @@ tiers:
 # simulator steps per second of training, all seeds together, on the 2-core CPU: what the default
 # tier's cells took (3 seeds x 5e6 steps over their summary's train_seconds; isi_gt and isi_a ran
 # beside other work), and the paper protocol's (a decision every 0.1 s: its Base and Base+ISI(GT)
-# 3e7 steps in 0.58 h, its full method's progress bar); the plan's expected wall time divides by
-# these, by cell name or a cell's `throughput` key, else `default`
-throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_full: 3400, default: 5500}
+# 3e7 steps in 0.58 h; its full method 1.9e7 steps in 2.2 h, pre-training included); the plan's
+# expected wall time divides by these, by cell name or a cell's `throughput` key, else `default`
+throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_full: 2500, default: 5500}
 
 cells:
   base:          {config: configs/variants/base.yaml}
