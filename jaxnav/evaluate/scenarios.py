@@ -223,9 +223,8 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
         raise ValueError(f"slots must be in [1, {b}] (the scenarios of the batch), got {slots!r}")
     r = max(1, s // 8) if refills is None else int(refills)
     per_scenario = driver.params_axis(env_params) == 0
-    worlds = jnp.shape(env_params.p_aggressive)[0] if per_scenario else 1
-    if per_scenario and worlds != b:
-        raise ValueError(f"env_params batched over {worlds} worlds for {b} scenarios")
+    if per_scenario and jnp.shape(env_params.p_aggressive)[0] != b:
+        raise ValueError(f"env_params batched over {jnp.shape(env_params.p_aggressive)[0]} worlds for {b} scenarios")
     reset_state, reset_ob = driver.reset(env, scenario_reset_keys(keys), env_params)      # [B]
     fold_batch = jax.vmap(fold, in_axes=(0, 0, 0, 0, 0, 0))
     take = lambda tree, idx: jax.tree.map(lambda x: x[idx], tree)
