@@ -21,13 +21,13 @@ tiers:
     total_env_steps: 5000000
     seeds: 3
     episodes: 1000
-    exclude: [paper_base, paper_isi_gt, paper_full]    # the paper's protocol is the paper tier's
+    exclude: [paper_base, paper_isi_gt, paper_isi_a, paper_full, paper_tp_is]    # the paper's protocol is the paper tier's
     render: [full]
   paper:                      # the paper's budget; at least these four methods
     total_env_steps: 10000000
     seeds: 3
     episodes: 1000
-    cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_full]
+    cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_isi_a, paper_full, paper_tp_is]
     render: [full]
     baselines_from: default   # the scripted policies and planners do not train: the default tier's rows
 
@@ -36,7 +36,7 @@ tiers:
 # beside other work), and the paper protocol's (a decision every 0.1 s: its Base and Base+ISI(GT)
 # 3e7 steps in 0.58 h; its full method 1.9e7 steps in 2.2 h, pre-training included); the plan's
 # expected wall time divides by these, by cell name or a cell's `throughput` key, else `default`
-throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_full: 2500, default: 5500}
+throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_isi: 4500, paper_full: 2500, default: 5500}
 
 cells:
   base:          {config: configs/variants/base.yaml}
@@ -62,6 +62,8 @@ cells:
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_full:    {config: configs/paper.yaml}
+  paper_isi_a:   {config: configs/paper.yaml, overrides: {method.tp: none, method.interactivity: false}, throughput: paper_isi}
+  paper_tp_is:   {config: configs/paper.yaml, overrides: {method.isi: none}, throughput: paper_full}
 
 # test conditions; each cell is evaluated on those that apply to it (a manipulation needs a
 # policy that reads inferred states; a T-junction cell is tested on its own layout)

@@ -170,7 +170,7 @@ def learning_figure(res: Results, path: str) -> str | None:
 
 METHOD_ORDER = ("base", "base_a2c", "isi_a", "isi_b", "isi_c", "isi_d", "isi_e", "isi_a_lstm", "isi_a_tp",
                 "isi_a_tpe_is", "tp_is", "full", "isi_gt", "isi_gt_tp_is", "full_gcn", "full_sage",
-                "paper_base", "paper_isi_gt", "paper_full")
+                "paper_base", "paper_isi_gt", "paper_isi_a", "paper_full", "paper_tp_is")
 BASELINE_ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_knows_trait",
                   "planner_knows_intention", "planner_motion", "planner_informed")
 
