@@ -86,7 +86,9 @@ class Trainer:
         cfg = self.cfg
         linear = cfg.ppo.lr_schedule == "linear"
         ppo_steps = cfg.num_updates * (cfg.ppo.update_epochs * cfg.ppo.num_minibatches if cfg.method.algo == "ppo" else 1)
-        aux_steps = cfg.num_updates * cfg.auxiliary.epochs * cfg.ppo.num_minibatches
+        # a shared encoder's auxiliary params step with every policy minibatch; a separate
+        # encoder's in their own cfg.auxiliary.epochs passes
+        aux_steps = ppo_steps if self.spec.shared_encoder else cfg.num_updates * cfg.auxiliary.epochs * cfg.ppo.num_minibatches
         adam = lambda lr, steps: _adam(lr, cfg.ppo.max_grad_norm, steps if linear else None)
         if self.spec.optimiser_groups == ("all",):
             return {"all": adam(cfg.ppo.lr_policy, ppo_steps)}

@@ -460,3 +460,25 @@ def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_r
     os.rename(d, str(tmp_path / "moved"))
     again = jaxnav.train(cfg.override({"inference_pretrain.from_run": d}), quiet=True)
     assert _tree_equal(again.params, run.params)
+
+
+@pytest.mark.parametrize("isi, epochs, aux_epochs", [("b", 3, 1), ("a", 3, 2)])
+def test_linear_schedule_spans_the_steps_each_group_takes(isi, epochs, aux_epochs):
+    """With ``lr_schedule: linear`` every optimiser group's rate reaches 0 exactly after the
+    steps the run gives it: a shared encoder's auxiliary params step with each policy minibatch
+    (update_epochs x num_minibatches per update), a separate encoder's in its own
+    auxiliary.epochs x num_minibatches passes. Read off Adam on a constant unit gradient, whose
+    step is the rate itself (up to eps)."""
+    cfg = tiny(isi=isi, tp="none", interactivity=False, lr_schedule="linear", update_epochs=epochs,
+               **{"auxiliary.epochs": aux_epochs})
+    tr = jaxnav.learn.trainer.Trainer(cfg)
+    per_update = {"actor": epochs * 2, "aux": (epochs if isi == "b" else aux_epochs) * 2}   # 2 minibatches
+    for group, lr in (("actor", cfg.ppo.lr_policy), ("aux", cfg.auxiliary.lr)):
+        tx, total = tr.txs[group], cfg.num_updates * per_update[group]
+        x, state = jnp.zeros(()), tr.txs[group].init(jnp.zeros(()))
+        steps = []
+        for _ in range(total + 1):
+            upd, state = tx.update(jnp.ones(()), state, x)
+            steps.append(-float(upd))
+        np.testing.assert_allclose(steps[:total], lr * (1 - np.arange(total) / total), rtol=1e-3)
+        assert steps[total] == 0.0, (group, steps)
