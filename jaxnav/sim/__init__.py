@@ -12,10 +12,13 @@ from jaxnav.sim.state import EgoState, EnvState, PedestrianState, VehicleState
 def make(name: str = "four_way", gymnax: bool = False, **kwargs: Any) -> IntersectionEnv:
     """Build an environment: ``jaxnav.make("four_way")`` or ``jaxnav.make("t_junction")``.
 
-    Keyword overrides are static: ``n_vehicles=`` and ``n_pedestrians=``. ``gymnax=True``
-    returns the same environment as a subclass of gymnax's ``Environment`` with gymnax's spaces
-    (:mod:`jaxnav.sim.gymnax_env`; imports gymnax), for gymnax's wrappers and its gymnasium
-    bridge; both kinds compare equal and share compiled functions.
+    Keyword overrides are static: ``n_vehicles=`` and ``n_pedestrians=``. The environment's
+    spaces are gymnax's own ``Discrete``/``Box``/``Dict`` whenever gymnax is importable (imported
+    on the first space call, see :mod:`jaxnav.sim.spaces`), so gymnax's wrappers and its
+    gymnasium bridge (``GymnaxToGymWrapper``) take it as it is. ``gymnax=True`` returns the same
+    environment as a subclass of gymnax's ``Environment`` (:mod:`jaxnav.sim.gymnax_env`; imports
+    gymnax at once), for code that checks ``isinstance(env, Environment)``; both kinds compare
+    equal and share compiled functions.
     """
     unknown = set(kwargs) - {"n_vehicles", "n_pedestrians"}
     if unknown:

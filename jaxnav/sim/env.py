@@ -146,12 +146,20 @@ class IntersectionEnv:
     def num_actions(self) -> int:
         return NUM_ACTIONS
 
-    def action_space(self, params: EnvParams | None = None) -> spaces.Discrete:
-        """Discrete(3): index into target speeds (0.0, 1.0, 4.5) m/s."""
-        return spaces.Discrete(NUM_ACTIONS)
+    # -- spaces: gymnax's classes when gymnax imports (spaces.classes imports it on the first
+    # call), else the stand-ins of jaxnav.sim.spaces ---------------------------------------------
+    def action_space(self, params: EnvParams | None = None):
+        """``Discrete(3)``: index into target speeds (0.0, 1.0, 4.5) m/s."""
+        return spaces.classes().Discrete(NUM_ACTIONS)
 
-    def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
-        return spaces.Box(-100.0, 100.0, (self.num_agents, len(OBS_FEATURES)), jnp.float32)
+    def observation_space(self, params: EnvParams | None = None):
+        """``Box(-100, 100, (A, 7), float32)``: one row per slot, features ``OBS_FEATURES``."""
+        return spaces.classes().Box(-100.0, 100.0, (self.num_agents, len(OBS_FEATURES)), jnp.float32)
+
+    def state_space(self, params: EnvParams | None = None):
+        """``Dict({"time": Discrete(...)})``: the step counter, the field gymnax's states share."""
+        S = spaces.classes()
+        return S.Dict({"time": S.Discrete(L.MAX_STEPS * 100)})
 
     # -- validated public entry points --------------------------------------------------------
     def reset(self, key: jax.Array, params: EnvParams | None = None):
