@@ -122,3 +122,27 @@ def test_repository_paths_named_in_code_configs_and_docs_exist():
                       if not os.path.exists(os.path.join(ROOT, m))})
     assert not missing, missing
     assert REPO_PATH.findall("see docs/results.md, results/<tier>/RESULTS.md") == ["docs/results.md"]
+
+
+def _quick_start_lines():
+    readme = _read(os.path.join(ROOT, "README.md"))
+    section = readme[readme.index("## Quick start"):]
+    block = section[section.index("```bash\n") + len("```bash\n"):]
+    return [ln for ln in block[:block.index("```")].splitlines() if ln.strip()]
+
+
+def test_quick_start_installs_from_the_lock_and_ci_runs_its_test_line():
+    """Two command lines: one installs from requirements.lock and trains, one installs from it
+    and runs the suite; ``.ci/run`` runs exactly the second."""
+    lines = _quick_start_lines()
+    assert len(lines) == 2, lines
+    train, test = lines
+    for line in lines:
+        install = line.split(" && ")[0]
+        assert install.startswith("python3 -m pip install ") and "-r requirements.lock" in install, line
+    assert "-e ." in train and train.endswith("python3 train.py --config configs/default.yaml"), train
+    assert "-e '.[dev]'" in test and test.endswith("python3 -m pytest -q tests"), test
+    ci = [ln for ln in _read(os.path.join(ROOT, ".ci", "run")).splitlines()
+          if ln.strip() and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
+    assert ci == [test], ci
+    assert os.path.exists(os.path.join(ROOT, "requirements.lock"))
