@@ -6,6 +6,7 @@
                    [--manipulate cons2aggr|aggr2cons|hide_intention|hide_trait|true_states]
                    [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
                    [--policy always_go always_wait gap planner_informed planner_blind planner_knows_intention ...]
+                   [--against planner_motion]
 
 Prints a table (one row per p(Aggressive); mean ± std over the run's seeds) and merges the
 results into ``<run>/eval.json`` under one key per setting (``four_way|p=0.5|peds|none|n=1000``),
@@ -20,6 +21,10 @@ when the newest is damaged); its ``eval.json`` rows record ``checkpoint_step`` `
 (:mod:`jaxnav.policies`) as rows on the same scenarios, in the world of the first run
 (or the layout's defaults without one); ``--horizon``, ``--copies``, ``--quorum`` and ``--critical-gap`` set
 their parameters.
+``--against NAME`` pairs each episode of ``--run`` with policy NAME's on the same scenario (one
+p(Aggressive) at a time): the table of outcome pairs, what the learner hit and what it waited
+for where NAME completed, and a losing scenario side by side (:mod:`jaxnav.evaluate.paired`),
+written to ``<run>/paired/<NAME>__<setting>.md`` / ``.json`` / ``.png``.
 
 Exit status 2 on bad input (unknown option or value, probability outside [0, 1], a missing or
 damaged run directory).
@@ -80,6 +85,9 @@ def parser() -> argparse.ArgumentParser:
                          f"(default {defaults.quorum}: all; lower is a risk-taking planner)")
     ap.add_argument("--critical-gap", type=float, default=defaults.critical_gap_s, metavar="S",
                     help=f"gap policy: critical time gap in seconds (default {defaults.critical_gap_s})")
+    ap.add_argument("--against", choices=POLICIES, default=None, metavar="NAME",
+                    help="pair each episode of --run with policy NAME's on the same scenario and say where "
+                         "the learner loses (outcome pairs, what it hit, what it waited for) in <run>/paired/")
     return ap
 
 
@@ -177,6 +185,34 @@ def _policies(run_dir, args):
     return tables
 
 
+def _against(run_dir, args, source=None):
+    """:func:`jaxnav.evaluate.paired.paired` of ``run_dir`` with ``args.against``, one report per
+    p(Aggressive), written to ``<run>/paired/``; returns the paths written."""
+    from jaxnav.evaluate import paired as P
+    from jaxnav.evaluate import setting_key
+    from jaxnav.policies import PolicyOptions
+
+    options = PolicyOptions(critical_gap_s=args.critical_gap, horizon_s=args.horizon, copies=args.copies,
+                            quorum=args.quorum)
+    written = []
+    for setting in _settings(run_dir, args):
+        result = P.paired(run_dir if source is None else source, against=args.against, episodes=args.episodes,
+                          p_aggressive=setting["p_aggressive"], layout=args.layout, pedestrians=args.pedestrians,
+                          batch_size=args.batch_size or 250, options=options)
+        stem = os.path.join(run_dir, "paired", f"{args.against}__{_slug(setting_key(setting))}")
+        text = P.to_markdown(result)
+        os.makedirs(os.path.dirname(stem), exist_ok=True)
+        with open(stem + ".md", "w") as fh:
+            fh.write(text)
+        written += [stem + ".md", result.to_json(stem + ".json")]
+        picture = P.picture(result, stem + ".png")
+        if picture:
+            written.append(picture)
+        print(text)
+    print(f"{run_dir}: paired with {args.against} -> {', '.join(written)}", file=sys.stderr)
+    return written
+
+
 def _learning_curves(runs, combined, path):
     """Every compared run's training curve (band over its seeds), with the scripted policies'
     completion in the training world's p(Aggressive), where evaluated, as reference lines."""
@@ -210,6 +246,10 @@ def main(argv=None) -> int:
         ap.error(f"--devices must be 'all' or a positive integer, got {args.devices!r}")
     if args.from_step is not None and not args.run:
         ap.error("--from-step N evaluates a checkpoint of --run RUN; give --run")
+    if args.against is not None and not args.run:
+        ap.error("--against NAME pairs the episodes of --run RUN with NAME's; give --run")
+    if args.against is not None and args.manipulate != "none":
+        ap.error("--against compares the unmanipulated method; drop --manipulate")
 
     from jaxnav.checkpoint import CheckpointError
     from jaxnav.config import ConfigError
@@ -221,6 +261,10 @@ def main(argv=None) -> int:
             _settings(r, args)
         # --from-step: --run's checkpoint N, loaded once here (the others: their newest checkpoint)
         chosen = {runs[0]: _load(runs[0], args.from_step)} if args.from_step is not None else {}
+        if args.against is not None:
+            _against(runs[0], args, source=chosen.get(runs[0]))
+            if not args.compare and not args.policy and not args.render:
+                return 0
         tables = []
         for r in runs:
             table, _ = _evaluate(r, args, use_cache=args.compare is not None, source=chosen.get(r))

@@ -522,3 +522,111 @@ def test_policy_probe_reads_memories_on_the_same_decisions(run):
         lane = rec["lanes"][name]
         assert set(np.unique(lane["intention"][lane["valid"]])) <= {0, 1}
         assert np.all(lane["to_conflict"][lane["valid"]] > 0) and np.all(lane["to_conflict"][lane["valid"]] < 40)
+
+
+# ------------------------------------------------------------------------------------------------
+# the paired comparison with a scripted policy (where the learner loses)
+# ------------------------------------------------------------------------------------------------
+
+def _paired_fields():
+    """Three hand-made episodes of 6 decisions (3 simulator steps each) with 4 vehicle slots
+    (east, east, west, south): a goal after standing 0.9 s, a collision with the south (stop-sign)
+    vehicle, a time-out."""
+    from jaxnav.sim import layout as L
+
+    B, T, N = 3, 6, 4
+    f = dict(time=np.tile(np.arange(T) * 3, (B, 1)), ego_s=np.full((B, T), -10.0), ego_v=np.zeros((B, T)),
+             veh_s=np.full((B, T, N), 20.0), veh_v=np.full((B, T, N), 8.0), veh_active=np.ones((B, T, N), bool),
+             trait=np.zeros((B, T, N), np.int32), intention=np.zeros((B, T, N), np.int32),
+             done=np.zeros((B, T), bool), goal=np.zeros((B, T), bool), collision=np.zeros((B, T), bool),
+             contact=np.zeros((B, T, 1 + N + 2), bool))
+    f["ego_s"][0, 3:] = [L.EGO_COMMIT_S + 0.1, 2.0, 8.0]
+    f["ego_v"][0, 3:] = 4.0
+    f["done"][0, 5] = f["goal"][0, 5] = True
+    f["ego_s"][1, 1:] = L.EGO_COMMIT_S + 1.0
+    f["ego_v"][1, 1:] = 3.0
+    f["done"][1, 2] = f["collision"][1, 2] = True
+    f["contact"][1, 2, 4] = True                            # agent 4 = vehicle slot 3 (south lane)
+    f["trait"][1, 2, 3], f["intention"][1, 2, 3], f["veh_v"][1, 2, 3] = 1, 1, 5.0
+    return f, L.lane_arrays(L.FOUR_WAY, N)
+
+
+def test_paired_summaries_of_hand_made_episodes():
+    from jaxnav.evaluate import paired as P
+
+    f, lanes = _paired_fields()
+    goal, hit, late = P.summarise(f, lanes)
+    assert goal["outcome"] == "goal" and goal["go_s"] == pytest.approx(0.9) and goal["end_s"] == pytest.approx(1.5)
+    assert goal["wait_s"] == pytest.approx(0.9)             # three decisions of 0.3 s below 0.5 m/s
+    assert hit["outcome"] == "collision" and hit["go_s"] == pytest.approx(0.3) and hit["wait_s"] == pytest.approx(0.3)
+    assert hit["hit"]["kind"] == "stop-sign vehicle"
+    assert (hit["hit"]["trait"], hit["hit"]["intention"], hit["hit"]["speed"], hit["hit"]["ego_speed"]) == (1, 1, 5.0, 3.0)
+    assert late["outcome"] == "timeout" and late["go_s"] is None and late["wait_s"] == pytest.approx(1.8)
+    assert late["stop_gap_m"] == pytest.approx(-3.5 - (-10.0 + 2.25))
+
+
+def test_waited_for_is_the_vehicle_nearest_the_conflict_in_time():
+    from jaxnav.evaluate import paired as P
+
+    f, lanes = _paired_fields()
+    c = lanes["ego_conflict_s"]
+    f["veh_s"][2, 4] = [c[0] - 10.0, c[1] - 30.0, c[2] - 0.2, c[3] - 1.0]
+    f["veh_v"][2, 4] = [10.0, 10.0, 0.0, 1.0]
+    f["veh_active"][2, 4, 3] = False                        # the nearest in distance is absent
+    w = P.waited_for(f, lanes, 2, at_s=1.25)                # nearest decision: time 12 steps (t = 4)
+    assert w["kind"] == "priority vehicle, yielding" and w["stopped"]
+    assert w["distance"] == pytest.approx(0.2, abs=1e-5) and w["ttc"] == pytest.approx(0.4, abs=1e-5)
+    f["intention"][2, 4, 2] = 1
+    f["veh_s"][2, 4, 2] = c[2] + 3.0                        # past its conflict point: not waited for
+    w = P.waited_for(f, lanes, 2, at_s=1.2)
+    assert w["kind"] == "priority vehicle, yielding" and w["ttc"] == pytest.approx(1.0) and not w["stopped"]
+
+
+def test_paired_tables_count_outcome_pairs_and_losses():
+    from jaxnav.evaluate import paired as P
+
+    f, lanes = _paired_fields()
+    learner = P.summarise(f, lanes)
+    reference = [dict(learner[0]), dict(learner[0]), dict(learner[0])]        # the reference completes all
+    p = P.Paired(method="m", against="ref", setting=dict(layout="four_way", p_aggressive=0.5, pedestrians=True,
+                                                           episodes=3),
+                 seeds=[0], learner=[learner], reference=reference,
+                 waits=[{2: P.waited_for(f, lanes, 2, reference[2]["go_s"])}])
+    t = p.tables()
+    assert t["pairs"]["goal|goal"] == t["pairs"]["collision|goal"] == t["pairs"]["timeout|goal"] == pytest.approx(1 / 3)
+    assert sum(t["pairs"].values()) == pytest.approx(1.0) and t["reference"]["goal"] == 1.0
+    assert t["collisions"]["count"] == 1 and t["collisions"]["kind"]["stop-sign vehicle"] == 1.0
+    assert t["collisions"]["went_earlier_s_median"] == pytest.approx(0.9 - 0.3)
+    assert t["timeouts"]["count"] == 1 and t["timeouts"]["never_went"] == 1.0
+    assert t["timeouts"]["waited_for"]["count"] == 1
+    text = P.to_markdown(p)
+    assert "| collision | 0.0 % |" not in text and "| collision | 33.3 % | 0.0 % | 0.0 % | 33.3 % |" in text
+
+
+@pytest.mark.slow
+def test_cli_against_pairs_the_run_with_a_policy(run, sweep, cli, capsys):
+    d = run.run_dir
+    assert cli.main(["--run", d, "--against", "always_go", "--episodes", "32", "--p-aggressive", "0.5",
+                     "--batch-size", "32"]) == 0
+    out = capsys.readouterr().out
+    assert "against always_go" in out
+    stem = os.path.join(d, "paired", "always_go__four_way__p=0.5__peds__none__n=32")
+    data = json.load(open(stem + ".json"))
+    t = data["tables"]
+    assert sum(t["pairs"].values()) == pytest.approx(1.0)
+    # the traced episodes are the evaluation's: the learner's outcomes are the sweep's rates at p 0.5
+    row = sweep.rows[0]
+    assert t["learner"]["goal"] == pytest.approx(row["completion_rate_mean"])
+    assert t["learner"]["collision"] == pytest.approx(row["collision_rate_mean"])
+    from jaxnav.evaluate import paired as P
+    from jaxnav.evaluate.baselines import evaluate_policy
+
+    ref = evaluate_policy("always_go", episodes=32, p_aggressive=0.5, env_params=run.cfg.env_params(),
+                          n_vehicles=run.cfg.world.n_vehicles, n_pedestrians=run.cfg.world.n_pedestrians).rows[0]
+    assert t["reference"]["goal"] == pytest.approx(ref["completion_rate_mean"])
+    assert t["reference"]["collision"] == pytest.approx(ref["collision_rate_mean"])
+    assert os.path.exists(stem + ".md") and (data["example"] is None) == (not os.path.exists(stem + ".png"))
+    with pytest.raises(SystemExit):
+        cli.main(["--against", "always_go"])                 # needs --run
+    with pytest.raises(ValueError, match="unknown policy"):
+        P.paired(run, against="nobody")

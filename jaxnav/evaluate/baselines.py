@@ -16,7 +16,7 @@ from jaxnav.evaluate.checks import check_args, check_p
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
 from jaxnav.evaluate.scenarios import SWEEP_AXIS, in_chunks, queue_slots, run_scenarios
 from jaxnav.evaluate.table import EvalTable
-from jaxnav.policies import INFERS, POLICIES, PolicyOptions, _no_extras, belief, make_policy
+from jaxnav.policies import INFERS, POLICIES, PolicyOptions, no_extras, belief, make_policy
 from jaxnav.sim import make
 from jaxnav.sim.scenarios import batched_params, eval_key, scenario_keys, with_pedestrians
 
@@ -26,23 +26,36 @@ def compiled_policy(name: str, layout: str, n_vehicles: int, n_pedestrians: int,
                     max_steps: int, slots: int | None = None):
     """jit(vmap_p(run)): (env_params [P], keys [B]) -> per-episode stats [P, B]; ``slots``: the
     work queue's environments (:func:`~jaxnav.evaluate.scenarios.run_queued`; ``None``: none)."""
+    run = _policy_scenarios(name, layout, n_vehicles, n_pedestrians, options, max_steps, slots, trace=False)
+    return jax.jit(jax.vmap(lambda e, k: run(e, k)[0], in_axes=(0, None), axis_name=SWEEP_AXIS))
+
+
+@functools.lru_cache(maxsize=8)
+def compiled_policy_trace(name: str, layout: str, n_vehicles: int, n_pedestrians: int, options: PolicyOptions,
+                          max_steps: int):
+    """jit(run): (one EnvParams, keys [B]) -> (per-episode stats [B], per-step trace [B, T])
+    (:func:`~jaxnav.evaluate.scenarios.run_scenarios` with ``trace``; no work queue)."""
+    return jax.jit(_policy_scenarios(name, layout, n_vehicles, n_pedestrians, options, max_steps, None, trace=True))
+
+
+def _policy_scenarios(name, layout, n_vehicles, n_pedestrians, options, max_steps, slots, trace):
+    """``run(env_params, keys) -> (stats, trace | None)`` of scripted policy ``name``."""
     env = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians)
 
     def step_record(ob, action, extras, result):
         if name in INFERS:
             return {k: extras[k] for k in ("trait_correct", "intention_correct")}
-        return _no_extras(n_vehicles)
+        return no_extras(n_vehicles)
 
     def run(env_params, keys):
         policy, privileged = make_policy(name, env, env_params, options)
         b = keys.shape[0]
         carry0 = belief.initial_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
-        stats, _ = run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1,
-                                 step_record=step_record, privileged=privileged, slots=slots,
-                                 sweep_axis=SWEEP_AXIS)
-        return stats
+        return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1, step_record=step_record,
+                             privileged=privileged, slots=slots, trace=trace,
+                             sweep_axis=None if trace else SWEEP_AXIS)
 
-    return jax.jit(jax.vmap(run, in_axes=(0, None), axis_name=SWEEP_AXIS))
+    return run
 
 
 def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: str = "four_way",

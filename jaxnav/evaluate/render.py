@@ -40,7 +40,7 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
            seed: int = 0, every: int = 5, greedy: bool = True) -> dict:
     """Render the first ``k`` fixed evaluation scenarios of one seed.
 
-    Writes ``out_dir/scenario_XXX/frame_TTT.png`` every ``every`` steps until the episode ends,
+    Writes ``out_dir/scenario_XXX/frame_TTT.png`` every ``every`` decisions until the episode ends,
     ``out_dir/scenario_XXX.gif`` and ``out_dir/four_frames.png`` (four evenly spaced frames of
     the first scenario, like the paper's Fig. 11). Surrounding vehicles are coloured by their
     true trait; each is labelled ``"p_cons | w"``: the inferred probability of being
@@ -80,13 +80,15 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
     os.makedirs(out_dir, exist_ok=True)
     has_isi, has_is = spec.isi_head, spec.counterfactual
     n = cfg.world.n_vehicles
+    k_dt = cfg.policy.decision_interval * L.DT                     # s per traced decision
+    seconds = trace["state"].time.astype(np.float64) * L.DT        # [K, T] s at each decision
     frames, gifs, outcomes, first = [], [], [], None
     for i in range(int(k)):
         done = trace["done"][i]
         t_end = int(np.argmax(done)) if done.any() else done.shape[0] - 1
         outcome = ("completed" if trace["goal"][i, t_end] else "collision" if trace["collision"][i, t_end]
                    else "timeout")
-        outcomes.append(dict(scenario=i, outcome=outcome, seconds=(t_end + 1) * L.DT))
+        outcomes.append(dict(scenario=i, outcome=outcome, seconds=float(seconds[i, t_end] + k_dt)))
         sdir = os.path.join(out_dir, f"scenario_{i:03d}")
         os.makedirs(sdir, exist_ok=True)
         steps = list(range(0, t_end + 1, every))
@@ -97,7 +99,7 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
             st = rnd.unstack(jax.tree.map(lambda x: x[i], trace["state"]), t)
             labels = slot_labels(trace["p_conservative"][i, t], trace["w"][i, t, 1:1 + n],
                                  np.asarray(st.vehicles.active), has_isi, has_is)
-            title = f"{method_name(result)}  scenario {i}  t = {t * L.DT:.1f} s"
+            title = f"{method_name(result)}  scenario {i}  t = {seconds[i, t]:.1f} s"
             if t == t_end:
                 title += f"  ({outcome})"
             path = os.path.join(sdir, f"frame_{t:03d}.png")
@@ -105,16 +107,17 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
             images.append(Image.fromarray(img))
             frames.append(path)
         gif = os.path.join(out_dir, f"scenario_{i:03d}.gif")
-        images[0].save(gif, save_all=True, append_images=images[1:], duration=int(1000 * every * L.DT),
+        images[0].save(gif, save_all=True, append_images=images[1:], duration=int(1000 * every * k_dt),
                        loop=0)                                           # real time
         gifs.append(gif)
         if first is None:
             first = (t_end, i, outcome)
-    figure = _four_panel(result, trace, first, layout, has_isi, has_is, os.path.join(out_dir, "four_frames.png"))
+    figure = _four_panel(result, trace, first, layout, has_isi, has_is, os.path.join(out_dir, "four_frames.png"),
+                         seconds)
     return {"frames": frames, "gifs": gifs, "figure": figure, "outcomes": outcomes, "dir": out_dir}
 
 
-def _four_panel(result, trace, first, layout, has_isi, has_is, path):
+def _four_panel(result, trace, first, layout, has_isi, has_is, path, seconds):
 
     plt, _ = rnd.pyplot()
     t_end, i, outcome = first
@@ -126,7 +129,7 @@ def _four_panel(result, trace, first, layout, has_isi, has_is, path):
         st = rnd.unstack(jax.tree.map(lambda x: x[i], trace["state"]), t)
         labels = slot_labels(trace["p_conservative"][i, t], trace["w"][i, t, 1:1 + n],
                              np.asarray(st.vehicles.active), has_isi, has_is)
-        rnd.draw_state(ax, st, layout, labels=labels, title=f"({'abcd'[j]}) t = {t * L.DT:.1f} s")
+        rnd.draw_state(ax, st, layout, labels=labels, title=f"({'abcd'[j]}) t = {seconds[i, t]:.1f} s")
     legend_text = legend(has_isi, has_is)
     fig.suptitle(f"{method_name(result)}: scenario {i} ({outcome})" + (f"; labels: {legend_text}" if legend_text else "")
                  + "; green conservative, red aggressive (true traits)", fontsize=10)

@@ -131,7 +131,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
         fields of :func:`~jaxnav.evaluate.metrics.update_stats`'s record (``trait_correct``,
         ``intention_correct``, optional ``mu``, ``flip_eligible``, ``flipped``); the outcome and
         label fields are filled in here.
-      trace: also return per-step traces ``[B, T]`` (state, action, outcomes, ``extras["w"]`` and
+      trace: also return per-step traces ``[B, T]`` (state, action, outcomes, ``contact``, ``extras["w"]`` and
         ``extras["p_conservative"]`` when the policy gives them).
       decision_interval: simulator steps per decision (the policy's action is held; traces
         are then per decision). Decision ``t`` uses the key ``fold_in(key, t + 1)``, as a step
@@ -174,7 +174,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
 
     def record(ob, action, extras, result):
         out = dict(state=ob.state, action=action, done=result.done, goal=result.goal,
-                   collision=result.collision, timeout=result.timeout)
+                   collision=result.collision, timeout=result.timeout, contact=result.contact)
         for k in ("w", "p_conservative"):
             if isinstance(extras, dict) and k in extras:
                 out[k] = extras[k]

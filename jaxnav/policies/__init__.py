@@ -88,7 +88,9 @@ class PolicyOptions:
             raise ValueError(f"quorum must lie in (0, 1], got {self.quorum!r}")
 
 
-def _no_extras(n):
+def no_extras(n):
+    """The inference fields of an evaluation record for a policy that infers nothing: ``trait_correct``
+    and ``intention_correct`` all False, ``[n]``."""
     return {"trait_correct": jnp.zeros((n,), bool), "intention_correct": jnp.zeros((n,), bool)}
 
 
