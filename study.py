@@ -12,6 +12,8 @@ recorded as failed (the error names the updates) and the study goes on.
   --dry-run         print the plan and stop
   --report          regenerate the report from the summaries and stop
   --fresh           retrain the --only cells even if they have finished summaries
+  --loggers NAME .. every cell's run.loggers: csv (always on), tensorboard, wandb (live curves
+                    of each cell under its run directory; docs/loggers.md)
   --compare DIR     compare the summaries in DIR (a retraining, e.g. ``--only CELL --results DIR``)
                     with those of the tier (or ``--results``): every figure against twice the
                     pooled seed std; exit status 1 when one is outside it
@@ -40,6 +42,8 @@ def parse_args(argv=None):
     ap.add_argument("--results", default=None, help="summaries and report (default: results/<tier>)")
     ap.add_argument("--runs", default="runs/study", help="run directories (default: runs/study)")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.add_argument("--loggers", nargs="+", default=None, metavar="NAME",
+                    help="every cell's run.loggers (csv, tensorboard, wandb)")
     args = ap.parse_args(argv)
     if args.fresh and not args.only:
         ap.error("--fresh retrains the cells named by --only")
@@ -97,7 +101,7 @@ def main(argv=None) -> int:
         print(comparison_text(result), end="")
         return 0 if result["within"] else 1
     try:
-        p = plan(args.spec, args.tier, only=only, run_dir=args.runs)
+        p = plan(args.spec, args.tier, only=only, run_dir=args.runs, loggers=args.loggers)
     except (SpecError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -107,6 +111,15 @@ def main(argv=None) -> int:
     print_plan(p, results_dir, fresh=args.fresh)
     if args.dry_run:
         return 0
+    from jaxnav.config import ConfigError
+    from jaxnav.learn.loggers import check_available
+
+    try:
+        for c in p.cells:
+            check_available(c.cfg.run.loggers)        # before the baselines and the first cell
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     failed = []
     try:
         want_baselines = p.baselines and (args.only is None or BASELINES in args.only)

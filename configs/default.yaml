@@ -4,6 +4,7 @@
 run:
   name: default
   updates_per_chunk: 5
+  # loggers: [csv, tensorboard]   # metrics also live in TensorBoard / W&B: csv (always), tensorboard, wandb
 method:
   algo: ppo
   isi: a

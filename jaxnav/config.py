@@ -8,7 +8,7 @@ inconsistent combination is a ``ConfigError`` naming the key (``ppo.lr_policy``)
 =====================  ==========================================================================
 section                what it sets
 =====================  ==========================================================================
-``run``                name, seeds, devices, chunking, run directory, closing evaluation
+``run``                name, seeds, devices, chunking, run directory, closing evaluation, loggers
 ``method``             the compared method: ``algo``, ``isi``, ``tp``, ``interactivity``
 ``world``              layout, slot counts, ``env`` (:class:`~jaxnav.EnvParams` overrides)
 ``encoder``            the graph encoder (also the supervised inference pre-trainer's)
@@ -51,6 +51,10 @@ class ConfigError(ValueError):
     """A configuration key is unknown, mistyped, out of range, or inconsistent with another."""
 
 
+#: the values ``run.loggers`` may list (``csv`` is always on; :mod:`jaxnav.learn.loggers`)
+LOGGER_NAMES = ("csv", "tensorboard", "wandb")
+
+
 def research(default, doc: str = ""):
     """A field that is a jaxnav research toggle (beyond the paper; off by default)."""
     return dataclasses.field(default=default, metadata={"research": True, "doc": doc})
@@ -86,6 +90,7 @@ class RunConfig:
     updates_per_chunk: int = 10       # updates per compiled chunk (progress/checkpoint granularity)
     run_dir: str = "runs"
     eval_episodes: int = 256          # quick evaluation at the end of training (0: skip)
+    loggers: tuple = ("csv",)         # where the metrics go: csv (always), tensorboard, wandb
 
     def check(self):
         _positive(self, "num_seeds", "updates_per_chunk")
@@ -334,8 +339,11 @@ class TrainConfig:
         return validate_params(base.replace(**w.env))
 
     def to_dict(self) -> dict:
-        """Nested plain mapping, one entry per section (what ``config.yaml`` holds)."""
-        return dataclasses.asdict(self)
+        """Nested plain mapping, one entry per section (what ``config.yaml`` holds; the one
+        sequence, ``run.loggers``, as a list)."""
+        d = dataclasses.asdict(self)
+        d["run"]["loggers"] = list(d["run"]["loggers"])
+        return d
 
     def override(self, overrides: dict | list[str]) -> "TrainConfig":
         """A validated copy with ``overrides`` applied: dotted keys (``{"ppo.lr_policy": 2e-3}``),
@@ -430,6 +438,21 @@ def _coerce_devices(value) -> str:
     raise ConfigError(f"config key 'run.devices' must be 'all' or a positive integer, got {value!r}")
 
 
+def _coerce_loggers(value) -> tuple:
+    """``run.loggers``: a list of :data:`LOGGER_NAMES` (or one name, or names separated by
+    commas) as a tuple in that order, ``csv`` always first and each name once."""
+    items = value.split(",") if isinstance(value, str) else value
+    if not isinstance(items, (list, tuple)) or not all(isinstance(v, str) for v in items):
+        raise ConfigError(f"config key 'run.loggers' must be a list of names from {list(LOGGER_NAMES)}, "
+                          f"got {value!r}")
+    names = {v.strip() for v in items} - {""}
+    unknown = sorted(names - set(LOGGER_NAMES))
+    if unknown:
+        raise ConfigError(f"config key 'run.loggers' names unknown logger(s) {unknown}; the loggers are "
+                          f"{', '.join(LOGGER_NAMES)}")
+    return tuple(n for n in LOGGER_NAMES if n in names or n == "csv")
+
+
 def _coerce_env(env: dict, where: str = "world.env") -> dict:
     out = {}
     defaults = EnvParams()
@@ -467,6 +490,8 @@ def section_from(name: str, values) -> Any:
             raise ConfigError(f"unknown config key {key!r}; section {name!r} has {', '.join(sorted(fields))}")
         if key == "run.devices":
             kwargs[k] = _coerce_devices(v)
+        elif key == "run.loggers":
+            kwargs[k] = _coerce_loggers(v)
         elif key == "world.env":
             kwargs[k] = _coerce_env(v)
         else:

@@ -2,7 +2,8 @@
 
 Creates ``runs/<name>/`` with ``config.yaml``, ``metrics.csv``, ``checkpoints/``,
 ``counterfactual/`` (the frozen pre-trained w/o-ego predictor) and ``learning_curve.png``;
-shows a progress bar; checkpoints after every chunk; resumes from the newest checkpoint (or
+shows a progress bar; checkpoints after every chunk and hands its metrics rows to the live
+loggers of ``run.loggers`` (:mod:`jaxnav.learn.loggers`); resumes from the newest checkpoint (or
 from an older one: ``train(cfg, from_step=N)``).
 """
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from jaxnav import checkpoint
 from jaxnav.config import ConfigError, TrainConfig, from_dict, save_config
-from jaxnav.learn import distribute
+from jaxnav.learn import distribute, loggers
 from jaxnav.learn.identify import IdentifyConfig, restore_isi, train_isi, world_differences
 from jaxnav.learn.pretrain import pretrain_counterfactual
 from jaxnav.learn.rundir import (RESUMABLE_CHANGES, TrainResult, check_resume, check_step,  # noqa: F401 (re-exported)
@@ -222,7 +223,8 @@ def train(cfg: TrainConfig, resume: bool = True, quiet: bool = False, on_chunk=N
     Raises:
       jaxnav.checkpoint.CheckpointError: the checkpoint to resume from is missing or damaged
         (for a damaged newest one, the message names the older intact checkpoints).
-      jaxnav.ConfigError: ``runs/<name>`` holds a run of a different config.
+      jaxnav.ConfigError: ``runs/<name>`` holds a run of a different config, or a logger of
+        ``run.loggers`` lacks its package (before any work).
     """
     cb = None if on_chunk is None else (lambda done, rows: on_chunk(done, rows[0]))
     return _train_groups([cfg], resume, quiet, cb, from_step)[0]
@@ -303,6 +305,8 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                 or c.run.num_seeds != S or c.ppo.total_env_steps != cfg0.ppo.total_env_steps \
                 or c.inference_pretrain != cfg0.inference_pretrain:
             raise ConfigError(f"the groups of a sweep may differ only in env and name ({c.run.name} vs {cfg0.run.name})")
+    for c in cfgs:
+        loggers.check_available(c.run.loggers)    # a missing package, before any work
     run_dirs = [os.path.join(c.run.run_dir, c.run.name) for c in cfgs]
     ckpt_dirs = [os.path.join(d, "checkpoints") for d in run_dirs]
     trainer = get_trainer(cfg0)
@@ -386,7 +390,11 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
     name = cfg0.run.name if G == 1 else f"sweep {', '.join(c.run.name for c in cfgs)}"
     bar = _progress(total * cfg0.steps_per_update * lanes, f"train {name}", quiet)
     bar.update(done * cfg0.steps_per_update * lanes)
+    # the main process logs, when there is training to do
+    live = [loggers.Loggers(c.run.loggers if main and done < total else ()) for c in cfgs]
     try:
+        for lg, c, d in zip(live, cfgs, run_dirs):
+            lg.open(d, c.to_dict(), done)
         while done < total:
             t0 = time.perf_counter()
             runner, m = trainer.chunk_placed(runner, lane_worlds)
@@ -408,6 +416,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                 for g, (d, p) in enumerate(zip(ckpt_dirs, metrics_paths)):
                     checkpoint.save(d, done, host_runner if G == 1 else _lanes(host_runner, g, S))
                     write_metrics(p, rows[g])
+                    live[g].log(new_rows[g])
             distribute.barrier("jaxnav_chunk")
             steps = k * cfg0.steps_per_update * lanes
             last = {key: float(np.mean([nr[-1][key] for nr in new_rows])) for key in new_rows[0][-1]}
@@ -426,7 +435,10 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         print(f"\ninterrupted after {done} updates; the newest checkpoints are in {', '.join(ckpt_dirs)} "
               f"(run the same command again to resume)", file=sys.stderr)
         raise
-    bar.close()
+    finally:
+        bar.close()
+        for lg in live:                      # after the bar: a logger may print as it closes
+            lg.close()
     if main:
         try:
             for c, d, r in zip(cfgs, run_dirs, rows):

@@ -1,11 +1,12 @@
 """Run directories: what a training run leaves behind, and reading it back.
 
 A run directory holds ``config.yaml``, ``metrics.csv`` (one row per update), ``checkpoints/``
-(Orbax, atomic), ``counterfactual/`` (the frozen w/o-ego predictor) and, after training,
-``learning_curve.png`` and ``eval.json``. :func:`load_run` restores a :class:`TrainResult` from
-one; :func:`read_metrics` / :func:`write_metrics` are the CSV's reader and atomic writer;
-:func:`compiled_config` and :func:`get_trainer` share compiled programs between configs that
-compute the same.
+(Orbax, atomic), ``counterfactual/`` (the frozen w/o-ego predictor), with live loggers
+``loggers.json`` and ``tensorboard/`` or ``wandb/`` (:mod:`jaxnav.learn.loggers`) and, after
+training, ``learning_curve.png`` and ``eval.json``. :func:`load_run` restores a
+:class:`TrainResult` from one; :func:`read_metrics` / :func:`write_metrics` are the CSV's reader
+and atomic writer; :func:`compiled_config` and :func:`get_trainer` share compiled programs
+between configs that compute the same.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ from jaxnav.learn.trainer import Trainer
 
 # config keys that may change between a run and its resumption
 # (run_dir: a run directory moved elsewhere resumes where it now is)
-RESUMABLE_CHANGES = {"ppo.total_env_steps", "run.eval_episodes", "run.updates_per_chunk", "run.devices", "run.run_dir"}
+RESUMABLE_CHANGES = {"ppo.total_env_steps", "run.eval_episodes", "run.updates_per_chunk", "run.devices", "run.run_dir",
+                     "run.loggers"}
 
 
 @dataclasses.dataclass
@@ -51,7 +53,7 @@ class TrainResult:
 
 # keys that do not change what is computed inside a compiled chunk
 _NOT_COMPILED = {"run.name": "_", "run.run_dir": "_", "ppo.total_env_steps": 1, "run.eval_episodes": 0, "run.seed": 0,
-                 "run.num_seeds": 1,
+                 "run.num_seeds": 1, "run.loggers": ["csv"],
                  # the inference network's pre-training runs before the trainer (its own compile)
                  **{f"inference_pretrain.{f.name}": f.default for f in dataclasses.fields(InferencePretrainConfig)}}
 

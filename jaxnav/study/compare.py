@@ -9,8 +9,9 @@ finished in both, every test condition and p(Aggressive) evaluated in both, and 
 against twice the pooled seed standard deviation, √((s₁² + s₂²)/2) with each s over its seeds
 (ddof 1) — the margin within which two trainings of one configuration count as the same
 learning. A row with one seed a side has no spread to measure; it is within the noise only if
-the two values are equal. The configurations are compared too (the run directory aside): a
-retraining under another configuration is no reproduction, and its differing keys are named.
+the two values are equal. The configurations are compared too (the run directory and the
+loggers aside): a retraining under another configuration is no reproduction, and its differing
+keys are named.
 """
 
 from __future__ import annotations
@@ -24,12 +25,13 @@ from jaxnav.study.report import Results, load_cells
 
 METRICS = ("completion_rate", "collision_rate", "timeout_rate", "trait_acc", "intention_acc")
 NOISE_FACTOR = 2.0        # |Δ| within this many pooled seed stds counts as the same learning
-IGNORED_KEYS = ("run.run_dir",)
+IGNORED_KEYS = ("run.run_dir", "run.loggers")       # where a run is and where it logs: not what it learns
 
 
 def config_differences(a: dict, b: dict) -> list[str]:
-    """Dotted keys whose values differ between two sectioned configs (``run.run_dir`` aside;
-    :func:`jaxnav.learn.rundir.config_differences`, which checks a resumed run the same way)."""
+    """Dotted keys whose values differ between two sectioned configs (``run.run_dir`` and
+    ``run.loggers`` aside; :func:`jaxnav.learn.rundir.config_differences`, which checks a resumed
+    run the same way)."""
     return rundir.config_differences(a, b, ignore=IGNORED_KEYS)
 
 

@@ -132,9 +132,11 @@ def _root(spec_path: str) -> str:
     return os.path.dirname(os.path.dirname(os.path.abspath(spec_path)))
 
 
-def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str = "runs/study") -> Plan:
+def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str = "runs/study",
+         loggers: list[str] | None = None) -> Plan:
     """Resolve ``tier`` of the spec at ``spec_path`` (optionally ``only`` some cells) into a
-    :class:`Plan`; every cell's config is loaded and validated here, before any training."""
+    :class:`Plan`; every cell's config is loaded and validated here, before any training.
+    ``loggers``, when given, is every cell's ``run.loggers`` (else the spec's or the config's)."""
     spec = load_spec(spec_path)
     if tier not in spec["tiers"]:
         raise SpecError(f"{spec_path}: no tier {tier!r}; tiers are {list(spec['tiers'])}")
@@ -158,6 +160,8 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
         over = {**(t.get("overrides") or {}), **(c.get("overrides") or {}),
                 "run.name": f"{tier}_{name}", "run.run_dir": os.path.join(run_dir, tier),
                 "run.eval_episodes": 0}
+        if loggers is not None:
+            over["run.loggers"] = list(loggers)
         for key, value in (("ppo.total_env_steps", t.get("total_env_steps")), ("run.num_seeds", t.get("seeds"))):
             if value is not None:
                 over[key] = value
