@@ -3,7 +3,7 @@
 
     python eval.py --run runs/<name> [--episodes 1000] [--p-aggressive 0.5 0.7 0.9]
                    [--layout t_junction] [--pedestrians | --no-pedestrians]
-                   [--manipulate cons2aggr|aggr2cons|hide_intention|hide_trait|true_states]
+                   [--manipulate cons2aggr|aggr2cons|yield2not|not2yield|hide_intention|hide_trait|true_states]
                    [--render K] [--compare RUN ...] [--batch-size B] [--out DIR] [--from-step N]
                    [--policy always_go always_wait gap planner_informed planner_blind planner_knows_intention ...]
                    [--against planner_motion]
@@ -18,7 +18,8 @@ p values) into ``--out`` (default: ``comparison/`` next to the first run). ``--f
 evaluates checkpoint ``N`` of ``--run`` instead of the newest (e.g. the older one an error names
 when the newest is damaged); its ``eval.json`` rows record ``checkpoint_step`` ``N``.
 ``--policy NAME ...`` adds scripted policies and privileged planners
-(:mod:`jaxnav.policies`) as rows on the same scenarios, in the world of the first run
+(:mod:`jaxnav.policies`) as rows on the same scenarios (an intention flip of ``--manipulate`` is
+told to those that read intentions), in the world of the first run
 (or the layout's defaults without one); ``--horizon``, ``--copies``, ``--quorum`` and ``--critical-gap`` set
 their parameters.
 ``--against NAME`` pairs each episode of ``--run`` with policy NAME's on the same scenario (one
@@ -33,6 +34,7 @@ damaged run directory).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import re
 import sys
@@ -58,6 +60,8 @@ def parser() -> argparse.ArgumentParser:
 
     ap.add_argument("--manipulate", choices=list(MANIPULATIONS), default="none",
                     help="cons2aggr / aggr2cons: flip inferred traits with probability 0.5 (paper §VIII-C); "
+                         "yield2not / not2yield: the same for the intention the policy reads (true or inferred; "
+                         "given to --policy planner_informed / planner_knows_intention too); "
                          "hide_intention / hide_trait: redraw that state of what the policy reads from "
                          "its conditional given the other (ISI(GT) too); true_states: a policy that "
                          "reads inferred states reads the true ones (its driving with a perfect inference)")
@@ -165,6 +169,9 @@ def _policies(run_dir, args):
     from jaxnav.learn.run import load_run_config
     from jaxnav.sim import make
 
+    from jaxnav.policies import INTENTION_FLIPS, MANIPULABLE
+
+    flip = args.manipulate if args.manipulate in INTENTION_FLIPS else "none"
     options = PolicyOptions(critical_gap_s=args.critical_gap, horizon_s=args.horizon, copies=args.copies,
                             quorum=args.quorum)
     if run_dir is not None:
@@ -179,7 +186,8 @@ def _policies(run_dir, args):
     for name in args.policy:
         t = evaluate_policy(name, episodes=args.episodes, p_aggressive=args.p_aggressive, layout=layout,
                             pedestrians=args.pedestrians, env_params=env_params, batch_size=args.batch_size,
-                            n_vehicles=n, n_pedestrians=m, options=options, devices=args.devices)
+                            n_vehicles=n, n_pedestrians=m, devices=args.devices,
+                            options=dataclasses.replace(options, manipulate=flip) if name in MANIPULABLE else options)
         print(f"{name}: {args.episodes} scenarios x {len(t.rows)} setting(s) in {t.seconds:.1f} s", file=sys.stderr)
         tables.append(t)
     return tables

@@ -65,12 +65,15 @@ cells:
   paper_isi_a:   {config: configs/paper.yaml, overrides: {method.tp: none, method.interactivity: false}, throughput: paper_isi}
   paper_tp_is:   {config: configs/paper.yaml, overrides: {method.isi: none}, throughput: paper_full}
 
-# test conditions; each cell is evaluated on those that apply to it (a manipulation needs a
-# policy that reads inferred states; a T-junction cell is tested on its own layout)
+# test conditions; each cell is evaluated on those that apply to it (a trait flip needs a policy
+# that reads inferred states, an intention flip one that reads any; a T-junction cell is tested
+# on its own layout)
 tests:
   p_sweep:        {p_aggressive: [0.5, 0.7, 0.9]}
   cons2aggr:      {p_aggressive: [0.5], manipulate: cons2aggr}
   aggr2cons:      {p_aggressive: [0.5], manipulate: aggr2cons}
+  yield2not:      {p_aggressive: [0.5], manipulate: yield2not}   # the intention read (true or inferred) flipped;
+  not2yield:      {p_aggressive: [0.5], manipulate: not2yield}   # planner_informed is told the same flips
   no_pedestrians: {p_aggressive: [0.5, 0.7, 0.9], pedestrians: false}
   t_junction:     {p_aggressive: [0.5, 0.7, 0.9], layout: t_junction}
 

@@ -291,8 +291,9 @@ def test_without_pedestrians(run):
 
 
 def _leaning(run, trait: int, strength: float = 8.0):
-    """``run`` with the ISI trait logit of class ``trait`` raised by ``strength``: the barely
-    trained head then infers that trait for almost every vehicle."""
+    """``run`` with the ISI head's output ``trait`` (0 / 1: conservative / aggressive; 2 / 3:
+    yield / not yield) raised by ``strength``: the barely trained head then infers that state
+    for almost every vehicle."""
     params = jax.tree.map(lambda x: x, run.params)
     bias = params["aux"]["isi"]["mlp"]["dense_2"]["bias"]
     params["aux"]["isi"]["mlp"]["dense_2"]["bias"] = jnp.asarray(bias).at[..., trait].add(strength)
@@ -311,6 +312,12 @@ def test_manipulation_flips_half_of_the_eligible_vehicles(run):
     assert _binomial_ok(table.rows[0]["flip_frac_mean"], 0.5, 32 * run.cfg.world.n_vehicles)
     assert st["flipped_other"].sum() == 0                  # inferred aggressive ones are never touched
     assert table.rows[0]["manipulate"] == "cons2aggr"
+    # the intention flips: a head that infers (nearly) everyone yielding, told half of them do not
+    table = E.evaluate(_leaning(run, trait=2), episodes=32, p_aggressive=[0.5], manipulate="yield2not")
+    st = table.episode_stats
+    assert int(st["flip_eligible"].sum()) > 100 and st["flipped_other"].sum() == 0
+    assert _binomial_ok(table.rows[0]["flip_frac_mean"], 0.5, 32 * run.cfg.world.n_vehicles)
+    assert table.rows[0]["manipulate"] == "yield2not"
 
 
 @pytest.mark.slow

@@ -151,6 +151,17 @@ def test_the_informed_planner_goes_before_a_yielder_and_holds_for_a_non_yielder(
     for knows in ("all", "intention"):
         assert decisions[knows, 0] == (Pol.GO, True)          # a yielder: the go plan survives
         assert decisions[knows, 1][1] is False and decisions[knows, 1][0] != Pol.GO
+    # told the yielder does not yield (a flip draw below 0.5 for its slot), the informed planner holds
+    key = next(k for k in (jax.random.fold_in(jax.random.PRNGKey(0), i) for i in range(64))
+               if float(jax.random.uniform(k, (ENV.n_vehicles,))[0]) < 0.5)
+    planner, _ = Pol.make_policy("planner_informed", ENV, NO_SPAWN,
+                                 Pol.PolicyOptions(horizon_s=6.0, manipulate="yield2not"))
+    st = _scene({0: (L.LANE_HALF - 22.0, 8.5, 0, 0, False)}, ego_s=ego_s)
+    ob = ob.replace(trait=st.vehicles.trait, intention=st.vehicles.intention, state=st)
+    carry, action, extras = jax.jit(planner)(key, ob, jax.random.key(0))
+    assert bool(extras["flipped"][0]) and int(extras["flip_eligible"].sum()) == 1
+    assert int(action) != Pol.GO and not bool(extras["go_ok"])
+    np.testing.assert_array_equal(np.asarray(carry), np.asarray(key))          # the draws' key is kept
 
 
 def test_pedestrians_follow_the_given_world_unless_overridden():
@@ -192,6 +203,27 @@ def test_bad_input_is_a_clear_error():
     for q in (0.0, 1.5):
         with pytest.raises(ValueError, match="quorum"):
             Pol.PolicyOptions(quorum=q)
+    with pytest.raises(ValueError, match="manipulate"):
+        Pol.PolicyOptions(manipulate="cons2aggr")
+    with pytest.raises(ValueError, match="told the intentions"):
+        Pol.make_policy("planner_blind", ENV, NO_SPAWN, Pol.PolicyOptions(manipulate="yield2not"))
+
+
+def test_flipped_intentions_touch_only_eligible_present_drivers():
+    n = 4000
+    intention = jnp.asarray(np.arange(n) % 2, jnp.int32)
+    active = jnp.asarray(np.arange(n) % 5 != 0)
+    z = jnp.zeros(n)
+    vehicles = jaxnav.sim.state.VehicleState(s=z, v=z, active=active, trait=intention, intention=intention,
+                                             v_des=z, s0=z, stopped=active & False, committed=active & False)
+    for mode, want in (("yield2not", 0), ("not2yield", 1)):
+        told, eligible, flipped = Pol.flip_intentions(vehicles, jax.random.key(3), mode)
+        eligible, flipped = np.asarray(eligible), np.asarray(flipped)
+        np.testing.assert_array_equal(eligible, np.asarray(active) & (np.asarray(intention) == want))
+        assert abs(flipped[eligible].mean() - 0.5) < 0.03 and not flipped[~eligible].any()
+        np.testing.assert_array_equal(np.asarray(told.intention), np.where(flipped, 1 - np.asarray(intention), intention))
+    with pytest.raises(ValueError, match="intention flip"):
+        Pol.flip_intentions(vehicles, jax.random.key(0), "cons2aggr")
 
 
 @pytest.mark.slow

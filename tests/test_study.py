@@ -274,6 +274,30 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     assert R.steps_to(curve, 0.8, smooth=2) == [3.0, None] and R.stuck(curve) == [False, True]
 
 
+def test_intention_flip_verdicts_and_table_follow_the_numbers():
+    def flipped(name, collision, timeout):
+        c = _cell(name, [0.8, 0.8, 0.8], timeout=[0.10, 0.11, 0.09], collision=[0.10, 0.09, 0.11])
+        c["eval"]["yield2not"] = _cell(name, [0.7] * 3, timeout=timeout, collision=collision)["eval"]["p_sweep"][:1]
+        c["eval"]["not2yield"] = _cell(name, [0.7] * 3, timeout=[0.10, 0.11, 0.09],
+                                       collision=[0.10, 0.09, 0.11])["eval"]["p_sweep"][:1]
+        return c
+
+    planner = {"p_sweep": [{"p_aggressive": 0.5, "per_seed": {"completion_rate": [0.98], "collision_rate": [0.01],
+                                                              "timeout_rate": [0.01]}}],
+               "yield2not": [{"p_aggressive": 0.5, "per_seed": {"completion_rate": [0.70], "collision_rate": [0.0],
+                                                                "timeout_rate": [0.30]}}]}
+    res = R.Results({"full": flipped("full", [0.02, 0.03, 0.02], [0.30, 0.31, 0.29]),
+                     "baselines": {"cell": "baselines", "eval": {"planner_informed": planner}}})
+    verdicts = R.intention_verdicts(res)
+    assert [v["verdict"] for v in verdicts] == [R.HOLDS, R.NOT]     # told yielders do not yield: waits more
+    assert verdicts[0]["claim"] == "Yield to Not Yield: fewer collisions, more time-outs"
+    assert "*planner_informed*: collision 0.010 → 0.000, timeout 0.010 → 0.300" in verdicts[0]["measured"]
+    table = R.intention_table(res)
+    assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
+    assert [v["verdict"] for v in R.intention_verdicts(R.Results({"base": _cell("base", [0.5] * 3)}))] == \
+        [R.UNMEASURED, R.UNMEASURED]
+
+
 def test_interrupted_baselines_resume_after_the_last_finished_policy(smoke, tmp_path, monkeypatch):
     """run_baselines keeps each finished (policy, test condition) in results/<tier>/partial/ and a
     second run takes those over instead of evaluating them again; the partial file goes at the end."""

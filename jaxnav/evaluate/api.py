@@ -23,7 +23,7 @@ from jaxnav.evaluate.scenarios import (batched_params, compiled_method, eval_env
 from jaxnav.evaluate.checks import check_args, check_manipulation, check_p  # noqa: F401 (re-exported)
 from jaxnav.evaluate.table import EvalTable
 from jaxnav.learn.rundir import TrainResult, compiled_config, load_run
-from jaxnav.learn.variants import TRAIT_FLIPS
+from jaxnav.learn.variants import FLIPS
 
 
 def load(result_or_run_dir):
@@ -88,7 +88,8 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
         else the layout's defaults — the T-junction has none, as in §VIII-D).
       manipulate: ``"none"``, ``"cons2aggr"`` or ``"aggr2cons"`` (§VIII-C): flip the inferred
         trait the policy reads with probability 0.5 — one draw per vehicle slot per scenario, so a
-        flipped vehicle stays flipped (methods with inferred test states); ``"hide_intention"``
+        flipped vehicle stays flipped (methods with inferred test states); ``"yield2not"`` /
+        ``"not2yield"``: the same for the intention the policy reads, true (ISI(GT)) or inferred; ``"hide_intention"``
         or ``"hide_trait"``: replace that state of the (true or inferred) states the policy
         reads by a draw from its conditional given the other, one draw per slot per scenario
         (:func:`jaxnav.learn.variants.hide_states`): what the state is worth to the policy;
@@ -167,7 +168,7 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
                 v = None
             elif m in ("ade", "fde") and not nets_has_tp:
                 v = None
-            elif m == "flip_frac" and manipulate not in TRAIT_FLIPS:
+            elif m == "flip_frac" and manipulate not in FLIPS:
                 v = None
             else:
                 v = np.asarray(metrics[m][i], np.float64)

@@ -43,14 +43,21 @@ def _policy_scenarios(name, layout, n_vehicles, n_pedestrians, options, max_step
     env = make(layout, n_vehicles=n_vehicles, n_pedestrians=n_pedestrians)
 
     def step_record(ob, action, extras, result):
-        if name in INFERS:
-            return {k: extras[k] for k in ("trait_correct", "intention_correct")}
-        return no_extras(n_vehicles)
+        rec = {k: extras[k] for k in ("trait_correct", "intention_correct")} if name in INFERS else no_extras(n_vehicles)
+        if options.manipulate != "none":
+            rec.update(flip_eligible=extras["flip_eligible"], flipped=extras["flipped"])
+        return rec
 
     def run(env_params, keys):
         policy, privileged = make_policy(name, env, env_params, options)
         b = keys.shape[0]
-        carry0 = belief.initial_carry(env, env_params, b) if name == "planner_motion" else jnp.zeros((b,), jnp.int32)
+        if name == "planner_motion":
+            carry0 = belief.initial_carry(env, env_params, b)
+        elif options.manipulate != "none":
+            # the flip draws' key, constant over a scenario: the one a learned method's flips use
+            carry0 = jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)
+        else:
+            carry0 = jnp.zeros((b,), jnp.int32)
         return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1, step_record=step_record,
                              privileged=privileged, slots=slots, trace=trace,
                              sweep_axis=None if trace else SWEEP_AXIS)
@@ -93,12 +100,13 @@ def evaluate_policy(name: str, episodes: int = 1000, p_aggressive=None, layout: 
     seconds = time.perf_counter() - t0
     rows = []
     for i, p in enumerate(ps):
-        row = dict(method=name, p_aggressive=p, layout=layout, pedestrians=bool(base.pedestrians), manipulate="none",
+        row = dict(method=name, p_aggressive=p, layout=layout, pedestrians=bool(base.pedestrians),
+                   manipulate=options.manipulate,
                    episodes=int(episodes), seeds=1, greedy=True, eval_key=key_repr, checkpoint_step=None,
                    policy_options=dataclasses.asdict(options))
         per_seed = {}
         for m in METRICS:
-            if m in ("ade", "fde", "flip_frac") or (name not in INFERS and m in (
+            if m in ("ade", "fde") or (m == "flip_frac" and options.manipulate == "none") or (name not in INFERS and m in (
                     "trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near")):
                 row[f"{m}_mean"] = row[f"{m}_std"] = None
                 continue

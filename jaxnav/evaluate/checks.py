@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxnav.evaluate.scenarios import LAYOUTS, MANIPULATIONS
-from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS
+from jaxnav.learn.variants import HIDINGS, INTENTION_FLIPS, ORACLE, TRAIT_FLIPS
 
 
 def check_p(p_aggressive) -> list[float] | None:
@@ -25,10 +25,10 @@ def check_p(p_aggressive) -> list[float] | None:
 
 def check_manipulation(manipulate: str, spec, who: str = "") -> None:
     """Raise ``ValueError`` unless the method (``spec``) can take ``manipulate``: the trait flips
-    (§VIII-C) and ``true_states`` act on inferred states, the hidings on any states its policy
-    reads."""
+    (§VIII-C) and ``true_states`` act on inferred states, the hidings and the intention flips on
+    any states its policy reads."""
     source = spec.states("test")
-    if manipulate in HIDINGS and source not in ("gt", "inferred"):
+    if (manipulate in HIDINGS or manipulate in INTENTION_FLIPS) and source not in ("gt", "inferred"):
         raise ValueError(f"manipulate={manipulate!r} needs a method whose policy reads internal states "
                          f"(isi gt or a-e); {who}")
     if (manipulate in TRAIT_FLIPS or manipulate == ORACLE) and source != "inferred":

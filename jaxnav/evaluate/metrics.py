@@ -62,9 +62,10 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
     * ``trait`` int ``[N]``; ``trait_correct``, ``intention_correct`` bool ``[N]`` (inference at t);
     * ``true_pos`` ``[A, 2]`` noise-free positions at t; optional ``mu`` ``[A, T_f, 2]`` predicted
       positions at t+1..t+T_f (with-ego head);
-    * optional ``flip_eligible`` bool ``[N]`` (the manipulation may flip this vehicle: inferred
-      conservative for ``cons2aggr``, aggressive for ``aggr2cons``) and ``flipped`` bool ``[N]``
-      (the state the policy read differs from the inferred one);
+    * optional ``flip_eligible`` bool ``[N]`` (the manipulation may flip this vehicle: read as
+      conservative for ``cons2aggr``, aggressive for ``aggr2cons``, yielding for ``yield2not``, not
+      yielding for ``not2yield``) and ``flipped`` bool ``[N]`` (the state the policy read differs
+      from the unmanipulated one);
     * optional ``contact`` bool ``[A]`` (the slots the ego's footprint overlapped on the
       transition), ``intention`` int ``[N]`` of observation ``t`` and ``vertical`` bool ``[N]``
       (the vehicle slots of the opposing stop-sign lane): with them the episode's collision is

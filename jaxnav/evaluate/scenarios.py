@@ -26,7 +26,8 @@ import numpy as np
 from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
 from jaxnav.learn import distribute
 from jaxnav.learn import rollout as R
-from jaxnav.learn.variants import HIDINGS, ORACLE, TRAIT_FLIPS, build_networks, inferred_states
+from jaxnav.learn.variants import (FLIPS, HIDINGS, ORACLE, TRAIT_FLIPS, build_networks, flip_eligible,
+                                   inferred_states, one_hot_states)
 from jaxnav.sim import driver, make
 from jaxnav.sim.params import validate_params
 from jaxnav.sim.scenarios import (DEFAULT_EVAL_KEY, batched_params, eval_key, scenario_keys,  # noqa: F401 (re-exported)
@@ -34,7 +35,7 @@ from jaxnav.sim.scenarios import (DEFAULT_EVAL_KEY, batched_params, eval_key, sc
 from jaxnav.sim.layout import lane_arrays
 
 LAYOUTS = ("four_way", "t_junction")
-MANIPULATIONS = ("none",) + TRAIT_FLIPS + HIDINGS + (ORACLE,)
+MANIPULATIONS = ("none",) + FLIPS + HIDINGS + (ORACLE,)
 
 
 # ================================================================================================
@@ -306,12 +307,14 @@ def method_scenarios(cfg, env, networks, manipulate: str, greedy: bool, max_step
         rec = dict(trait_correct=ex["trait_correct"], intention_correct=ex["intention_correct"])
         if has_tp:
             rec["mu"] = ex["mu_with"]
-        if manipulate in TRAIT_FLIPS:
-            trait_logits = ex["trait_logits"]
-            inferred = inferred_states(trait_logits, jnp.zeros_like(trait_logits))
-            cons = inferred[:, 0] >= 0.5                 # same rule as manipulate_states
-            rec["flip_eligible"] = cons if manipulate == "cons2aggr" else ~cons
-            rec["flipped"] = ex["states"][:, 0] != inferred[:, 0]
+        if manipulate in FLIPS:
+            if cfg.spec.states("test") == "gt":
+                read = one_hot_states(ob.trait, ob.intention)                # what ISI(GT) reads unflipped
+            else:
+                read = inferred_states(ex["trait_logits"], ex["intention_logits"])
+            col = 0 if manipulate in TRAIT_FLIPS else 2
+            rec["flip_eligible"] = flip_eligible(read, manipulate)          # same rule as manipulate_states
+            rec["flipped"] = ex["states"][:, col] != read[:, col]
         return rec
 
     def run(params, cf_params, env_params, keys, override, slots=slots, sweep_axis=SWEEP_AXIS):

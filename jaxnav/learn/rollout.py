@@ -26,7 +26,8 @@ from flax import struct
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
-from jaxnav.learn.variants import HIDINGS, ORACLE, Networks, hide_states, inferred_states, manipulate_states, one_hot_states
+from jaxnav.learn.variants import (HIDINGS, INTENTION_FLIPS, ORACLE, Networks, hide_states, inferred_states,
+                                   manipulate_states, one_hot_states)
 from jaxnav.sim import driver
 from jaxnav.sim.scenarios import batched_params
 from jaxnav.sim.driver import Observation, observe
@@ -134,7 +135,8 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     (``extras["value"]`` is then 0).
 
     ``manipulate`` (test phase): ``cons2aggr`` / ``aggr2cons`` (§VIII-C) flip inferred traits
-    with probability 0.5; ``hide_intention`` / ``hide_trait`` replace that state of the ground
+    with probability 0.5, ``yield2not`` / ``not2yield`` the intentions the policy reads (true or
+    inferred) likewise (:func:`jaxnav.learn.variants.manipulate_states`); ``hide_intention`` / ``hide_trait`` replace that state of the ground
     truth or inferred states the policy reads by a draw from its conditional given the other
     (:func:`jaxnav.learn.variants.hide_states`; ``prior`` = :func:`state_prior` of the world);
     ``true_states`` gives a policy that reads inferred states the true ones instead (its driving
@@ -164,6 +166,8 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     k_man = k_man if manipulate_key is None else manipulate_key
     if source == "gt" or (source == "inferred" and manipulate == ORACLE):
         states = one_hot_states(ob.trait, ob.intention)
+        if manipulate in INTENTION_FLIPS:
+            states = manipulate_states(states, k_man, manipulate)
     elif source == "inferred":
         states = inferred_states(aux["trait_logits"], aux["intention_logits"])
         states = manipulate_states(states, k_man, manipulate)
@@ -192,7 +196,8 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     extras = dict(logp=logp, value=value, logits=logits, states=states, w=w, mu_without=mu_without,
                   mu_with=aux.get("mu", jnp.zeros_like(mu_without)), slot_reset=slot_reset,
                   trait_correct=tc, intention_correct=ic, vehicle_present=veh_present,
-                  trait_logits=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)))
+                  trait_logits=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)),
+                  intention_logits=aux["intention_logits"] if "intention_logits" in aux else jnp.zeros((n, 2)))
     return carry, action, extras
 
 

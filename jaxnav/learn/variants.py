@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from jaxnav import nets
 from jaxnav.config import TrainConfig
 from jaxnav.policies.belief import p_aggressive_given_intention
+from jaxnav.policies.planners import INTENTION_FLIPS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,20 +63,35 @@ def inferred_states(trait_logits, intention_logits):
 
 
 def manipulate_states(probs, key, mode: str, fraction: float = 0.5):
-    """§VIII-C: flip inferred conservative vehicles to aggressive (``cons2aggr``) or the reverse
-    (``aggr2cons``), each with probability ``fraction``. ``probs`` ``[N, 4]`` (trait first); any
-    other mode (``"none"``, :data:`HIDINGS`) passes them through."""
-    if mode not in TRAIT_FLIPS:
+    """Flip the internal states a policy reads, each eligible vehicle with probability
+    ``fraction`` (one uniform per slot from ``key``). §VIII-C's trait flips: vehicles read as
+    conservative to aggressive (``cons2aggr``) or the reverse (``aggr2cons``); the intention
+    flips: vehicles read as yielding to not yielding (``yield2not``) or the reverse
+    (``not2yield``). ``probs`` ``[N, 4]`` (P(cons.), P(aggr.), P(yield), P(not yield)): one-hot
+    ground truth or inferred probabilities; a vehicle is read as conservative (yielding) when
+    that probability is >= 0.5. Any other mode (``"none"``, :data:`HIDINGS`) passes them through."""
+    if mode not in FLIPS:
         return probs
-    p_cons = probs[:, 0]
-    is_cons = p_cons >= 0.5
-    flip = jax.random.uniform(key, p_cons.shape) < fraction
-    sel = (is_cons if mode == "cons2aggr" else ~is_cons) & flip
-    swapped = jnp.concatenate([probs[:, 1:2], probs[:, 0:1], probs[:, 2:]], -1)
+    col = 0 if mode in TRAIT_FLIPS else 2
+    first = probs[:, col] >= 0.5
+    flip = jax.random.uniform(key, first.shape) < fraction
+    sel = (first if mode in ("cons2aggr", "yield2not") else ~first) & flip
+    pair = probs[:, col:col + 2]
+    swapped = probs.at[:, col:col + 2].set(pair[:, ::-1])
     return jnp.where(sel[:, None], swapped, probs)
 
 
+def flip_eligible(probs, mode: str):
+    """``[N]`` bool: the vehicles :func:`manipulate_states` may flip under ``mode`` (read as
+    conservative for ``cons2aggr``, aggressive for ``aggr2cons``, yielding for ``yield2not``, not
+    yielding for ``not2yield``) given the unmanipulated ``probs`` ``[N, 4]``."""
+    col = 0 if mode in TRAIT_FLIPS else 2
+    first = probs[:, col] >= 0.5
+    return first if mode in ("cons2aggr", "yield2not") else ~first
+
+
 TRAIT_FLIPS = ("cons2aggr", "aggr2cons")
+FLIPS = TRAIT_FLIPS + INTENTION_FLIPS
 HIDINGS = ("hide_intention", "hide_trait")
 ORACLE = "true_states"
 """Test-time manipulation for a policy that reads inferred states (ISI(a)-(e)): it reads the

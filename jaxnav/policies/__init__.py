@@ -46,8 +46,8 @@ import dataclasses
 import jax.numpy as jnp
 
 from jaxnav.policies import belief  # noqa: F401 (the motion filter)
-from jaxnav.policies.planners import (motion_planner_policy, plan_choice, plan_outcome, planner_policy,  # noqa: F401
-                                      redraw_internal_states)
+from jaxnav.policies.planners import (INTENTION_FLIPS, flip_intentions, motion_planner_policy, plan_choice,  # noqa: F401
+                                      plan_outcome, planner_policy, redraw_internal_states)
 from jaxnav.policies.scripted import (CREEP, GO, STOP, approach_action, constant_policy, gap_policy,  # noqa: F401
                                       hold_action, mixed_policy)
 
@@ -55,6 +55,7 @@ PLANNERS = {"planner_informed": "all", "planner_blind": "none", "planner_knows_i
             "planner_knows_trait": "trait"}   # name -> which internal states the planner knows
 POLICIES = ("always_go", "always_wait", "gap") + tuple(PLANNERS) + ("planner_motion",)
 INFERS = ("planner_motion",)   # policies whose extras carry inferred states (inference metrics)
+MANIPULABLE = ("planner_informed", "planner_knows_intention")   # policies that take an intention flip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,12 +73,17 @@ class PolicyOptions:
       quorum: the fraction of copies in which a plan must survive to count as safe (1.0: every
         copy, the worst case; lower values trade collisions for fewer time-outs). With one
         copy (``planner_informed``) any quorum in (0, 1] is the same rule.
+      manipulate: ``"none"``, or an intention flip (:data:`INTENTION_FLIPS`: ``yield2not``,
+        ``not2yield``) told to ``planner_informed`` / ``planner_knows_intention``
+        (:func:`~jaxnav.policies.planners.flip_intentions`): the shift a policy that reads the
+        states perfectly shows when told them wrong.
     """
 
     critical_gap_s: float = 2.5
     horizon_s: float = 6.0
     copies: int = 4
     quorum: float = 1.0
+    manipulate: str = "none"
 
     def __post_init__(self):
         if not self.critical_gap_s > 0 or not self.horizon_s > 0:
@@ -86,6 +92,8 @@ class PolicyOptions:
             raise ValueError(f"copies must be >= 1, got {self.copies!r}")
         if not 0.0 < self.quorum <= 1.0:
             raise ValueError(f"quorum must lie in (0, 1], got {self.quorum!r}")
+        if self.manipulate not in ("none",) + INTENTION_FLIPS:
+            raise ValueError(f"manipulate must be 'none' or one of {list(INTENTION_FLIPS)}, got {self.manipulate!r}")
 
 
 def no_extras(n):
@@ -110,8 +118,12 @@ def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()
         return gap_policy(env.n_vehicles, options.critical_gap_s), False
     if name == "mixed":
         return mixed_policy(env.n_vehicles, options.critical_gap_s), False
+    if options.manipulate != "none" and name not in MANIPULABLE:
+        raise ValueError(f"manipulate={options.manipulate!r} needs a planner told the intentions "
+                         f"({', '.join(MANIPULABLE)}), not {name!r}")
     if name in PLANNERS:
-        return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name], options.quorum), True
+        return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name], options.quorum,
+                              options.manipulate), True
     if name == "planner_motion":
         return motion_planner_policy(env, params, options.horizon_s, options.copies, options.quorum), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")

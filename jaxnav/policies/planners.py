@@ -93,25 +93,54 @@ def _planned_action(env, state, params, copy_state, key, n_copies: int, steps: i
     return jnp.where(go, GO, hold_action(state.ego.s)).astype(jnp.int32), go_ok, hold_ok
 
 
-def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all", quorum: float = 1.0):
+#: told-intention flips: a planner told the intentions is told yielding drivers do not yield
+#: (``yield2not``) or the reverse (``not2yield``), each eligible driver with probability 0.5
+INTENTION_FLIPS = ("yield2not", "not2yield")
+
+
+def flip_intentions(vehicles, key, mode: str, fraction: float = 0.5):
+    """The intentions a planner is told, flipped: each present vehicle that yields
+    (``yield2not``) or does not (``not2yield``) told the other with probability ``fraction``
+    (one uniform per slot from ``key``). Returns ``(vehicles, eligible [N], flipped [N])``."""
+    if mode not in INTENTION_FLIPS:
+        raise ValueError(f"unknown intention flip {mode!r}; choose one of {list(INTENTION_FLIPS)}")
+    eligible = vehicles.active & ((vehicles.intention == 0) if mode == "yield2not" else (vehicles.intention == 1))
+    flipped = eligible & (jax.random.uniform(key, vehicles.intention.shape) < fraction)
+    return vehicles.replace(intention=jnp.where(flipped, 1 - vehicles.intention, vehicles.intention)), eligible, flipped
+
+
+def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all", quorum: float = 1.0,
+                   manipulate: str = "none"):
     """The lookahead planner (module doc) as a privileged driver policy. ``knows``: which
     internal states it is told — ``"all"`` (informed: one copy of the true state), ``"none"``
     (blind), ``"intention"`` or ``"trait"``; the rest is redrawn (:func:`redraw_internal_states`).
-    A plan is safe when it survives in at least a fraction ``quorum`` of the copies."""
+    A plan is safe when it survives in at least a fraction ``quorum`` of the copies.
+
+    ``manipulate`` (:data:`INTENTION_FLIPS`, for a planner told the intentions): the planner is
+    told flipped intentions (:func:`flip_intentions`); its carry is then the scenario's key
+    (``[2]`` uint32, constant over the episode), so each vehicle slot keeps its draw, and its
+    extras carry ``flip_eligible`` / ``flipped`` ``[N]``. Otherwise the carry is not read."""
     steps = max(1, int(round(horizon_s / L.DT)))
     informed = knows == "all"
     n_copies = 1 if informed else int(copies)
+    if manipulate != "none" and knows not in ("all", "intention"):
+        raise ValueError(f"manipulate={manipulate!r} needs a planner told the intentions, not knows={knows!r}")
 
     def policy(carry, ob, key):
         state = ob.state
+        told = state.vehicles
+        extras = {}
+        if manipulate != "none":
+            told, eligible, flipped = flip_intentions(told, carry, manipulate)
+            extras = {"flip_eligible": eligible, "flipped": flipped}
 
         def copy_state(k):
             if informed:
-                return state
-            return state.replace(vehicles=redraw_internal_states(state.vehicles, k, params, knows))
+                return state.replace(vehicles=told)
+            return state.replace(vehicles=redraw_internal_states(told, k, params, knows))
 
         action, go_ok, hold_ok = _planned_action(env, state, params, copy_state, key, n_copies, steps, quorum)
-        return carry, action, {"go_ok": go_ok, "hold_ok": hold_ok}
+        return carry, action, {"go_ok": go_ok, "hold_ok": hold_ok, **extras}
 
     return policy
 

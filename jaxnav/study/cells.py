@@ -28,6 +28,7 @@ from jaxnav.evaluate.metrics import METRICS
 from jaxnav.files import atomic_write
 from jaxnav.learn import distribute
 from jaxnav.learn.run import train
+from jaxnav.policies import INTENTION_FLIPS, MANIPULABLE, PolicyOptions
 from jaxnav.study.spec import Cell, Plan
 
 SCHEMA = 1
@@ -258,7 +259,8 @@ def reusable_baselines(plan: Plan, results_dir: str) -> tuple[dict, dict | None]
 
 def run_baselines(plan: Plan, results_dir: str) -> dict:
     """The plan's scripted policies and planners on the test conditions that apply to a
-    scripted ego (no manipulation), on the fixed scenarios; written as the ``baselines`` summary.
+    scripted ego (no manipulation; an intention flip for the planners told the intentions,
+    :data:`jaxnav.policies.MANIPULABLE`), on the fixed scenarios; written as the ``baselines`` summary.
     Each finished (policy, test condition) is kept in :func:`partial_path` as it ends, so an
     interrupted run resumes after the last one (the partial file is removed at the end). With
     ``plan.baselines_from``, the rows that tier finished on as many scenarios are taken over
@@ -279,7 +281,8 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
         for name in plan.baselines:
             evals[name] = {}
             for test in plan.tests:
-                if test.manipulate != "none":
+                flip = test.manipulate in INTENTION_FLIPS and name in MANIPULABLE
+                if test.manipulate != "none" and not flip:
                     continue
                 if test.name in own.get(name, {}):
                     evals[name][test.name] = own[name][test.name]
@@ -290,7 +293,8 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
                     taken.append(f"{name}/{test.name}")
                     continue
                 table = evaluate_policy(name, episodes=plan.episodes, p_aggressive=list(test.p_aggressive),
-                                        layout=test.layout or "four_way", pedestrians=test.pedestrians)
+                                        layout=test.layout or "four_way", pedestrians=test.pedestrians,
+                                        options=PolicyOptions(manipulate=test.manipulate if flip else "none"))
                 evals[name][test.name] = own.setdefault(name, {})[test.name] = [_row(r) for r in table.rows]
                 with atomic_write(partial) as f:       # only what this tier computed
                     json.dump({"episodes": plan.episodes, "eval": own}, f, indent=1, sort_keys=True)

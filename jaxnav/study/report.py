@@ -261,6 +261,58 @@ def manipulation_table(res: Results) -> list[str]:
     return _table(["method", "manipulation", "completion", "collision", "timeout"], rows)
 
 
+INTENTION_TESTS = (("Yield to Not Yield", "yield2not", (-1, +1)), ("Not Yield to Yield", "not2yield", (+1, -1)))
+"""The intention flips (label, test condition, expected sign of the collision and timeout shifts)."""
+INTENTION_REFERENCE = "planner_informed"
+
+
+def intention_table(res: Results) -> list[str]:
+    """Completion / collision / time-out at p 0.5 unchanged and under each intention flip, for
+    every cell and planner that has them."""
+    rows = []
+    for n in _cells(res) + [INTENTION_REFERENCE]:
+        if not any(res.row(n, test, 0.5) is not None for _, test, _ in INTENTION_TESTS):
+            continue
+        label = f"{res.method(n)} (`{n}`)" if n in res.trained else f"*{n}*"
+        for what, test in (("no change", "p_sweep"),) + tuple((a, b) for a, b, _ in INTENTION_TESTS):
+            rows.append([label, what] + [fmt(res.values(n, test, 0.5, m))
+                                         for m in ("completion_rate", "collision_rate", "timeout_rate")])
+    return _table(["method", "manipulation", "completion", "collision", "timeout"], rows)
+
+
+def intention_verdicts(res: Results) -> list[dict]:
+    """One verdict per intention flip: does the method's policy shift as a driver told the
+    flipped intention would (told yielders do not yield: fewer collisions, more time-outs; the
+    reverse: more collisions, fewer time-outs)? Judged on the full method (else the first cell
+    that has the flip), with ``planner_informed``'s shift under the same flip beside it."""
+    out = []
+    for what, test, signs in INTENTION_TESTS:
+        claim = f"{what}: {'fewer' if signs[0] < 0 else 'more'} collisions, {'more' if signs[1] > 0 else 'fewer'} time-outs"
+        told = "a driver told the flipped intentions would shift so"
+        n = "full" if res.row("full", test, 0.5) is not None else next(
+            (c for c in _cells(res) if res.row(c, test, 0.5) is not None), None)
+        if n is None:
+            out.append(dict(claim=claim, paper=told, measured=f"no finished cell was evaluated under `{test}`",
+                            verdict=UNMEASURED, reason="the cells' summaries predate the test condition"))
+            continue
+        col = (res.values(n, test, 0.5, "collision_rate"), res.values(n, "p_sweep", 0.5, "collision_rate"))
+        tmo = (res.values(n, test, 0.5, "timeout_rate"), res.values(n, "p_sweep", 0.5, "timeout_rate"))
+        dc, pc = welch(*col)
+        dt, pt = welch(*tmo)
+        text = (f"{res.method(n)}: collision {fmt(col[1])} → {fmt(col[0])} (p = {fmt_p(pc)}), timeout "
+                f"{fmt(tmo[1])} → {fmt(tmo[0])} (p = {fmt_p(pt)})")
+        ref = [res.values(INTENTION_REFERENCE, t, 0.5, m) for t in ("p_sweep", test)
+               for m in ("collision_rate", "timeout_rate")]
+        if all(ref):
+            text += (f"; *{INTENTION_REFERENCE}*: collision {fmt(ref[0])} → {fmt(ref[2])}, timeout "
+                     f"{fmt(ref[1])} → {fmt(ref[3])}")
+        ok = (shown(dc, pc, signs[0]), shown(dt, pt, signs[1]))
+        v = HOLDS if all(ok) else (PARTLY if any(ok) else NOT)
+        out.append(dict(claim=claim, paper=told, measured=text, verdict=v,
+                        reason="" if v == HOLDS else "a shift not shown beyond the seed noise, or the other way"))
+    return out
+
+
 def pedestrians_table(res: Results) -> list[str]:
     rows = []
     for n in _cells(res) + _bases(res):
@@ -716,6 +768,16 @@ def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     lines += [verdict_count(verdicts), ""]
     rows = [[c["claim"], c["paper"], c["measured"], f"**{c['verdict']}**", c["reason"]] for c in verdicts]
     lines += _table(["claim", "the paper says", "jaxnav measured", "verdict", "likely reason"], rows)
+    lines += ["", "## Manipulating the intention (beyond the paper)", "",
+              "p(Aggressive) 0.5: the intention a policy reads (the true one for ISI(GT), else the inferred "
+              "one) of yielding (not yielding) vehicles flipped with probability 0.5, one draw per vehicle "
+              "slot; the same flips told to the informed planner show what a policy that reads the states "
+              "perfectly does with them. In this world a driver's decision turns on the intention, not the "
+              "trait.", ""]
+    table = intention_table(res)
+    lines += table if len(table) > 2 else ["(no finished cell of this tier measures it)"]
+    rows = [[c["claim"], c["paper"], c["measured"], f"**{c['verdict']}**", c["reason"]] for c in intention_verdicts(res)]
+    lines += [""] + _table(["expectation", "because", "jaxnav measured", "verdict", "likely reason"], rows)
     return "\n".join(lines) + "\n"
 
 

@@ -14,7 +14,7 @@ import os
 import yaml
 
 from jaxnav.config import ConfigError, TrainConfig, load_config
-from jaxnav.policies import POLICIES
+from jaxnav.policies import INTENTION_FLIPS, POLICIES
 from jaxnav.sim.scenarios import DEFAULT_EVAL_KEY
 
 TEST_KEYS = {"p_aggressive", "manipulate", "pedestrians", "layout"}
@@ -38,10 +38,14 @@ class TestCondition:
     layout: str | None = None
 
     def applies_to(self, cfg: TrainConfig) -> bool:
-        """Whether the condition tests ``cfg``'s method: a trait flip needs inferred test states;
-        a T-junction-trained cell is tested on its own layout only (its transfer is the four-way
-        cell's test on the T-junction)."""
-        if self.manipulate != "none" and cfg.spec.states("test") != "inferred":
+        """Whether the condition tests ``cfg``'s method: a trait flip needs inferred test states,
+        an intention flip any states the policy reads (true or inferred); a T-junction-trained
+        cell is tested on its own layout only (its transfer is the four-way cell's test on the
+        T-junction)."""
+        source = cfg.spec.states("test")
+        if self.manipulate in INTENTION_FLIPS and source not in ("gt", "inferred"):
+            return False
+        if self.manipulate != "none" and self.manipulate not in INTENTION_FLIPS and source != "inferred":
             return False
         if cfg.world.layout != "four_way" and (self.layout is not None or self.pedestrians is False):
             return False

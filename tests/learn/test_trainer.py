@@ -13,7 +13,7 @@ from jaxnav.learn import rollout as R
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.run import get_trainer
 from jaxnav.learn.trainer import make_train
-from jaxnav.learn.variants import hide_states, manipulate_states
+from jaxnav.learn.variants import flip_eligible, hide_states, manipulate_states
 from tests.learn.conftest import tiny
 
 pytestmark = pytest.mark.slow   # trains or compiles whole runs (see pyproject markers)
@@ -179,6 +179,24 @@ def test_manipulation_flips_the_stated_fraction():
     became_cons = out[:, 0] >= 0.5
     assert abs(became_cons[~was_cons].mean() - 0.5) < 0.02 and became_cons[was_cons].all()
     np.testing.assert_allclose(out[:, :2].sum(-1), 1.0, rtol=1e-6)
+
+
+def test_intention_flips_swap_only_the_intention_of_eligible_vehicles():
+    n = 20000
+    p_yield = jnp.where(jnp.arange(n) % 2 == 0, 0.8, 0.3)
+    probs = jnp.stack([jnp.full(n, 0.6), jnp.full(n, 0.4), p_yield, 1 - p_yield], -1)
+    was_yield = np.asarray(p_yield) >= 0.5
+    for mode, eligible in (("yield2not", was_yield), ("not2yield", ~was_yield)):
+        out = np.asarray(manipulate_states(probs, jax.random.PRNGKey(1), mode, 0.5))
+        changed = out[:, 2] != np.asarray(probs)[:, 2]
+        assert abs(changed[eligible].mean() - 0.5) < 0.02 and not changed[~eligible].any()
+        np.testing.assert_allclose(out[changed, 2], np.asarray(probs)[changed, 3])      # swapped, not set
+        np.testing.assert_array_equal(out[:, :2], np.asarray(probs)[:, :2])              # the trait untouched
+        np.testing.assert_array_equal(np.asarray(flip_eligible(probs, mode)), eligible)
+    # a one-hot ground truth (ISI(GT)) flips the same way
+    gt = jnp.asarray([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
+    out = np.asarray(manipulate_states(gt, jax.random.PRNGKey(0), "yield2not", 1.0))
+    np.testing.assert_array_equal(out, [[1.0, 0.0, 0.0, 1.0], [0.0, 1.0, 0.0, 1.0]])
 
 
 def test_hiding_draws_the_state_from_its_conditional():
