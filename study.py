@@ -54,7 +54,7 @@ def print_plan(p, results_dir: str, fresh: bool = False) -> None:
     """The plan as a table: each cell's expected training hours and its state (done, to run, or
     where an interrupted cell's training resumes; with ``fresh`` every cell is retrained); the hours
     still to run count only the updates that remain."""
-    from jaxnav.study.cells import BASELINES, is_finished, resume_update, reusable_baselines
+    from jaxnav.study.cells import BASELINES, is_finished, missing_baselines, resume_update, reusable_baselines
 
     print(f"study {p.spec_path}, tier {p.tier}: {len(p.cells)} cell(s), {p.episodes} scenarios per test condition")
     mw = max([len("method")] + [len(c.cfg.label) for c in p.cells])
@@ -75,7 +75,9 @@ def print_plan(p, results_dir: str, fresh: bool = False) -> None:
         print(f"{c.name:18s} {c.cfg.label:{mw}s} {c.cfg.run.num_seeds:5d} {c.env_steps:10.3g} "
               f"{seconds / 3600:10.2f}  {','.join(t.name for t in c.tests)}  {state}")
     if p.baselines:
-        state = "done" if is_finished(results_dir, BASELINES) else "to run"
+        missing = missing_baselines(p, results_dir)
+        state = ("done" if not missing else f"to run ({len(missing)} policy/test pair(s) missing)"
+                 if is_finished(results_dir, BASELINES) else "to run")
         if state == "to run" and reusable_baselines(p, results_dir)[1] is not None:
             state = f"to take over from tier {p.baselines_from} where it finished them"
         print(f"{BASELINES:18s} {', '.join(p.baselines)}  {state}")
@@ -86,7 +88,7 @@ def print_plan(p, results_dir: str, fresh: bool = False) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     from jaxnav.study import SpecError, plan
-    from jaxnav.study.cells import BASELINES, cell_path, is_finished, run_baselines, run_cell
+    from jaxnav.study.cells import BASELINES, cell_path, is_finished, missing_baselines, run_baselines, run_cell
     from jaxnav.study.report import write_report
 
     results_dir = args.results or os.path.join("results", args.tier)
@@ -123,9 +125,9 @@ def main(argv=None) -> int:
     failed = []
     try:
         want_baselines = p.baselines and (args.only is None or BASELINES in args.only)
-        if want_baselines and (args.fresh or not is_finished(results_dir, BASELINES)):
+        if want_baselines and (args.fresh or missing_baselines(p, results_dir)):
             print(f"\n== {BASELINES}: {', '.join(p.baselines)}", flush=True)
-            run_baselines(p, results_dir)
+            run_baselines(p, results_dir, fresh=args.fresh)
             write_report(results_dir, args.spec, args.tier)
         for c in p.cells:
             if is_finished(results_dir, c.name) and not args.fresh:

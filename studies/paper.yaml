@@ -79,4 +79,4 @@ tests:
 
 # scripted policies and planners, rows of the same tables (on the four-way, and the T-junction)
 baselines: [always_go, always_wait, gap, planner_blind, planner_knows_trait, planner_knows_intention,
-            planner_motion, planner_informed]
+            planner_motion, planner_motion_prior, planner_informed]

@@ -56,6 +56,11 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
             assert all(0.0 <= r[k] <= r["collision_rate_mean"] for k in kinds)
             assert sum(r[k] for k in kinds) >= r["collision_rate_mean"] - 1e-9
     assert go[0]["collision_non_yielder_rate_mean"] > go[0]["collision_yielder_rate_mean"]
+    # the motion planner that keeps the prior 0.5 is the motion planner where the world's is 0.5
+    same, prior = tables["planner_motion"].rows[0], tables["planner_motion_prior"].rows[0]
+    for m in ("completion_rate", "collision_rate", "timeout_rate", "trait_acc", "intention_acc"):
+        assert prior[f"{m}_mean"] == pytest.approx(same[f"{m}_mean"], abs=1e-6), m
+    assert prior["policy_options"]["prior_p_aggressive"] == 0.5
 
 
 @pytest.mark.slow
@@ -205,6 +210,8 @@ def test_bad_input_is_a_clear_error():
             Pol.PolicyOptions(quorum=q)
     with pytest.raises(ValueError, match="manipulate"):
         Pol.PolicyOptions(manipulate="cons2aggr")
+    with pytest.raises(ValueError, match="prior_p_aggressive"):
+        Pol.PolicyOptions(prior_p_aggressive=1.5)
     with pytest.raises(ValueError, match="told the intentions"):
         Pol.make_policy("planner_blind", ENV, NO_SPAWN, Pol.PolicyOptions(manipulate="yield2not"))
 

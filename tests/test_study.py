@@ -304,19 +304,35 @@ def test_interrupted_baselines_resume_after_the_last_finished_policy(smoke, tmp_
     results, _ = smoke
     p = plan(SPEC, "smoke")
     out = str(tmp_path / "results")
-    row = dict(C.read_summary(results, "baselines")["eval"]["always_go"]["p_sweep"][0], completion_rate_mean=0.123)
+    rows = [dict(r, completion_rate_mean=0.123) for r in C.read_summary(results, "baselines")["eval"]["always_go"]["p_sweep"]]
     partial = C.partial_path(out, "baselines")
     os.makedirs(os.path.dirname(partial))
     with open(partial, "w") as f:
-        json.dump({"episodes": p.episodes, "eval": {"always_go": {"p_sweep": [row]}}}, f)
+        json.dump({"episodes": p.episodes, "eval": {"always_go": {"p_sweep": rows}}}, f)
 
     def no_evaluation(*a, **kw):
         raise AssertionError("a finished baseline was evaluated again")
 
     monkeypatch.setattr(C, "evaluate_policy", no_evaluation)
     s = C.run_baselines(p, out)
-    assert s["eval"]["always_go"]["p_sweep"] == [row] and not os.path.exists(partial)
+    assert s["eval"]["always_go"]["p_sweep"] == rows and not os.path.exists(partial)
     assert C.read_summary(out, "baselines")["eval"] == s["eval"]
+    # a finished summary keeps its rows: a policy added to the spec is the only thing evaluated
+    assert C.missing_baselines(p, out) == []
+    more = dataclasses.replace(p, baselines=p.baselines + ("always_wait",))
+    assert C.missing_baselines(more, out) == ["always_wait/p_sweep"]
+    asked = []
+
+    def only_the_new_one(name, **kw):
+        asked.append(name)
+        from jaxnav.evaluate.table import EvalTable
+
+        return EvalTable(rows=[dict(r, method=name) for r in rows])
+
+    monkeypatch.setattr(C, "evaluate_policy", only_the_new_one)
+    s = C.run_baselines(more, out)
+    assert asked == ["always_wait"] and s["eval"]["always_go"]["p_sweep"] == rows
+    assert s["kept_from"]["rows"] == ["always_go/p_sweep"] and C.missing_baselines(more, out) == []
 
 
 

@@ -16,7 +16,7 @@ from jaxnav.evaluate.checks import check_args, check_p
 from jaxnav.evaluate.metrics import METRICS, reduce_metrics
 from jaxnav.evaluate.scenarios import SWEEP_AXIS, in_chunks, queue_slots, run_scenarios
 from jaxnav.evaluate.table import EvalTable
-from jaxnav.policies import INFERS, POLICIES, PolicyOptions, no_extras, belief, make_policy
+from jaxnav.policies import INFERS, MOTION, POLICIES, PolicyOptions, belief, make_policy, model_params, no_extras
 from jaxnav.sim import make
 from jaxnav.sim.scenarios import batched_params, eval_key, scenario_keys, with_pedestrians
 
@@ -51,8 +51,8 @@ def _policy_scenarios(name, layout, n_vehicles, n_pedestrians, options, max_step
     def run(env_params, keys):
         policy, privileged = make_policy(name, env, env_params, options)
         b = keys.shape[0]
-        if name == "planner_motion":
-            carry0 = belief.initial_carry(env, env_params, b)
+        if name in MOTION:
+            carry0 = belief.initial_carry(env, model_params(name, env_params, options), b)
         elif options.manipulate != "none":
             # the flip draws' key, constant over a scenario: the one a learned method's flips use
             carry0 = jax.vmap(lambda k: jax.random.fold_in(k, 2 ** 31 - 1))(keys)

@@ -29,6 +29,10 @@ Each is an ordinary driver policy ``policy(carry, ob, key) -> (carry, action, ex
                    (:mod:`jaxnav.policies.belief`) instead of the prior: the best a reader of the
                    motion who knows the driver model exactly can do. Its inference metrics are
                    the posterior's most likely trait and intention.
+``planner_motion_prior``  ``planner_motion`` whose model of the world (the filter's prior, the
+                   copies' redraws and spawns) keeps p(Aggressive) ``prior_p_aggressive`` (0.5, the
+                   training prior) whatever the world's: what knowing the test world's prior is
+                   worth to it.
 =================  =============================================================================
 
 The planners' difference is the *value of internal states*: both see the true physical state
@@ -53,8 +57,9 @@ from jaxnav.policies.scripted import (CREEP, GO, STOP, approach_action, constant
 
 PLANNERS = {"planner_informed": "all", "planner_blind": "none", "planner_knows_intention": "intention",
             "planner_knows_trait": "trait"}   # name -> which internal states the planner knows
-POLICIES = ("always_go", "always_wait", "gap") + tuple(PLANNERS) + ("planner_motion",)
-INFERS = ("planner_motion",)   # policies whose extras carry inferred states (inference metrics)
+POLICIES = ("always_go", "always_wait", "gap") + tuple(PLANNERS) + ("planner_motion", "planner_motion_prior")
+INFERS = ("planner_motion", "planner_motion_prior")   # policies whose extras carry inferred states (inference metrics)
+MOTION = INFERS                                       # the motion-filter planners (their carry is the filter's)
 MANIPULABLE = ("planner_informed", "planner_knows_intention")   # policies that take an intention flip
 
 
@@ -77,6 +82,7 @@ class PolicyOptions:
         ``not2yield``) told to ``planner_informed`` / ``planner_knows_intention``
         (:func:`~jaxnav.policies.planners.flip_intentions`): the shift a policy that reads the
         states perfectly shows when told them wrong.
+      prior_p_aggressive: ``planner_motion_prior``: the p(Aggressive) of its model of the world.
     """
 
     critical_gap_s: float = 2.5
@@ -84,6 +90,7 @@ class PolicyOptions:
     copies: int = 4
     quorum: float = 1.0
     manipulate: str = "none"
+    prior_p_aggressive: float = 0.5
 
     def __post_init__(self):
         if not self.critical_gap_s > 0 or not self.horizon_s > 0:
@@ -92,8 +99,18 @@ class PolicyOptions:
             raise ValueError(f"copies must be >= 1, got {self.copies!r}")
         if not 0.0 < self.quorum <= 1.0:
             raise ValueError(f"quorum must lie in (0, 1], got {self.quorum!r}")
+        if not 0.0 <= self.prior_p_aggressive <= 1.0:
+            raise ValueError(f"prior_p_aggressive must be a probability in [0, 1], got {self.prior_p_aggressive!r}")
         if self.manipulate not in ("none",) + INTENTION_FLIPS:
             raise ValueError(f"manipulate must be 'none' or one of {list(INTENTION_FLIPS)}, got {self.manipulate!r}")
+
+
+def model_params(name: str, params, options: PolicyOptions = PolicyOptions()):
+    """The world a policy's model assumes: ``params`` itself, except ``planner_motion_prior``'s,
+    which keeps p(Aggressive) ``options.prior_p_aggressive``."""
+    if name == "planner_motion_prior":
+        return params.replace(p_aggressive=jnp.asarray(options.prior_p_aggressive, jnp.float32))
+    return params
 
 
 def no_extras(n):
@@ -124,6 +141,7 @@ def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()
     if name in PLANNERS:
         return planner_policy(env, params, options.horizon_s, options.copies, PLANNERS[name], options.quorum,
                               options.manipulate), True
-    if name == "planner_motion":
-        return motion_planner_policy(env, params, options.horizon_s, options.copies, options.quorum), True
+    if name in MOTION:
+        return motion_planner_policy(env, model_params(name, params, options), options.horizon_s, options.copies,
+                                     options.quorum), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")

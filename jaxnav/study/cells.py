@@ -257,18 +257,41 @@ def reusable_baselines(plan: Plan, results_dir: str) -> tuple[dict, dict | None]
     return other["eval"], {"tier": plan.baselines_from, "git_commit": other.get("git_commit")}
 
 
-def run_baselines(plan: Plan, results_dir: str) -> dict:
+def baseline_tests(plan: Plan, name: str) -> list:
+    """The plan's test conditions scripted policy ``name`` is evaluated on: every one without a
+    manipulation, and the intention flips for the planners told the intentions."""
+    return [t for t in plan.tests
+            if t.manipulate == "none" or (t.manipulate in INTENTION_FLIPS and name in MANIPULABLE)]
+
+
+def missing_baselines(plan: Plan, results_dir: str) -> list[str]:
+    """``policy/test`` pairs the plan asks for that this tier's finished baselines summary lacks
+    (all of them when there is none), or holds for other p(Aggressive) values: a policy or a test
+    condition added to the spec, or a changed one."""
+    done = read_summary(results_dir, BASELINES)
+    rows = done["eval"] if done is not None and done.get("status") == "done" else {}
+    have = lambda name, t: [r["p_aggressive"] for r in rows.get(name, {}).get(t.name, [])] == list(t.p_aggressive)
+    return [f"{name}/{t.name}" for name in plan.baselines for t in baseline_tests(plan, name) if not have(name, t)]
+
+
+def run_baselines(plan: Plan, results_dir: str, fresh: bool = False) -> dict:
     """The plan's scripted policies and planners on the test conditions that apply to a
     scripted ego (no manipulation; an intention flip for the planners told the intentions,
     :data:`jaxnav.policies.MANIPULABLE`), on the fixed scenarios; written as the ``baselines`` summary.
     Each finished (policy, test condition) is kept in :func:`partial_path` as it ends, so an
     interrupted run resumes after the last one (the partial file is removed at the end). With
     ``plan.baselines_from``, the rows that tier finished on as many scenarios are taken over
-    (:func:`reusable_baselines`; the summary's ``reused_from`` names the tier and its commit)."""
+    (:func:`reusable_baselines`; the summary's ``reused_from`` names the tier and its commit).
+    Unless ``fresh``, the rows of this tier's own finished summary are kept and only what it
+    lacks (:func:`missing_baselines`) is computed; ``kept_from`` names the commit they came from."""
     t0 = time.perf_counter()
     partial = partial_path(results_dir, BASELINES)
     reused, reused_from = reusable_baselines(plan, results_dir)
     own: dict = {}
+    kept, kept_from = {}, None
+    finished = None if fresh else read_summary(results_dir, BASELINES)
+    if finished is not None and finished.get("status") == "done" and finished.get("episodes") == plan.episodes:
+        kept, kept_from = finished["eval"], finished.get("kept_from") or {"git_commit": finished.get("git_commit")}
     if os.path.exists(partial):
         with open(partial) as f:
             saved = json.load(f)
@@ -276,13 +299,16 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
             own = saved["eval"]
     os.makedirs(os.path.dirname(partial), exist_ok=True)
     evals: dict = {}
-    taken = []
+    taken, kept_rows = [], []
     with PeakMemory() as mem:
         for name in plan.baselines:
             evals[name] = {}
-            for test in plan.tests:
-                flip = test.manipulate in INTENTION_FLIPS and name in MANIPULABLE
-                if test.manipulate != "none" and not flip:
+            for test in baseline_tests(plan, name):
+                flip = test.manipulate != "none"
+                rows = kept.get(name, {}).get(test.name)
+                if rows is not None and [r["p_aggressive"] for r in rows] == list(test.p_aggressive):
+                    evals[name][test.name] = rows
+                    kept_rows.append(f"{name}/{test.name}")
                     continue
                 if test.name in own.get(name, {}):
                     evals[name][test.name] = own[name][test.name]
@@ -301,7 +327,8 @@ def run_baselines(plan: Plan, results_dir: str) -> dict:
     summary = {"schema": SCHEMA, "cell": BASELINES, "tier": plan.tier, "status": "done", "error": None,
                "git_commit": RUNNING_COMMIT, "hardware": hardware(), "episodes": plan.episodes,
                "wall_seconds": time.perf_counter() - t0, "peak_rss_mib": mem.peak, "eval": evals,
-               "reused_from": {**reused_from, "rows": sorted(taken)} if taken else None}
+               "reused_from": {**reused_from, "rows": sorted(taken)} if taken else None,
+               "kept_from": {"git_commit": kept_from["git_commit"], "rows": sorted(kept_rows)} if kept_rows else None}
     _write(results_dir, BASELINES, summary)
     if os.path.exists(partial):
         os.remove(partial)

@@ -172,7 +172,7 @@ METHOD_ORDER = ("base", "base_a2c", "isi_a", "isi_b", "isi_c", "isi_d", "isi_e",
                 "isi_a_tpe_is", "tp_is", "full", "isi_gt", "isi_gt_tp_is", "full_gcn", "full_sage",
                 "paper_base", "paper_isi_gt", "paper_isi_a", "paper_full", "paper_tp_is")
 BASELINE_ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_knows_trait",
-                  "planner_knows_intention", "planner_motion", "planner_informed")
+                  "planner_knows_intention", "planner_motion", "planner_motion_prior", "planner_informed")
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -189,13 +189,24 @@ def _bases(res: Results) -> list[str]:
     return [b for b in BASELINE_ORDER if b in res.baselines]
 
 
+IDEAL = "planner_motion"
+"""The ideal observer each row's completion gap is measured to: the label-free Bayes-filter planner."""
+
+
 def headline(res: Results) -> list[str]:
-    """Completion at p(Aggressive) 0.5 / 0.7 / 0.9, every method and baseline."""
+    """Completion at p(Aggressive) 0.5 / 0.7 / 0.9, every method and baseline, and each row's
+    gap to :data:`IDEAL` (mean completion minus its, per p) where the tier evaluated it."""
+    ideal = [res.values(IDEAL, "p_sweep", p, "completion_rate") for p in P_LEVELS]
+    with_gap = all(ideal)
     rows = []
     for n in _cells(res) + _bases(res):
-        rows.append([f"{res.method(n)} (`{n}`)" if n in res.trained else f"*{n}*"]
-                    + [fmt(res.values(n, "p_sweep", p, "completion_rate")) for p in P_LEVELS])
-    return _table(["method", *(f"completion, p(Aggr.) {p}" for p in P_LEVELS)], rows)
+        values = [res.values(n, "p_sweep", p, "completion_rate") for p in P_LEVELS]
+        row = [f"{res.method(n)} (`{n}`)" if n in res.trained else f"*{n}*"] + [fmt(v) for v in values]
+        if with_gap:
+            row.append(" / ".join("–" if not v else f"{np.mean(v) - np.mean(i):+.3f}" for v, i in zip(values, ideal)))
+        rows.append(row)
+    gap = [f"gap to *{IDEAL}*, p {' / '.join(str(p) for p in P_LEVELS)}"] if with_gap else []
+    return _table(["method", *(f"completion, p(Aggr.) {p}" for p in P_LEVELS), *gap], rows)
 
 
 def outcomes_table(res: Results, p: float = 0.5) -> list[str]:
