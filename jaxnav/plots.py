@@ -79,6 +79,46 @@ def learning_curves(runs: dict, path: str, title: str = "", smooth: int = 5, ref
     return _save_rates(plt, fig, ax, path, title, "completion rate (training episodes)", "lower right", 7)
 
 
+def learning_panels(panels: dict, path: str, title: str = "", smooth: int = 5, references: dict | None = None,
+                    columns: int = 3):
+    """Small multiples of :func:`learning_curves`: one panel per family of methods (``panels``
+    maps a panel title to its ``{label: metrics.csv rows}``), the same axes in every panel, and
+    the ``references`` (label -> completion rate) drawn as dashed lines in each."""
+    plt = _plt()
+    names = [k for k, runs in panels.items() if any(runs.values())]
+    if not names:
+        raise ValueError("learning_panels needs at least one panel with a curve")
+    cols = min(int(columns), len(names))
+    rows_n = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(4.4 * cols, 3.3 * rows_n), dpi=100, sharex=True, sharey=True,
+                             squeeze=False)
+    for ax, name in zip(axes.ravel(), names):
+        for i, (label, rows) in enumerate(panels[name].items()):
+            if not rows:
+                continue
+            steps, mean, std, n = _seed_band(rows, smooth if len(rows) >= smooth else 1)
+            color = _PALETTE[i % len(_PALETTE)]
+            ax.plot(steps, mean, color=color, lw=1.6, label=f"{label} ({n})")
+            ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.16)
+        for j, (label, rate) in enumerate((references or {}).items()):
+            ax.axhline(rate, color="#444444", lw=0.9, ls=("--", ":", "-.")[j % 3], alpha=0.8, label=f"{label} {rate:.2f}")
+        ax.set_title(name, fontsize=9)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=6)
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("environment steps")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("training completion")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 # --- evaluation charts ------------------------------------------------------------------------
 
 _OUTCOMES = (("completion_rate", "completion", "#2ca02c"), ("collision_rate", "collision", "#d62728"),

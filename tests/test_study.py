@@ -9,6 +9,8 @@ import os
 import re
 
 import numpy as np
+
+import jaxnav
 import pytest
 import yaml
 from scipy import stats
@@ -296,6 +298,19 @@ def test_intention_flip_verdicts_and_table_follow_the_numbers():
     assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
     assert [v["verdict"] for v in R.intention_verdicts(R.Results({"base": _cell("base", [0.5] * 3)}))] == \
         [R.UNMEASURED, R.UNMEASURED]
+
+
+def test_learning_figure_has_a_panel_per_family_and_one_for_the_rest(tmp_path, monkeypatch):
+    curve = {"env_steps": [1, 2, 3], "per_seed": [[0.1, 0.5, 0.8], [0.2, 0.6, 0.9]]}
+    cells = {n: {**_cell(n, [0.8, 0.9]), "curve": curve} for n in ("base", "full", "brand_new")}
+    drawn = {}
+    monkeypatch.setattr(R, "learning_panels", lambda panels, path, **kw: drawn.update(panels=panels, **kw))
+    R.learning_figure(R.Results(cells), str(tmp_path / "curves.png"))
+    panels = {k: sorted(v) for k, v in drawn["panels"].items() if v}
+    assert panels == {"Base and the ISI configurations": ["base"], "ISI(a) with TP and IS": ["full"],
+                      "told the true states": ["base"], "the GNN variants": ["full"], "other cells": ["brand_new"]}
+    path = jaxnav.plots.learning_panels(drawn["panels"], str(tmp_path / "curves.png"), references={"planner": 0.9})
+    assert os.path.getsize(path) > 1000
 
 
 def test_interrupted_baselines_resume_after_the_last_finished_policy(smoke, tmp_path, monkeypatch):
