@@ -93,8 +93,8 @@ README_COLUMNS = {"always-go": "always_go", "planner, blind": "planner_blind", "
 
 def test_readme_results_table_is_the_committed_reports():
     """Every completion in the README's results table is the one the committed cell files give
-    (``jaxnav.study.report.fmt`` over the seeds), so the README cannot drift from the study."""
-    from jaxnav.study import report as R
+    (``jaxnav.study.results.fmt`` over the seeds), so the README cannot drift from the study."""
+    from jaxnav.study import results as R
 
     res = R.Results(R.load_cells(os.path.join(ROOT, "results", "default")))
     readme = _read(os.path.join(ROOT, "README.md"))

@@ -18,7 +18,11 @@ from scipy import stats
 import study as study_cli
 from jaxnav.study import SpecError, plan
 from jaxnav.study import cells as C
+from jaxnav.study import claims as CL
+from jaxnav.study import figures as F
 from jaxnav.study import report as R
+from jaxnav.study import results as RS
+from jaxnav.study import tables as T
 from jaxnav.study.compare import compare_dirs, compare_values, config_differences
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -203,77 +207,77 @@ def _cell(name, completion, trait=None, layout="four_way", timeout=None, collisi
 
 def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     a, b = [0.90, 0.92, 0.91], [0.50, 0.55, 0.52]
-    d, p = R.welch(a, b)
+    d, p = RS.welch(a, b)
     assert math.isclose(d, np.mean(a) - np.mean(b)) and math.isclose(p, stats.ttest_ind(a, b, equal_var=False).pvalue)
-    assert math.isnan(R.welch([1.0], [0.5])[1])
-    res = R.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", a),
+    assert math.isnan(RS.welch([1.0], [0.5])[1])
+    res = RS.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", a),
                      "isi_a_lstm": _cell("isi_a_lstm", [0.90, 0.91, 0.93], trait=[0.7, 0.71, 0.69]),
                      "isi_a_tp": _cell("isi_a_tp", [0.88, 0.93, 0.90])})
     res.trained["isi_a"]["eval"]["p_sweep"][0]["per_seed"]["trait_acc"] = [0.8, 0.81, 0.79]
-    verdicts = {c["claim"]: c["verdict"] for c in R.claims(res)}
-    counted = R.verdict_count(R.claims(res))
-    n = {v: list(verdicts.values()).count(v) for v in (R.HOLDS, R.PARTLY, R.NOT, R.UNMEASURED)}
-    assert counted == (f"{len(verdicts)} claims, {len(verdicts) - n[R.UNMEASURED]} measured: holds {n[R.HOLDS]}, "
-                       f"partly {n[R.PARTLY]}, does not hold {n[R.NOT]}; not measurable here {n[R.UNMEASURED]}.")
-    assert n[R.HOLDS] >= 2 and n[R.UNMEASURED] >= 1
-    assert verdicts["ISI(a) +76.9 % over Base"] == R.HOLDS                  # +75 %, significant
-    assert verdicts["ISI(a) beats ISI(a)-LSTM"] == R.NOT                     # inside the noise
-    assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == R.HOLDS
-    assert verdicts["TP adds to ISI(a)"] == R.NOT
-    assert verdicts["GAT beats GCN / SAGE"] == R.UNMEASURED
+    verdicts = {c["claim"]: c["verdict"] for c in CL.claims(res)}
+    counted = R.verdict_count(CL.claims(res))
+    n = {v: list(verdicts.values()).count(v) for v in (CL.HOLDS, CL.PARTLY, CL.NOT, CL.UNMEASURED)}
+    assert counted == (f"{len(verdicts)} claims, {len(verdicts) - n[CL.UNMEASURED]} measured: holds {n[CL.HOLDS]}, "
+                       f"partly {n[CL.PARTLY]}, does not hold {n[CL.NOT]}; not measurable here {n[CL.UNMEASURED]}.")
+    assert n[CL.HOLDS] >= 2 and n[CL.UNMEASURED] >= 1
+    assert verdicts["ISI(a) +76.9 % over Base"] == CL.HOLDS                  # +75 %, significant
+    assert verdicts["ISI(a) beats ISI(a)-LSTM"] == CL.NOT                     # inside the noise
+    assert verdicts["ISI(a) infers better than ISI(a)-LSTM"] == CL.HOLDS
+    assert verdicts["TP adds to ISI(a)"] == CL.NOT
+    assert verdicts["GAT beats GCN / SAGE"] == CL.UNMEASURED
     # a seed stuck in training is named where it widens the noise
     stuck_lstm = {**res.trained["isi_a_lstm"], "curve": {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.0, 0.0], [0.4, 0.9]]}}
-    res_stuck = R.Results({**res.cells, "isi_a_lstm": stuck_lstm})
-    why = {c["claim"]: c["reason"] for c in R.claims(res_stuck)}["ISI(a) beats ISI(a)-LSTM"]
-    assert why.startswith(f"{R.NOISE}, widened by 1 of 3 seeds of `isi_a_lstm` stuck in training"), why
-    assert "stuck" not in {c["claim"]: c["reason"] for c in R.claims(res)}["ISI(a) beats ISI(a)-LSTM"]
+    res_stuck = RS.Results({**res.cells, "isi_a_lstm": stuck_lstm})
+    why = {c["claim"]: c["reason"] for c in CL.claims(res_stuck)}["ISI(a) beats ISI(a)-LSTM"]
+    assert why.startswith(f"{CL.NOISE}, widened by 1 of 3 seeds of `isi_a_lstm` stuck in training"), why
+    assert "stuck" not in {c["claim"]: c["reason"] for c in CL.claims(res)}["ISI(a) beats ISI(a)-LSTM"]
     # cells with identical training curves are named as one training, in the table's text and the reasons
     curve = {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.6, 0.9], [0.4, 0.9]]}
     other = {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.6, 0.9], [0.4, 0.8]]}
-    shared = R.Results({**res.cells, "isi_a": {**res.trained["isi_a"], "curve": curve},
+    shared = RS.Results({**res.cells, "isi_a": {**res.trained["isi_a"], "curve": curve},
                         "isi_a_lstm": {**res.trained["isi_a_lstm"], "curve": dict(curve)},
                         "isi_a_tp": {**res.trained["isi_a_tp"], "curve": other}})
-    assert R.same_training(shared) == [["isi_a", "isi_a_lstm"]] and R.same_training(res) == []
-    why = {c["claim"]: c["reason"] for c in R.claims(shared)}
+    assert RS.same_training(shared) == [["isi_a", "isi_a_lstm"]] and RS.same_training(res) == []
+    why = {c["claim"]: c["reason"] for c in CL.claims(shared)}
     assert "`isi_a` and `isi_a_lstm` train the same policy" in why["ISI(a) beats ISI(a)-LSTM"]
     assert "same policy" not in why["TP adds to ISI(a)"]
-    assert "`isi_a`, `isi_a_lstm` (configuration (a)" in R._shared_text(shared) and R._shared_text(res) == ""
+    assert "`isi_a`, `isi_a_lstm` (configuration (a)" in T.shared_text(shared) and T.shared_text(res) == ""
     # transfer: Base's pair alone gives at most "partly"; the full method's pair decides
     def t_cells(transferred, there, name):
         four = _cell(name, [0.9, 0.9, 0.9])
         four["eval"]["t_junction"] = _cell(name, transferred)["eval"]["p_sweep"]
         return {name: four, f"{name}_t_junction": _cell(f"{name}_t_junction", there, layout="t_junction")}
-    transfer = lambda cells: {c["claim"]: c for c in R.claims(R.Results(cells))}["Transfer ≈ trained on the T-junction"]
+    transfer = lambda cells: {c["claim"]: c for c in CL.claims(RS.Results(cells))}["Transfer ≈ trained on the T-junction"]
     base_only = transfer(t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"))
-    assert base_only["verdict"] == R.PARTLY and base_only["measured"].startswith("base: transferred 0.920")
+    assert base_only["verdict"] == CL.PARTLY and base_only["measured"].startswith("base: transferred 0.920")
     worse = {**t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"), **t_cells([0.5, 0.52, 0.51], [0.9, 0.91, 0.92], "full")}
-    assert transfer(worse)["verdict"] == R.NOT
+    assert transfer(worse)["verdict"] == CL.NOT
     # the GNNs: completion averaged over the p levels, one test per pair
-    gnn = lambda sage: {c["claim"]: c for c in R.claims(R.Results(
+    gnn = lambda sage: {c["claim"]: c for c in CL.claims(RS.Results(
         {"full": _cell("full", [0.85, 0.86, 0.84]), "full_gcn": _cell("full_gcn", [0.84, 0.86, 0.83]),
          "full_sage": _cell("full_sage", sage)}))}["GAT beats GCN / SAGE"]
-    assert gnn([0.83, 0.85, 0.84])["verdict"] == R.HOLDS
-    assert gnn([0.86, 0.85, 0.87])["verdict"] == R.PARTLY                 # better by mean, inside the noise
+    assert gnn([0.83, 0.85, 0.84])["verdict"] == CL.HOLDS
+    assert gnn([0.86, 0.85, 0.87])["verdict"] == CL.PARTLY                 # better by mean, inside the noise
     better = gnn([0.90, 0.91, 0.905])
-    assert better["verdict"] == R.NOT and better["reason"] == "ST-SAGE shown better"
+    assert better["verdict"] == CL.NOT and better["reason"] == "ST-SAGE shown better"
     assert better["measured"].startswith("completion averaged over p(Aggr) 0.5 / 0.7 / 0.9: vs GCN Δ = +0.007")
     assert "vs SAGE Δ = -0.055" in better["measured"] and "at p(Aggr) 0.5: -0.055, 0.7: -0.055, 0.9: -0.055" in better["measured"]
     # one line per machine as described (the kernel build differs from one VM to the next)
     hw = dict(processor="x86_64", cpu_count=2, devices=["cpu"], jax="0.10.2")
-    two = R.Results({n: {**_cell(n, a), "hardware": {**hw, "platform": f"Linux-{n}"}} for n in ("base", "isi_a")})
+    two = RS.Results({n: {**_cell(n, a), "hardware": {**hw, "platform": f"Linux-{n}"}} for n in ("base", "isi_a")})
     assert R.machine_lines(two) == ["Measured on: x86_64, 2 cores, cpu, jax 0.10.2."]
     two.cells["isi_a"]["hardware"]["cpu_count"] = 16
     assert R.machine_lines(two) == ["Measured on: x86_64, 16 cores, cpu, jax 0.10.2 (`isi_a`).",
                                     "Measured on: x86_64, 2 cores, cpu, jax 0.10.2 (`base`)."]
     # an unmeasurable claim names the cells it still needs, not those that finished
-    measured = {c["claim"]: c["measured"] for c in R.claims(res)}
+    measured = {c["claim"]: c["measured"] for c in CL.claims(res)}
     assert measured["ISI(a) beats ISI(c)"] == "cells missing: `isi_c`"
     assert measured["GAT beats GCN / SAGE"] == "cells missing: `full`, `full_gcn`, `full_sage`"
-    small = R.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", [0.62, 0.63, 0.64])})
-    assert {c["claim"]: c["verdict"] for c in R.claims(small)}["ISI(a) +76.9 % over Base"] == R.PARTLY
+    small = RS.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", [0.62, 0.63, 0.64])})
+    assert {c["claim"]: c["verdict"] for c in CL.claims(small)}["ISI(a) +76.9 % over Base"] == CL.PARTLY
     # the learning-speed measure: first crossing of the smoothed curve, never = None; stuck seeds
     curve = {"env_steps": [1, 2, 3, 4, 5, 6], "per_seed": [[0, 0.9, 0.9, 0.9, 0.9, 0.9], [0, 0, 0, 0, 0.1, 0.2]]}
-    assert R.steps_to(curve, 0.8, smooth=2) == [3.0, None] and R.stuck(curve) == [False, True]
+    assert RS.steps_to(curve, 0.8, smooth=2) == [3.0, None] and RS.stuck(curve) == [False, True]
 
 
 def test_intention_flip_verdicts_and_table_follow_the_numbers():
@@ -288,24 +292,24 @@ def test_intention_flip_verdicts_and_table_follow_the_numbers():
                                                               "timeout_rate": [0.01]}}],
                "yield2not": [{"p_aggressive": 0.5, "per_seed": {"completion_rate": [0.70], "collision_rate": [0.0],
                                                                 "timeout_rate": [0.30]}}]}
-    res = R.Results({"full": flipped("full", [0.02, 0.03, 0.02], [0.30, 0.31, 0.29]),
+    res = RS.Results({"full": flipped("full", [0.02, 0.03, 0.02], [0.30, 0.31, 0.29]),
                      "baselines": {"cell": "baselines", "eval": {"planner_informed": planner}}})
-    verdicts = R.intention_verdicts(res)
-    assert [v["verdict"] for v in verdicts] == [R.HOLDS, R.NOT]     # told yielders do not yield: waits more
+    verdicts = CL.intention_verdicts(res)
+    assert [v["verdict"] for v in verdicts] == [CL.HOLDS, CL.NOT]     # told yielders do not yield: waits more
     assert verdicts[0]["claim"] == "Yield to Not Yield: fewer collisions, more time-outs"
     assert "*planner_informed*: collision 0.010 → 0.000, timeout 0.010 → 0.300" in verdicts[0]["measured"]
-    table = R.intention_table(res)
+    table = T.intention_table(res)
     assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
-    assert [v["verdict"] for v in R.intention_verdicts(R.Results({"base": _cell("base", [0.5] * 3)}))] == \
-        [R.UNMEASURED, R.UNMEASURED]
+    assert [v["verdict"] for v in CL.intention_verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}))] == \
+        [CL.UNMEASURED, CL.UNMEASURED]
 
 
 def test_learning_figure_has_a_panel_per_family_and_one_for_the_rest(tmp_path, monkeypatch):
     curve = {"env_steps": [1, 2, 3], "per_seed": [[0.1, 0.5, 0.8], [0.2, 0.6, 0.9]]}
     cells = {n: {**_cell(n, [0.8, 0.9]), "curve": curve} for n in ("base", "full", "brand_new")}
     drawn = {}
-    monkeypatch.setattr(R, "learning_panels", lambda panels, path, **kw: drawn.update(panels=panels, **kw))
-    R.learning_figure(R.Results(cells), str(tmp_path / "curves.png"))
+    monkeypatch.setattr(F, "learning_panels", lambda panels, path, **kw: drawn.update(panels=panels, **kw))
+    F.learning_figure(RS.Results(cells), str(tmp_path / "curves.png"))
     panels = {k: sorted(v) for k, v in drawn["panels"].items() if v}
     assert panels == {"Base and the ISI configurations": ["base"], "ISI(a) with TP and IS": ["full"],
                       "told the true states": ["base"], "the GNN variants": ["full"], "other cells": ["brand_new"]}

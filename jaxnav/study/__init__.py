@@ -4,7 +4,9 @@
 * :mod:`~jaxnav.study.cells` — train and evaluate one cell, write its summary
   (``results/<tier>/cells/<cell>.json``); the scripted baselines likewise;
 * :mod:`~jaxnav.study.report` — ``RESULTS.md`` and figures from the summaries alone, with a
-  verdict on each claim of the paper.
+  verdict on each claim of the paper, put together from :mod:`~jaxnav.study.results` (look-ups,
+  numbers, tests), :mod:`~jaxnav.study.tables`, :mod:`~jaxnav.study.claims` (the verdicts) and
+  :mod:`~jaxnav.study.figures`.
 
 ``python study.py --spec studies/paper.yaml --tier default`` runs it.
 """

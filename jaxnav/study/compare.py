@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from jaxnav.learn import rundir
-from jaxnav.study.report import Results, load_cells
+from jaxnav.study.results import Results, load_cells
 
 METRICS = ("completion_rate", "collision_rate", "timeout_rate", "trait_acc", "intention_acc")
 NOISE_FACTOR = 2.0        # |Δ| within this many pooled seed stds counts as the same learning
