@@ -4,7 +4,8 @@ numpy only (no flax, no optax, no gymnax)."""
 from jaxnav.sim.drivers import idm_acceleration
 from typing import Any
 
-from jaxnav.sim.env import NUM_ACTIONS, OBS_FEATURES, IntersectionEnv
+from jaxnav.sim.env import NUM_ACTIONS, IntersectionEnv
+from jaxnav.sim.observation import OBS_DIM, OBS_FEATURES
 from jaxnav.sim.params import EnvParams, validate_params
 from jaxnav.sim.state import EgoState, EnvState, PedestrianState, VehicleState
 
@@ -31,6 +32,6 @@ def make(name: str = "four_way", gymnax: bool = False, **kwargs: Any) -> Interse
 
 
 __all__ = [
-    "EnvParams", "EnvState", "EgoState", "IntersectionEnv", "NUM_ACTIONS", "OBS_FEATURES",
+    "EnvParams", "EnvState", "EgoState", "IntersectionEnv", "NUM_ACTIONS", "OBS_DIM", "OBS_FEATURES",
     "PedestrianState", "VehicleState", "idm_acceleration", "make", "validate_params",
 ]

@@ -2,7 +2,9 @@
 
 ``obs`` is float32 ``[A, 7]``, ``A = 1 + N + M`` slots (0 ego, 1..N vehicles, N+1..N+M
 pedestrians), features ``[x, y, vx, vy, is_vehicle, is_pedestrian, present]`` (m, m/s) with
-Gaussian noise of std ``params.obs_noise_std`` on the first four; empty slots are all zero.
+Gaussian noise of std ``params.obs_noise_std`` on the first four; empty slots are all zero. The
+layout (``OBS_FEATURES`` and the column indices) and its assembly are
+:mod:`jaxnav.sim.observation`'s.
 
 ``info`` (unbatched shapes): ``trait`` int32 ``[N]`` (0 conservative, 1 aggressive),
 ``intention`` int32 ``[N]`` (0 yield, 1 not yield), ``true_agents`` float32 ``[A, 4]``,
@@ -13,9 +15,11 @@ gymnax base class — ``terminated``, ``truncated`` and ``final_observation``.
 Speed on the CPU (``bench/sim_throughput.py``) rests on three rules, each worth 2-3x:
 
 * XLA recomputes "cheap" elementwise producers inside every consumer, so random draws and the
-  moved state pass through :func:`_materialize` (a float divide XLA treats as expensive) and are
-  computed once; without it the observation re-derived the whole step per element.
-* Draws are flat (``[K]``, see :func:`_draw`): a ``[13, 4]`` draw vectorises over 4 lanes only.
+  moved state pass through :func:`jaxnav.sim.barrier.materialize` (a float divide XLA treats as
+  expensive) and are computed once; without it the observation re-derived the whole step per
+  element.
+* Draws are flat (``[K]``, see :func:`jaxnav.sim.barrier.draw`): a ``[13, 4]`` draw vectorises
+  over 4 lanes only.
 * The observation noise is drawn one step ahead into ``EnvState.obs_noise``, so it is an input of
   the step, not a producer fused into the observation's assembly.
 
@@ -30,15 +34,15 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jaxnav.sim import drivers, pedestrians, rng, spaces, struct
+from jaxnav.sim import drivers, pedestrians, rng, spaces
 from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
+from jaxnav.sim.barrier import draw, materialize
+from jaxnav.sim.observation import OBS_FEATURES, Geometry, observe
 from jaxnav.sim.params import EnvParams, validate_params
 from jaxnav.sim.state import EgoState, EnvState
 
-OBS_FEATURES = ("x", "y", "vx", "vy", "is_vehicle", "is_pedestrian", "present")
 NUM_ACTIONS = len(E.ACTION_SPEEDS)
 REWARD_GOAL = 2.0
 REWARD_COLLISION = -2.0
@@ -60,40 +64,6 @@ class Stream:
     TRANSITION = 11        # derive: the seed of a step's dynamics
     AUTO_RESET = 12        # derive: the seed of the episode that replaces a finished one
     NEXT_NOISE = 13        # derive: the seed of the next observation's noise
-
-
-@struct.dataclass
-class Geometry:
-    """Noise-free kinematics of every slot, each array ``[A, *b]`` (slot 0 the ego, 1..N
-    vehicles, N+1..N+M pedestrians; ``b`` the trailing batch axes).
-
-    ``x, y`` (m) and ``vx, vy`` (m/s) are the observation's columns; ``hx, hy`` (m) are the
-    half extents of each slot's axis-aligned box (a pedestrian's radius); ``present`` marks the
-    slots that hold an agent. The ego's pose is kept apart: ``ego_x, ego_y`` (m) and the cosine
-    and sine of its heading, each ``[*b]``.
-    """
-
-    x: jax.Array
-    y: jax.Array
-    vx: jax.Array
-    vy: jax.Array
-    hx: jax.Array
-    hy: jax.Array
-    present: jax.Array
-    ego_x: jax.Array
-    ego_y: jax.Array
-    ego_cos: jax.Array
-    ego_sin: jax.Array
-
-    @property
-    def columns(self):
-        """``(x, y, vx, vy)``, the observation's kinematic columns."""
-        return (self.x, self.y, self.vx, self.vy)
-
-    def rows(self, start: int, stop: int | None = None):
-        """``(positions (x, y), half extents (hx, hy), present)`` of slots ``start:stop``."""
-        sl = slice(start, stop)
-        return (self.x[sl], self.y[sl]), (self.hx[sl], self.hy[sl]), self.present[sl]
 
 
 class IntersectionEnv:
@@ -266,9 +236,9 @@ class IntersectionEnv:
                         present=present, ego_x=ex, ego_y=ey, ego_cos=ch, ego_sin=sh)
 
     def _draw_noise(self, seed):
-        """Standard normals ``[A * 4, *b]`` (flat: see :func:`_draw`) for an observation's noise,
-        scaled at use by ``params.obs_noise_std``."""
-        return _draw(seed, rng.normal_from_seed, [(self.num_agents * 4,)], Stream.OBS_NOISE)[0]
+        """Standard normals ``[A * 4, *b]`` (flat: see :func:`jaxnav.sim.barrier.draw`) for an
+        observation's noise, scaled at use by ``params.obs_noise_std``."""
+        return draw(seed, rng.normal_from_seed, [(self.num_agents * 4,)], Stream.OBS_NOISE)[0]
 
     def _with_next_noise(self, state, seed):
         """``state`` carrying a fresh draw for the next observation's noise (``obs_noise``)."""
@@ -276,19 +246,8 @@ class IntersectionEnv:
 
     def _observe(self, noise, geo: Geometry):
         """``(obs [A, 7, *b], true [A, 4, *b])`` of ``geo`` with empty slots zeroed; ``noise``
-        ``[A * 4, *b]`` (already scaled)."""
-        n = self.num_agents
-        present = geo.present
-        b = present.shape[1:]
-        kind = np.zeros((n, 2), np.float32)
-        kind[: 1 + self.n_vehicles, 0] = 1.0
-        kind[1 + self.n_vehicles:, 1] = 1.0
-        kind = jnp.broadcast_to(jnp.asarray(kind.reshape((n, 2) + (1,) * len(b))), (n, 2) + b)
-        pres = present.astype(jnp.float32)[:, None]
-        noise = noise.reshape((n, 4) + b)
-        true = jnp.stack(geo.columns, axis=1)
-        obs = jnp.concatenate([true + noise, kind, jnp.ones((n, 1) + b)], axis=1) * pres
-        return obs, true * pres
+        ``[A * 4, *b]`` (already scaled); see :func:`jaxnav.sim.observation.observe`."""
+        return observe(noise, geo, self.n_vehicles)
 
     def _info(self, state, collision, goal, timeout):
         """The transition's labels, less ``true_agents`` (added with the observation)."""
@@ -314,13 +273,13 @@ class IntersectionEnv:
         b = seed.shape
         lanes = self._lanes(len(b))
         n, m = self.n_vehicles, self.n_pedestrians
-        u_veh, u_ped, u_ego = _draw(seed, rng.uniform_from_seed, [(6, n), (6, m), (2,)], Stream.RESET_UNIFORM)
-        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], Stream.RESET_NORMAL)
+        u_veh, u_ped, u_ego = draw(seed, rng.uniform_from_seed, [(6, n), (6, m), (2,)], Stream.RESET_UNIFORM)
+        (z_veh,) = draw(seed, rng.normal_from_seed, [(n,)], Stream.RESET_NORMAL)
         veh = drivers.initial_vehicles(lanes, u_veh, z_veh, params)
         peds = pedestrians.initial_pedestrians(u_ped, self.layout, params)
         s, v = E.initial_ego(u_ego)
         ego = EgoState(s=s, v=v, prev_error=jnp.zeros(b))
-        veh, peds, ego = _materialize((veh, peds, ego))
+        veh, peds, ego = materialize((veh, peds, ego))
         ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
         present0 = jnp.concatenate([ego_on[None], veh.active, peds.active])
         return EnvState(time=jnp.zeros(b, jnp.int32), ego=ego, vehicles=veh, pedestrians=peds,
@@ -353,8 +312,7 @@ class IntersectionEnv:
         ego_on = jnp.broadcast_to(jnp.asarray(params.ego, bool), b)
 
         geo = self._agent_geometry(state, params, lanes)
-        ex, ey, ch, sh = geo.ego_x, geo.ego_y, geo.ego_cos, geo.ego_sin
-        flags = E.ego_interaction_flags(ego.s, ego.v, ex, ego_on)
+        flags = E.ego_interaction_flags(ego.s, ego.v, geo.ego_x, ego_on)
 
         # --- surrounding vehicles (IIDM) ---------------------------------------------------------
         ped_conf = pedestrians.lane_conflicts(peds, lanes)
@@ -372,6 +330,31 @@ class IntersectionEnv:
                                         veh.s, veh.v, veh.active, lanes)
 
         # --- ego: PD on the target speed, safety brake ---------------------------------------------
+        new_ego = self._move_ego(ego, action, geo, lanes, p_blocked, ego_on)
+
+        # --- integrate the world ------------------------------------------------------------------
+        veh = drivers.integrate(veh.replace(committed=veh.committed | go), acc, dt)
+        front = veh.s + drivers.HALF_LEN
+        at_line = lanes["vertical"] & ~veh.committed & (veh.v < 0.5) & (front > L.VERTICAL_STOP_S - 2.0)
+        veh = veh.replace(stopped=veh.stopped | (veh.active & at_line))
+        u_ped, u_veh = draw(seed, rng.uniform_from_seed, [(5, m), (4, n)], Stream.STEP_UNIFORM)
+        (z_veh,) = draw(seed, rng.normal_from_seed, [(n,)], Stream.STEP_NORMAL)
+        peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, u_ped, self.layout, params, dt)
+        veh, veh_new = drivers.spawn_and_despawn(veh, lanes, u_veh, z_veh, params, dt)
+        veh, peds, new_ego, veh_new, ped_new = materialize((veh, peds, new_ego, veh_new, ped_new))
+        new_agent = jnp.concatenate([jnp.zeros((1,) + b, bool), veh_new, ped_new])
+        state = EnvState(time=state.time + 1, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent,
+                         obs_noise=state.obs_noise)
+        moved = self._agent_geometry(state, params, lanes)
+        reward, terminated, info = self._outcome(state, moved, veh_new, ped_new, ego_on, params)
+        return state, moved, reward, terminated, info
+
+    def _move_ego(self, ego: EgoState, action, geo: Geometry, lanes, p_blocked, ego_on) -> EgoState:
+        """The ego's next state: PD control on ``action``'s target speed, overridden by the safety
+        brake, in the world before the step (``geo``; ``p_blocked`` marks the pedestrians that
+        stand blocked)."""
+        b, n, m, dt = ego_on.shape, self.n_vehicles, self.n_pedestrians, L.DT
+        ex, ey, ch, sh = geo.ego_x, geo.ego_y, geo.ego_cos, geo.ego_sin
         a_pd, err = E.pd_acceleration(action, ego.v, ego.prev_error, dt)
         # a walking pedestrian may step into the ego's path: a wider corridor; one that stands
         # waiting for the ego does not stop it (else both would wait for each other)
@@ -387,30 +370,18 @@ class IntersectionEnv:
         a_ego = jnp.where(brake, -E.EMERGENCY_BRAKE, a_pd)
         v_ego = jnp.clip(ego.v + a_ego * dt, 0.0, E.V_MAX)
         s_ego = ego.s + 0.5 * (ego.v + v_ego) * dt
-        new_ego = EgoState(s=jnp.where(ego_on, s_ego, ego.s), v=jnp.where(ego_on, v_ego, ego.v),
-                           prev_error=err)
+        return EgoState(s=jnp.where(ego_on, s_ego, ego.s), v=jnp.where(ego_on, v_ego, ego.v), prev_error=err)
 
-        # --- integrate the world ------------------------------------------------------------------
-        veh = drivers.integrate(veh.replace(committed=veh.committed | go), acc, dt)
-        front = veh.s + drivers.HALF_LEN
-        at_line = lanes["vertical"] & ~veh.committed & (veh.v < 0.5) & (front > L.VERTICAL_STOP_S - 2.0)
-        veh = veh.replace(stopped=veh.stopped | (veh.active & at_line))
-        u_ped, u_veh = _draw(seed, rng.uniform_from_seed, [(5, m), (4, n)], Stream.STEP_UNIFORM)
-        (z_veh,) = _draw(seed, rng.normal_from_seed, [(n,)], Stream.STEP_NORMAL)
-        peds, ped_new = pedestrians.step_pedestrians(peds, p_blocked, u_ped, self.layout, params, dt)
-        veh, veh_new = drivers.spawn_and_despawn(veh, lanes, u_veh, z_veh, params, dt)
-        veh, peds, new_ego, veh_new, ped_new = _materialize((veh, peds, new_ego, veh_new, ped_new))
-        new_agent = jnp.concatenate([jnp.zeros((1,) + b, bool), veh_new, ped_new])
-        time = state.time + 1
-        state = EnvState(time=time, ego=new_ego, vehicles=veh, pedestrians=peds, new_agent=new_agent,
-                         obs_noise=state.obs_noise)
-        moved = self._agent_geometry(state, params, lanes)
+    def _outcome(self, state: EnvState, moved: Geometry, veh_new, ped_new, ego_on, params: EnvParams):
+        """``(reward, terminated, info)`` of a transition, judged on the moved world: ``state``
+        after the step and its geometry ``moved``. Agents that entered this step (``veh_new``,
+        ``ped_new``: far away at their lane or sidewalk starts) are excluded; vehicles that left
+        were past their lane end."""
+        b, k = ego_on.shape, 1 + self.n_vehicles
+        veh, peds, new_ego, time = state.vehicles, state.pedestrians, state.ego, state.time
         nx, ny, nch, nsh = moved.ego_x, moved.ego_y, moved.ego_cos, moved.ego_sin
         veh_pos, (veh_hx, veh_hy), _ = moved.rows(1, k)
         ped_pos, _, _ = moved.rows(k)
-
-        # --- outcome on the moved world (agents that entered this step, far away at their lane or
-        # sidewalk starts, are excluded; vehicles that left were past their lane end) -------------
         hit_v = E.box_overlaps(nx, ny, nch, nsh, veh_pos, veh_hx, veh_hy) & veh.active & ~veh_new
         hit_p = E.circle_overlaps(nx, ny, nch, nsh, ped_pos, L.PEDESTRIAN_RADIUS) & peds.active & ~ped_new
         collision = ego_on & (hit_v.any(axis=0) | hit_p.any(axis=0))
@@ -422,39 +393,5 @@ class IntersectionEnv:
                            + REWARD_SPEED * jnp.abs(new_ego.v) / 4.5, 0.0)
         info = self._info(state, collision, goal, timeout)
         info["contact"] = jnp.concatenate([jnp.zeros((1,) + b, bool), hit_v, hit_p]) & ego_on
-        return state, moved, reward.astype(jnp.float32), terminated, info
+        return reward.astype(jnp.float32), terminated, info
 
-
-def _draw(seed, sampler, shapes, stream):
-    """Arrays of ``shapes`` (each ``[*shape, *seed.shape]``) from one flat draw
-    ``sampler(seed, (K,), stream)``, stored once (see :func:`_materialize`) and then split.
-
-    A flat draw vectorises over its whole length; one shaped like ``[13, 4]`` only over the last
-    axis (4-5x slower on the CPU). One draw per phase also means one loop instead of several.
-    """
-    sizes = [int(np.prod(sh)) for sh in shapes]
-    flat = _materialize(sampler(seed, (sum(sizes),), stream))
-    out, start = [], 0
-    for sh, k in zip(shapes, sizes):
-        out.append(flat[start:start + k].reshape(tuple(sh) + seed.shape))
-        start += k
-    return out
-
-
-def _materialize(tree):
-    """A fusion barrier for XLA's CPU backend: each leaf is computed once and stored.
-
-    XLA recomputes "cheap" elementwise producers inside every consumer fusion, which here made
-    the observation re-derive the whole step per element. A float divide is "expensive", so a
-    value passed through ``x / (0 * x + 1)`` is stored instead; the divisor is built from ``x``
-    itself (division by a broadcast would be rewritten as a cheap multiply). Exact for every
-    finite ``x`` (the simulator's values all are); integers and bools go through float32 (exact
-    for small integers).
-    """
-    def barrier(x):
-        if jnp.issubdtype(x.dtype, jnp.floating):
-            return x / (x * 0.0 + 1.0)
-        f = x.astype(jnp.float32)
-        f = f / (f * 0.0 + 1.0)
-        return f > 0.5 if x.dtype == jnp.bool_ else f.astype(x.dtype)
-    return jax.tree.map(barrier, tree)

@@ -216,16 +216,16 @@ def test_params_vmap_and_jit_skip_validation(env):
 
 def test_fusion_barrier_and_flat_draws_are_exact():
     from jaxnav.sim import rng
-    from jaxnav.sim.env import _draw, _materialize
+    from jaxnav.sim.barrier import draw, materialize
     tree = dict(f=jnp.array([-3.5, 0.0, 1e-30, 1e4, 123.456], jnp.float32),
                 i=jnp.array([-7, 0, 3, 1 << 20], jnp.int32), b=jnp.array([True, False, True]))
-    out = jax.jit(_materialize)(tree)
+    out = jax.jit(materialize)(tree)
     for k in tree:
         assert out[k].dtype == tree[k].dtype
         np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(tree[k]))
     # one flat draw split into pieces gives the same numbers as the flat sequence
     seed = rng.seed(jax.random.key(5))
-    a, b = _draw(seed, rng.uniform_from_seed, [(3, 4), (2,)], 1)
+    a, b = draw(seed, rng.uniform_from_seed, [(3, 4), (2,)], 1)
     flat = np.asarray(rng.uniform_from_seed(seed, (14,), 1))
     assert a.shape == (3, 4) and b.shape == (2,)
     np.testing.assert_array_equal(np.asarray(a).ravel(), flat[:12])
