@@ -13,9 +13,9 @@ The names below are loaded when first used, so ``import jaxnav.sim`` loads the s
 alone (no flax, no optax).
 """
 
-from jaxnav import _launch
+from jaxnav import launch
 
-_launch.initialize_from_env()   # a multi-process run starts before any import touches JAX's backend
+launch.initialize_from_env()   # a multi-process run starts before any import touches JAX's backend
 
 # public name -> (module, attribute), imported on first access (PEP 562)
 _LAZY = {

@@ -12,7 +12,7 @@ ROOT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 # lowest first; a module imports from its own package and from lower layers only (two packages
 # of one layer never import each other, except the pairs in ORDERED)
 LAYERS = [
-    {"jaxnav._launch", "jaxnav.files", "jaxnav.checkpoint", "jaxnav.plots"},   # utilities
+    {"jaxnav.launch", "jaxnav.files", "jaxnav.checkpoint", "jaxnav.plots"},   # utilities
     {"jaxnav.sim"},
     {"jaxnav.policies", "jaxnav.nets"},                                      # parallel: neither imports the other
     {"jaxnav.methods"},

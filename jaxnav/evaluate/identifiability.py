@@ -12,11 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.learn.identify import IdentifyConfig, _modules, near_centre
+from jaxnav.learn.identify import IdentifyConfig, near_centre, reader_modules
 from jaxnav.policies import make_policy
 from jaxnav.sim import driver
 from jaxnav.sim import params as P
 from jaxnav.sim.layout import DT, lane_arrays
+from jaxnav.sim.observation import PRESENT
 from jaxnav.sim.scenarios import scenario_reset_keys, scenario_step_keys
 
 STAND_M = 0.01       # m moved in one 0.1 s step below which a vehicle counts as standing (0.1 m/s)
@@ -54,7 +55,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     reader fails. With ``cfg.observe_every = k`` only the steps the encoder looks at (the last of
     each k-step window from the reset) are read and counted. Returns a dict of floats and
     vehicle-step counts (``vehicle_steps*``)."""
-    enc, head = _modules(env, cfg)
+    enc, head = reader_modules(env, cfg)
     n, a = env.n_vehicles, env.num_agents
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
@@ -76,7 +77,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
         c_enc = jax.tree.map(lambda x, y: jnp.where(looks, x, y), c_new, c["enc"])
         tl, il = head.apply({"params": params["isi"]}, emb[1:1 + n])
         c_pol, action, _ = ego_policy(c["pol"], ob, key)
-        present = ob.obs[1:1 + n, 6] > 0.5
+        present = ob.obs[1:1 + n, PRESENT] > 0.5
         pos = ob.true_pos[1:1 + n]                                              # [N, 2] m, noise-free
         near = present & near_centre(pos, cfg.near_m)
         seen = near & ~vertical & (age >= seen_steps)

@@ -17,7 +17,7 @@ not divide over the devices is a :class:`~jaxnav.config.ConfigError` before anyt
 Several hosts: ``import jaxnav`` starts ``jax.distributed`` from ``JAXNAV_COORDINATOR`` /
 ``JAXNAV_NUM_PROCESSES`` / ``JAXNAV_PROCESS_ID`` (or JAX's ``JAX_COORDINATOR_ADDRESS``,
 ``JAX_NUM_PROCESSES``, ``JAX_PROCESS_ID``), or with ``JAXNAV_DISTRIBUTED=auto`` from what JAX
-detects (SLURM, Open MPI); see :mod:`jaxnav._launch`. Every process runs the same
+detects (SLURM, Open MPI); see :mod:`jaxnav.launch`. Every process runs the same
 program on its local devices; :func:`is_main` (process 0) writes metrics, progress and
 checkpoints; :func:`to_host` gathers a sharded tree to every host; :func:`place` puts a host
 tree (e.g. a restored checkpoint) back on the mesh.
@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from jaxnav import _launch
+from jaxnav import launch
 
 import jax
 import numpy as np
@@ -39,9 +39,9 @@ MODES = ("single", "seeds", "envs")
 
 def initialize(coordinator: str | None = None, num_processes: int | None = None,
                process_id: int | None = None, auto: bool = False) -> bool:
-    """See :func:`jaxnav._launch.initialize` (``import jaxnav`` already ran it from the
+    """See :func:`jaxnav.launch.initialize` (``import jaxnav`` already ran it from the
     environment; call it yourself only before anything touched JAX's backend)."""
-    return _launch.initialize(coordinator, num_processes, process_id, auto)
+    return launch.initialize(coordinator, num_processes, process_id, auto)
 
 
 def is_main() -> bool:

@@ -36,6 +36,7 @@ from jaxnav.files import atomic_write
 from jaxnav.learn import losses
 from jaxnav.policies import POLICIES, make_policy
 from jaxnav.sim import driver
+from jaxnav.sim.observation import PRESENT
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,7 +164,10 @@ def loss_weights(present, true_pos, cfg: IdentifyConfig) -> jax.Array:
     return jnp.where(present, jnp.where(near, 1.0, cfg.far_weight), 0.0).astype(jnp.float32)
 
 
-def _modules(env, cfg: IdentifyConfig):
+def reader_modules(env, cfg: IdentifyConfig):
+    """``(encoder, internal-state head)`` of the supervised reader ``cfg`` in ``env``: the
+    :class:`jaxnav.nets.Encoder` of ``cfg.encoder`` with ``env``'s slot layout, and a
+    :class:`jaxnav.nets.InternalStateHead` of the same width."""
     e = cfg.encoder
     enc = nets.Encoder(kind=e.kind, hidden=e.hidden, with_ego=True, slot_layout=(env.n_vehicles, env.n_pedestrians),
                        motion_inputs=e.motion_inputs, relative_edges=e.relative_edges)
@@ -188,7 +192,7 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
     """Compiled pieces of the run: ``init(key)`` -> training carry, and ``run(carry, keys)`` ->
     (carry, history) for ``keys`` ``[K, 2]``, one iteration per key (one compile per K)."""
 
-    enc, head = _modules(env, cfg)
+    enc, head = reader_modules(env, cfg)
     n, a, b = env.n_vehicles, env.num_agents, cfg.num_envs
     tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate(cfg)))
     policy, privileged = make_policy(cfg.ego_policy, env, env_params)
@@ -213,7 +217,7 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
             env, policy, env_params, state, ob, jnp.zeros((b,), jnp.int32), driver.step_keys(k_roll, cfg.rollout_len, b),
             record=rec, privileged=privileged)
         o, reset, trait, intention, pos = observed(o, reset, trait, intention, pos)
-        weight = loss_weights(o[:, :, 1:1 + n, 6] > 0.5, pos[:, :, 1:1 + n], cfg)
+        weight = loss_weights(o[:, :, 1:1 + n, PRESENT] > 0.5, pos[:, :, 1:1 + n], cfg)
 
         def loss_fn(p):
             _, (tl, il) = _sequence_logits(enc, head, p, carry, o, reset, n)

@@ -189,14 +189,14 @@ def test_loss_weights_and_learning_rate_by_hand():
 
 @pytest.mark.slow
 def test_modules_follow_the_config(trained):
-    from jaxnav.learn.identify import _modules
+    from jaxnav.learn.identify import reader_modules
 
     env, params, _ = trained
     assert set(params["encoder"]["graph"]) == {"W", "Q", "U", "a"}
     assert params["encoder"]["bottom_lstm"]["vehicle"]["kernel_in"].shape[0] == 6     # kinematics + velocity change
-    enc, _ = _modules(env, IdentifyConfig())
+    enc, _ = reader_modules(env, IdentifyConfig())
     assert (enc.kind, enc.motion_inputs, enc.relative_edges) == ("st_gat", False, False)
-    enc, _ = _modules(env, dataclasses.replace(IdentifyConfig(), encoder=EncoderConfig(kind="lstm", motion_inputs=True)))
+    enc, _ = reader_modules(env, dataclasses.replace(IdentifyConfig(), encoder=EncoderConfig(kind="lstm", motion_inputs=True)))
     assert (enc.kind, enc.motion_inputs, enc.relative_edges) == ("lstm", True, False)
 
 
