@@ -1,6 +1,6 @@
 """Typed training configuration in sections, loaded from YAML with ``key=value`` overrides.
 
-A config is nine sections, each a frozen dataclass that checks its own keys; the
+A config is ten sections, each a frozen dataclass that checks its own keys; the
 :class:`TrainConfig` that holds them checks the combinations. Every key is checked before
 anything is compiled: an unknown key, a value of the wrong type or out of range, or an
 inconsistent combination is a ``ConfigError`` naming the key (``ppo.lr_policy``).
@@ -17,6 +17,7 @@ section                what it sets
 ``auxiliary``          the supervised heads (ISI, TP) and their optimiser
 ``counterfactual``     pre-training of the frozen w/o-ego predictor
 ``inference_pretrain`` optional supervised pre-training of the inference network
+``distill``            on-policy distillation of a planner (``method.algo: distill``)
 =====================  ==========================================================================
 
 Keys marked *research* (field metadata ``research=True``, listed by :func:`research_keys`) are
@@ -102,7 +103,7 @@ class MethodConfig:
     """Which compared method (a row of :mod:`jaxnav.methods`; DESIGN §4)."""
 
     SECTION: typing.ClassVar[str] = "method"
-    algo: Literal["ppo", "a2c"] = "ppo"
+    algo: Literal["ppo", "a2c", "distill"] = "ppo"
     isi: IsiChoice = "a"
     tp: TpChoice = "weighted"
     interactivity: bool = True
@@ -253,14 +254,34 @@ class InferencePretrainConfig:
         _above_zero(self, "lr")
 
 
+@dataclasses.dataclass(frozen=True)
+class DistillConfig:
+    """On-policy distillation of a planner (``method.algo: distill``, :mod:`jaxnav.learn.distill`;
+    jaxnav's, beyond the paper): the teacher, its lookahead, and the probability ``beta`` that a
+    training decision executes the teacher's action, falling linearly from ``beta0`` to 0 over the
+    first ``beta_fraction`` of the updates."""
+
+    SECTION: typing.ClassVar[str] = "distill"
+    teacher: Literal["planner_informed", "planner_knows_intention", "planner_blind"] = "planner_informed"
+    horizon_s: float = 6.0
+    beta0: float = 1.0
+    beta_fraction: float = 0.25
+
+    def check(self):
+        _above_zero(self, "horizon_s")
+        for k in ("beta0", "beta_fraction"):
+            if not 0.0 <= getattr(self, k) <= 1.0:
+                raise ConfigError(f"config key 'distill.{k}' must lie in [0, 1], got {getattr(self, k)!r}")
+
+
 SECTION_TYPES = {t.SECTION: t for t in (RunConfig, MethodConfig, WorldConfig, EncoderConfig, PolicyConfig, PPOConfig,
-                                        AuxiliaryConfig, CounterfactualConfig, InferencePretrainConfig)}
+                                        AuxiliaryConfig, CounterfactualConfig, InferencePretrainConfig, DistillConfig)}
 assert tuple(SECTION_TYPES) == compat.SECTIONS
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """Everything that defines a training run: nine sections (see the module docstring, the
+    """Everything that defines a training run: ten sections (see the module docstring, the
     config-key table of docs/training.md and ``configs/*.yaml``).
 
     Shapes (``ppo.num_envs``, ``ppo.rollout_len``, slot counts, ``encoder.hidden``,
@@ -276,6 +297,7 @@ class TrainConfig:
     auxiliary: AuxiliaryConfig = AuxiliaryConfig()
     counterfactual: CounterfactualConfig = CounterfactualConfig()
     inference_pretrain: InferencePretrainConfig = InferencePretrainConfig()
+    distill: DistillConfig = DistillConfig()
 
     # -- derived -------------------------------------------------------------------------------
     @property
@@ -323,6 +345,8 @@ class TrainConfig:
         label = self.spec.label
         if self.method.algo == "a2c":
             label = label.replace("Base", "Base(A2C)", 1)
+        elif self.method.algo == "distill":
+            label = f"{label} distilled from {self.distill.teacher}"
         kind = self.encoder.kind
         if kind == "lstm":
             label += "-LSTM"
@@ -509,6 +533,9 @@ def _check(cfg: TrainConfig) -> None:
         raise ConfigError(f"config key 'world.p_aggressive_spread' ({cfg.world.p_aggressive_spread}) takes the "
                           f"training worlds' p(Aggressive) to {p_top:.3g}, outside [0, 1] (the world's "
                           f"world.env.p_aggressive plus the spread)")
+    if cfg.method.algo == "distill" and cfg.world.p_aggressive_spread:
+        raise ConfigError("config key 'method.algo': distill labels the rollouts with a planner of one world; "
+                          "set world.p_aggressive_spread: 0")
     if ip.env_steps and not spec.isi_head:
         raise ConfigError(f"config key 'inference_pretrain.env_steps' pre-trains the inferred-state head; method.isi "
                           f"{cfg.method.isi!r} has none (use isi: a, b, c, d or e)")

@@ -25,7 +25,7 @@ class FlatKeyWarning(FutureWarning):
 
 
 SECTIONS = ("run", "method", "world", "encoder", "policy", "ppo", "auxiliary", "counterfactual",
-            "inference_pretrain")
+            "inference_pretrain", "distill")
 
 # old flat name -> (section, key)
 FLAT_KEYS: dict[str, tuple[str, str]] = {

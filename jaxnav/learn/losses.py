@@ -1,5 +1,5 @@
-"""Loss functions: recurrent PPO and A2C (actor and critic parts), internal-state inference
-cross-entropy. Trajectory prediction uses :func:`jaxnav.nets.trajectory_loss` (eq. 15).
+"""Loss functions: recurrent PPO and A2C (actor and critic parts), the distillation actor loss,
+internal-state inference cross-entropy. Trajectory prediction uses :func:`jaxnav.nets.trajectory_loss` (eq. 15).
 
 All functions take flat or time-major batches with matching leading shapes and return scalars
 plus a dict of diagnostics.
@@ -57,6 +57,23 @@ def a2c_actor_loss(logits, actions, advantages, ent_coef: float):
     ent = entropy(logits).mean()
     return pg_loss - ent_coef * ent, dict(pg_loss=pg_loss, entropy=ent,
                                           approx_kl=jnp.zeros(()), clip_frac=jnp.zeros(()))
+
+
+def distill_actor_loss(logits, teacher_actions, ent_coef: float):
+    """Imitation of a teacher (:mod:`jaxnav.learn.distill`): ``-E[log pi(a_teacher)] - ent_coef H``.
+
+    Args:
+      logits: ``[..., n_actions]``. teacher_actions: int ``[...]``.
+    Returns:
+      (loss, info) with the cross-entropy as ``pg_loss``, the entropy, and ``teacher_agreement``
+      (the share of steps whose most likely action is the teacher's).
+    """
+    logp, _ = _log_softmax_pick(logits, teacher_actions)
+    ce = -logp.mean()
+    ent = entropy(logits).mean()
+    agree = (logits.argmax(-1) == teacher_actions).mean()
+    return ce - ent_coef * ent, dict(pg_loss=ce, entropy=ent, approx_kl=jnp.zeros(()), clip_frac=jnp.zeros(()),
+                                     teacher_agreement=agree)
 
 
 def a2c_value_loss(values, returns):

@@ -26,6 +26,7 @@ from flax import struct
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
+from jaxnav.learn import distill
 from jaxnav.learn.variants import (HIDINGS, INTENTION_FLIPS, ORACLE, Networks, hide_states, inferred_states,
                                    manipulate_states, one_hot_states)
 from jaxnav.sim import driver
@@ -64,6 +65,7 @@ class Transition:
     trait_correct: jax.Array     # [N] inference correct (acting time), for metrics
     intention_correct: jax.Array
     vehicle_present: jax.Array   # [N]
+    teacher_action: jax.Array    # the distillation teacher's action (the action taken, without one)
 
 
 def initial_carry(cfg: TrainConfig, networks: Networks, num_agents: int) -> dict:
@@ -222,11 +224,12 @@ def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Trans
                       trait=ob.trait, intention=ob.intention, true_pos=ob.true_pos,
                       new_agent=ob.new_agent, states_in=ex["states"], interactivity=ex["w"],
                       mu_without=ex["mu_without"], trait_correct=ex["trait_correct"],
-                      intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"])
+                      intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"],
+                      teacher_action=ex.get("teacher_action", action))
 
 
 def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",
-            manipulate="none", greedy=False, steps=None):
+            manipulate="none", greedy=False, steps=None, beta=None):
     """Drive ``steps`` (default ``cfg.ppo.rollout_len``) decisions over a batch of environments, each
     holding its action for ``cfg.policy.decision_interval`` simulator steps; with
     ``cfg.ppo.bootstrap_truncation`` the value of the observation a time-limited episode ended on is
@@ -237,10 +240,20 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     scalars). Step ``t`` of environment ``i`` uses ``split(split(key, steps)[t], B)[i]``, split
     into the policy's and the simulator's key. Returns (new runner_env, :class:`Transition`
     ``[T, B]``).
+
+    With ``method.algo: distill`` (training phase) the teacher labels every decision and its
+    action is executed with probability ``beta`` (:func:`jaxnav.learn.distill.dagger_policy`;
+    ``env_params`` must then be one shared world).
     """
     steps = cfg.ppo.rollout_len if steps is None else steps
     batch = runner_env["ob"].obs.shape[0]
     policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
+    privileged = cfg.method.algo == "distill" and phase == "train"
+    if privileged:
+        if driver.params_axis(env_params) is not None:
+            raise ValueError("distillation needs one shared training world (world.p_aggressive_spread: 0)")
+        policy = distill.dagger_policy(policy, distill.teacher_policy(cfg, env, env_params),
+                                       jnp.asarray(1.0 if beta is None else beta, jnp.float32))
     bootstrap = None
     if cfg.ppo.bootstrap_truncation:
         value_key = jax.random.PRNGKey(0)        # the value does not depend on the key
@@ -251,7 +264,7 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     (env_state, ob, carry, _), traj = driver.drive(
         env, policy, env_params, runner_env["env_state"], runner_env["ob"], runner_env["carry"],
         driver.step_keys(key, steps, batch), record=_transition, decision_interval=cfg.policy.decision_interval,
-        reward_discount=cfg.gamma_step, bootstrap=bootstrap)
+        reward_discount=cfg.gamma_step, bootstrap=bootstrap, privileged=privileged)
     return {"env_state": env_state, "ob": ob, "carry": carry}, traj
 
 

@@ -31,7 +31,7 @@ from flax import struct
 
 from jaxnav import nets
 from jaxnav.config import TrainConfig
-from jaxnav.learn import distribute, losses, rollout as R, targets
+from jaxnav.learn import distill, distribute, losses, rollout as R, targets
 from jaxnav.learn.keys import raw_key
 from jaxnav.learn.variants import Networks, build_networks, inferred_states
 from jaxnav.sim import make as make_env
@@ -85,7 +85,7 @@ class Trainer:
         the optimiser steps the run gives it."""
         cfg = self.cfg
         linear = cfg.ppo.lr_schedule == "linear"
-        ppo_steps = cfg.num_updates * (cfg.ppo.update_epochs * cfg.ppo.num_minibatches if cfg.method.algo == "ppo" else 1)
+        ppo_steps = cfg.num_updates * (cfg.ppo.update_epochs * cfg.ppo.num_minibatches if cfg.method.algo != "a2c" else 1)
         # a shared encoder's auxiliary params step with every policy minibatch; a separate
         # encoder's in their own cfg.auxiliary.epochs passes
         aux_steps = ppo_steps if self.spec.shared_encoder else cfg.num_updates * cfg.auxiliary.epochs * cfg.ppo.num_minibatches
@@ -295,6 +295,9 @@ class Trainer:
         if cfg.method.algo == "ppo":
             l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.ppo.clip_eps, ent_coef)
             l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
+        elif cfg.method.algo == "distill":
+            l_pi, i_pi = losses.distill_actor_loss(logits, traj.teacher_action, ent_coef)
+            l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
         else:
             l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, ent_coef)
             l_v = losses.a2c_value_loss(values, ret)
@@ -310,7 +313,7 @@ class Trainer:
         carry0 = runner.env["carry"]            # the segment's initial recurrent state
         # the named scopes label each phase's operations in profiles (bench/train_throughput.py --profile)
         with jax.named_scope("rollout"):
-            env_out, traj = self._collect(runner, k_roll, env_params)
+            env_out, traj = self._collect(runner, k_roll, env_params, self.beta(runner.update))
             data = self._targets(runner, env_out, traj, k_last)
         params, opt_state, aux_info = runner.params, runner.opt_state, {}
         if self.spec.separate_aux_update:
@@ -320,17 +323,26 @@ class Trainer:
         with jax.named_scope("ppo_update"):
             params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef)
         metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info, "ent_coef": ent_coef}
+        if self.cfg.method.algo == "distill":
+            metrics["beta"] = self.beta(runner.update)
         runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
                         key=key, update=runner.update + 1)
         return runner, metrics
 
-    def _collect(self, runner: Runner, key, env_params=None):
+    def beta(self, update):
+        """Distillation (``method.algo: distill``): the probability a training decision executes
+        the teacher's action at ``update`` (:func:`jaxnav.learn.distill.mixing_probability`);
+        ``None`` otherwise."""
+        return distill.mixing_probability(self.cfg, update) if self.cfg.method.algo == "distill" else None
+
+    def _collect(self, runner: Runner, key, env_params=None, beta=None):
         """COLLECT TRAJECTORIES: ``cfg.ppo.rollout_len`` act+env steps of the ``cfg.ppo.num_envs``
-        environments through the simulator's driver. Returns (runner env after the segment,
+        environments through the simulator's driver (with distillation, the teacher's labels and
+        its action executed with probability ``beta``). Returns (runner env after the segment,
         :class:`~jaxnav.learn.rollout.Transition` ``[T, B]``)."""
         env_params = R.training_worlds(self.cfg, self.env_params if env_params is None else env_params)
         return R.rollout(self.cfg, self.env, self.networks, runner.params, runner.cf_params, env_params,
-                         runner.env, key)
+                         runner.env, key, beta=beta)
 
     def _targets(self, runner: Runner, env_out, traj, key):
         """CALCULATE TARGETS: GAE advantages and returns ``[T, B]`` (bootstrapped from the value
@@ -385,7 +397,7 @@ class Trainer:
         Returns (params, opt_state, mean metrics)."""
         cfg = self.cfg
         groups = list(self.spec.optimiser_groups)
-        epochs, n_mb = (cfg.ppo.update_epochs, cfg.ppo.num_minibatches) if cfg.method.algo == "ppo" else (1, 1)
+        epochs, n_mb = (cfg.ppo.update_epochs, cfg.ppo.num_minibatches) if cfg.method.algo != "a2c" else (1, 1)
 
         def ppo_epoch(c, k):
             def ppo_mb(c2, mb):

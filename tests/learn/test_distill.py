@@ -1,0 +1,86 @@
+"""On-policy distillation (method.algo: distill): the loss by hand, the mixing schedule, the
+DAgger rollout policy, the recorded teacher labels and the config checks."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxnav
+from jaxnav.config import ConfigError
+from jaxnav.learn import distill, losses
+from jaxnav.learn import rollout as R
+from jaxnav.learn.rundir import get_trainer
+from tests.learn.conftest import TINY
+
+BASE = {**TINY, "method.algo": "distill", "method.isi": "none", "method.tp": "none", "method.interactivity": False,
+        "ppo.total_env_steps": 4 * 8 * 8, "distill.horizon_s": 1.0}
+
+
+def test_distill_loss_is_the_cross_entropy_to_the_teacher():
+    logits = jnp.asarray([[2.0, 0.0, -1.0], [0.0, 0.0, 3.0]])
+    teacher = jnp.asarray([0, 1])
+    loss, info = losses.distill_actor_loss(logits, teacher, ent_coef=0.0)
+    ce_first = -(2.0 - np.log(np.exp([2.0, 0.0, -1.0]).sum()))        # teacher action 0
+    ce_second = -(0.0 - np.log(np.exp([0.0, 0.0, 3.0]).sum()))        # teacher action 1
+    by_hand = (ce_first + ce_second) / 2
+    assert float(loss) == pytest.approx(by_hand, rel=1e-6) and float(info["pg_loss"]) == pytest.approx(by_hand, rel=1e-6)
+    assert float(info["teacher_agreement"]) == 0.5
+    with_ent, _ = losses.distill_actor_loss(logits, teacher, ent_coef=0.1)
+    assert float(with_ent) == pytest.approx(by_hand - 0.1 * float(info["entropy"]), rel=1e-6)
+
+
+def test_mixing_falls_linearly_to_zero_over_the_stated_fraction():
+    cfg = jaxnav.load_config(overrides={**BASE, "distill.beta0": 0.8, "distill.beta_fraction": 0.5})
+    assert cfg.num_updates == 8
+    betas = [float(distill.mixing_probability(cfg, jnp.asarray(u))) for u in range(6)]
+    np.testing.assert_allclose(betas, [0.8, 0.6, 0.4, 0.2, 0.0, 0.0], atol=1e-6)
+
+
+def test_dagger_policy_executes_the_teacher_with_probability_beta():
+    student = lambda c, ob, k: (c + 1, jnp.asarray(2, jnp.int32), {"logits": jnp.log(jnp.asarray([0.2, 0.3, 0.5]))})
+    teacher = lambda c, ob, k: (c, jnp.asarray(0, jnp.int32), {})
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    for beta, share in ((1.0, 1.0), (0.0, 0.0), (0.3, 0.3)):
+        policy = distill.dagger_policy(student, teacher, jnp.asarray(beta))
+        carry, action, ex = jax.vmap(lambda k: policy(jnp.int32(0), None, k))(keys)
+        assert (np.asarray(carry) == 1).all() and (np.asarray(ex["teacher_action"]) == 0).all()
+        taught = np.asarray(action) == 0
+        assert abs(taught.mean() - share) < 0.03
+        np.testing.assert_allclose(np.asarray(ex["logp"]), np.where(taught, np.log(0.2), np.log(0.5)), rtol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def trainer_and_runner():
+    cfg = jaxnav.load_config(overrides=BASE)
+    tr = get_trainer(cfg)
+    return cfg, tr, tr.init(jax.random.PRNGKey(0))
+
+
+def test_rollouts_record_the_planners_labels(trainer_and_runner):
+    cfg, tr, runner = trainer_and_runner
+    roll = jax.jit(lambda r, k, beta: tr._collect(r, k, None, beta)[1])
+    told = roll(runner, jax.random.PRNGKey(1), jnp.asarray(1.0))
+    np.testing.assert_array_equal(np.asarray(told.action), np.asarray(told.teacher_action))   # beta 1: the teacher drives
+    own = roll(runner, jax.random.PRNGKey(1), jnp.asarray(0.0))
+    acts = np.asarray(own.action)
+    assert set(np.unique(np.asarray(own.teacher_action))) <= {0, 1, 2}
+    assert (acts != np.asarray(own.teacher_action)).any()         # an untrained student disagrees somewhere
+    runner2, metrics = tr.chunk(runner)
+    assert np.asarray(metrics["beta"]).tolist() == [1.0, 0.5]       # 8 updates, a quarter of them mixed
+    assert 0.0 <= float(np.asarray(metrics["teacher_agreement"]).mean()) <= 1.0
+    assert np.isfinite(np.asarray(metrics["pg_loss"])).all()
+
+
+def test_distill_configs_are_checked():
+    cfg = jaxnav.load_config(overrides=BASE)
+    assert cfg.label == "Base distilled from planner_informed"
+    with pytest.raises(ConfigError, match="distill.beta0"):
+        jaxnav.load_config(overrides={**BASE, "distill.beta0": 1.5})
+    with pytest.raises(ConfigError, match="p_aggressive_spread"):
+        jaxnav.load_config(overrides={**BASE, "world.p_aggressive_spread": 0.2})
+    with pytest.raises(ConfigError, match="distill.teacher"):
+        jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion"})
+    # the PPO path records the action taken as its own label
+    ppo = jaxnav.load_config(overrides={**BASE, "method.algo": "ppo"})
+    assert R.Transition.__dataclass_fields__["teacher_action"] and ppo.method.algo == "ppo"
