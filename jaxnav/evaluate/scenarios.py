@@ -33,6 +33,7 @@ from jaxnav.sim.params import validate_params
 from jaxnav.sim.scenarios import (DEFAULT_EVAL_KEY, batched_params, eval_key, scenario_keys,  # noqa: F401 (re-exported)
                                   scenario_reset_keys, scenario_step_key, scenario_step_keys, with_pedestrians)
 from jaxnav.sim.layout import lane_arrays
+from jaxnav.sim.observation import PRESENT
 
 LAYOUTS = ("four_way", "t_junction")
 MANIPULATIONS = ("none",) + FLIPS + HIDINGS + (ORACLE,)
@@ -156,7 +157,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
     def fold(stats, t, ob, action, extras, result):
         rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,
                    sim_steps=result.steps,
-                   present=ob.obs[:, 6] > 0.5, new_agent=ob.new_agent, trait=ob.trait, true_pos=ob.true_pos,
+                   present=ob.obs[:, PRESENT] > 0.5, new_agent=ob.new_agent, trait=ob.trait, true_pos=ob.true_pos,
                    contact=result.contact, intention=ob.intention, vertical=vertical,
                    **step_record(ob, action, extras, result))
         return update_stats(stats, rec, t)

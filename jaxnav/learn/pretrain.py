@@ -24,6 +24,7 @@ from jaxnav.learn.rollout import training_worlds
 from jaxnav.learn.variants import make_encoder
 from jaxnav.sim import driver
 from jaxnav.sim import make as make_env
+from jaxnav.sim.observation import PRESENT
 
 
 @struct.dataclass
@@ -94,7 +95,7 @@ class Pretrainer:
             record=lambda ob, a, ex, r: (ob.obs, ob.true_pos, ob.new_agent, ob.episode_start, r.done),
             decision_interval=cfg.policy.decision_interval)
         reset = na | es[..., None]
-        tgt, tmask = targets.future_trajectories(tp, o[..., 6] > 0.5, na, dn, cfg.auxiliary.horizon)
+        tgt, tmask = targets.future_trajectories(tp, o[..., PRESENT] > 0.5, na, dn, cfg.auxiliary.horizon)
         tmask = tmask & (jnp.arange(o.shape[2]) > 0)[:, None]
         return st, ob, o, reset, tgt, tmask
 

@@ -7,9 +7,10 @@
   ``critic`` parameter subtrees; :func:`order_by_distance`, :func:`action_distribution`.
 """
 
+from jaxnav.sim.observation import OBS_DIM
+
 from .encoder import (
     ENCODER_KINDS,
-    OBS_DIM,
     POS_SCALE,
     VEL_SCALE,
     Encoder,

@@ -1,8 +1,9 @@
 """Spatio-temporal graph encoder (paper §VI-B, Fig. 2): LSTM -> message passing -> LSTM.
 
-Observation layout (the only thing the networks know of the simulator): ``obs`` float32
-``[A, 7]``, ``A = 1 + N + M`` fixed slots (row 0 ego, then vehicles, then pedestrians), columns
-``[x, y, vx, vy, is_vehicle, is_pedestrian, present]`` in metres and m/s. The encoder takes
+Observation layout (the only thing the networks know of the simulator, read from
+:mod:`jaxnav.sim.observation`): ``obs`` float32 ``[A, OBS_DIM]`` (``OBS_DIM = 7``), ``A = 1 + N +
+M`` fixed slots (row 0 ego, then vehicles, then pedestrians), columns ``OBS_FEATURES`` ``[x, y,
+vx, vy, is_vehicle, is_pedestrian, present]`` in metres and m/s. The encoder takes
 each row's type from its columns: row 0 is the ego; any other row is a pedestrian if
 ``is_pedestrian = 1`` and a vehicle otherwise. It never relies on N and M.
 
@@ -42,14 +43,14 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from jaxnav.sim.observation import IS_PEDESTRIAN, KINEMATICS, OBS_DIM, PRESENT, VELOCITY
+
 from . import graph as graph_lib
 from .lstm import lstm_cells_sequence
 from .tiles import DEFAULT_TILE, time_tiled
 
 ENCODER_KINDS = ("st_gat", "st_gcn", "st_sage", "lstm")
 
-OBS_DIM = 7
-X, Y, VX, VY, IS_VEHICLE, IS_PEDESTRIAN, PRESENT = range(OBS_DIM)
 POS_SCALE = 30.0  # m: positions (about +-60 m) are divided by this inside the nets
 VEL_SCALE = 10.0  # m/s: velocities (up to ~10 m/s) are divided by this inside the nets
 DV_SCALE = 0.1    # m/s: a change of velocity between observations (motion_inputs) is divided by this
@@ -59,7 +60,7 @@ TYPE_NAMES = ("ego", "vehicle", "pedestrian")
 
 
 def check_obs(obs: jax.Array) -> None:
-    """chex assertions for one (unbatched) observation ``[A, 7]``."""
+    """chex assertions for one (unbatched) observation ``[A, OBS_DIM]``."""
     chex.assert_rank(obs, 2)
     chex.assert_shape(obs, (None, OBS_DIM))
 
@@ -79,17 +80,17 @@ def present_mask(obs: jax.Array) -> jax.Array:
 def normalised_kinematics(obs: jax.Array) -> jax.Array:
     """float ``[..., A, 4]``: ``[x, y]/POS_SCALE`` and ``[vx, vy]/VEL_SCALE`` (dimensionless)."""
     scale = jnp.array([POS_SCALE, POS_SCALE, VEL_SCALE, VEL_SCALE], obs.dtype)
-    return obs[..., :4] / scale
+    return obs[..., KINEMATICS] / scale
 
 
 def velocity_change(obs: jax.Array, prev: jax.Array, present: jax.Array):
     """Change of velocity since the previous observation (``motion_inputs``).
 
-    ``obs`` ``[A, 7]``, ``prev`` ``[A, 3]`` (previous ``vx, vy`` in m/s and a 0/1 ``valid`` flag),
+    ``obs`` ``[A, OBS_DIM]``, ``prev`` ``[A, 3]`` (previous ``vx, vy`` in m/s and a 0/1 ``valid`` flag),
     ``present`` bool ``[A]``. Returns ``(dv, new_prev)``: ``dv`` float ``[A, 2]`` =
     ``(v - v_prev) / DV_SCALE`` where the slot was seen before, else 0; ``new_prev`` ``[A, 3]``
     (this step's velocities, valid where present)."""
-    vel = obs[:, VX:VY + 1]
+    vel = obs[:, VELOCITY]
     valid = (prev[:, 2:3] > 0.5) & present[:, None]
     dv = jnp.where(valid, (vel - prev[:, :2]) / DV_SCALE, 0.0)
     new_prev = jnp.where(present[:, None], jnp.concatenate([vel, jnp.ones_like(vel[:, :1])], -1), 0.0)

@@ -13,7 +13,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from .encoder import PRESENT
+from jaxnav.sim.observation import OBS_DIM, POSITION, PRESENT
 
 DEFAULT_HORIZON = 10  # T_f steps: 1 s at dt = 0.1 s
 TRAJ_OFFSET_SCALE = 10.0  # m: the TP MLP's raw outputs are offsets in units of 10 m
@@ -69,11 +69,11 @@ class TrajectoryHead(nn.Module):
 
     @nn.compact
     def __call__(self, emb: jax.Array, obs: jax.Array):
-        chex.assert_axis_dimension(obs, -1, 7)
+        chex.assert_axis_dimension(obs, -1, OBS_DIM)
         chex.assert_equal_shape_prefix([emb, obs], emb.ndim - 1)
         out = MLP((self.hidden, self.hidden, 2 * self.horizon), name="mlp")(emb)
         offsets = TRAJ_OFFSET_SCALE * out.reshape(out.shape[:-1] + (self.horizon, 2))
-        mu = obs[..., None, :2] + offsets
+        mu = obs[..., None, POSITION] + offsets
         present = obs[..., PRESENT] > 0.5
         return jnp.where(present[..., None, None], mu, 0.0)
 

@@ -41,12 +41,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .encoder import IS_PEDESTRIAN, IS_VEHICLE, PRESENT, X, Y, check_obs, normalised_kinematics
+from jaxnav.sim.observation import FLAGS, IS_PEDESTRIAN, IS_VEHICLE, KINEMATICS, NUM_KINEMATICS, OBS_DIM, PRESENT, X, Y
+
+from .encoder import check_obs, normalised_kinematics
 from .lstm import lstm_sequence
 
 INTERNAL_STATE_DIM = 4
-POLICY_ROW_FEATURES = 7 + INTERNAL_STATE_DIM + 1
-ATTENTION_ROW_FEATURES = POLICY_ROW_FEATURES + 4 + 1
+POLICY_ROW_FEATURES = OBS_DIM + INTERNAL_STATE_DIM + 1      # a row's first OBS_DIM columns are the observation's
+ATTENTION_ROW_FEATURES = POLICY_ROW_FEATURES + NUM_KINEMATICS + 1
 ATTENTION_HEADS = 4
 NUM_ACTIONS = 3
 POLICY_ARCHS = ("flat", "ego_attention")
@@ -121,7 +123,7 @@ def policy_features(
         chex.assert_shape(interactivity, (num,))
         w = jnp.log1p(jnp.maximum(interactivity.astype(obs.dtype), 0.0))
         w = jnp.where(present & not_ego, w, 0.0)[:, None]
-    base = jnp.concatenate([normalised_kinematics(obs), obs[:, 4:7]], axis=-1)
+    base = jnp.concatenate([normalised_kinematics(obs), obs[:, FLAGS]], axis=-1)
     base = jnp.where(present[:, None], base, 0.0)
     return jnp.concatenate([base, isi, w], axis=-1)
 
@@ -133,7 +135,7 @@ def attention_rows(rows: jax.Array) -> jax.Array:
     chex.assert_rank(rows, 2)
     chex.assert_axis_dimension(rows, 1, POLICY_ROW_FEATURES)
     present = rows[:, PRESENT] > 0.5
-    rel = jnp.where(present[:, None], rows[:, :4] - rows[0, :4], 0.0)
+    rel = jnp.where(present[:, None], rows[:, KINEMATICS] - rows[0, KINEMATICS], 0.0)
     is_ego = (jnp.arange(rows.shape[0]) == 0).astype(rows.dtype)[:, None]
     return jnp.concatenate([rows, rel, is_ego], axis=-1)
 

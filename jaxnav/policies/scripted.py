@@ -13,6 +13,7 @@ import jax.numpy as jnp
 
 from jaxnav.sim import ego as E
 from jaxnav.sim import layout as L
+from jaxnav.sim.observation import PRESENT, VX, VY, X, Y
 
 GO, CREEP, STOP = 2, 1, 0   # action indices: target speeds 4.5, 1.0, 0.0 m/s
 
@@ -51,10 +52,10 @@ def gap_policy(n_vehicles: int, critical_gap_s: float):
 
     def policy(carry, ob, key):
         o = ob.obs
-        ey = o[0, 1]
+        ey = o[0, Y]
         to_line = -L.STOP_LINE - (ey + hl)                   # valid on the straight approach
         on_approach = ey < -box
-        x, y, vx, vy, present = (o[1:1 + n, i] for i in (0, 1, 2, 3, 6))
+        x, y, vx, vy, present = (o[1:1 + n, i] for i in (X, Y, VX, VY, PRESENT))
         present = present > 0.5
         horizontal = jnp.abs(y) < box
         east = horizontal & (y < 0)
@@ -67,7 +68,7 @@ def gap_policy(n_vehicles: int, critical_gap_s: float):
                                                   (t_west < critical_gap_s) & ~passed_west),
                            (t_vert < critical_gap_s) & ~passed_vert)
         vehicles_clear = ~jnp.any(present & threat)
-        px, py, pp = o[1 + n:, 0], o[1 + n:, 1], o[1 + n:, 6] > 0.5
+        px, py, pp = o[1 + n:, X], o[1 + n:, Y], o[1 + n:, PRESENT] > 0.5
         on_south = (py > -L.CROSSWALK_FAR - 0.5) & (py < -L.CROSSWALK_NEAR + 0.5) & (px > -1.0) & (px < box + 1.0)
         on_west = (px > -L.CROSSWALK_FAR - 0.5) & (px < -L.CROSSWALK_NEAR + 0.5) & (py > -1.0) & (py < box + 1.0)
         peds_clear = ~jnp.any(pp & (on_south | on_west))
