@@ -9,7 +9,6 @@ from an older one: ``train(cfg, from_step=N)``).
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 import time
@@ -21,14 +20,14 @@ import numpy as np
 from jaxnav import checkpoint
 from jaxnav.config import ConfigError, TrainConfig, from_dict, save_config
 from jaxnav.learn import distribute, loggers
-from jaxnav.learn.identify import IdentifyConfig, restore_isi, train_isi, world_differences
 from jaxnav.learn.pretrain import pretrain_counterfactual
+from jaxnav.learn.reader import (isi_from_run, isi_pretrain_config, pretrained_isi, reader_dir,  # noqa: F401 (re-exported)
+                                 train_reader, with_pretrained_isi)
 from jaxnav.learn.rundir import (RESUMABLE_CHANGES, TrainResult, check_resume, check_step,  # noqa: F401 (re-exported)
                                  compiled_config, get_pretrainer, get_trainer, load_run, load_run_config,
                                  read_metrics, restore_counterfactual, use_older_hint, write_metrics,
                                  zeros_template)
 from jaxnav.learn.trainer import Trainer
-from jaxnav.sim import make as make_env
 from jaxnav.plots import learning_curve
 
 def _progress(total, desc, disable):
@@ -65,124 +64,6 @@ def _counterfactual(cfg: TrainConfig, run_dir: str, key, quiet: bool):
         checkpoint.save(cf_dir, 0, params)
     distribute.barrier("jaxnav_after_pretrain")
     return jax.tree.map(jnp.asarray, params)
-
-
-def isi_pretrain_config(cfg: TrainConfig):
-    """The :class:`jaxnav.learn.identify.IdentifyConfig` of ``cfg``'s supervised pre-training of
-    the inference network: the method's encoder (kind, width, extensions), looking once per
-    decision (``observe_every = decision_interval``), ``inference_pretrain.num_envs`` environments x
-    ``inference_pretrain.rollout_len`` decisions per segment, ``inference_pretrain.epochs`` Adam steps per
-    segment at ``inference_pretrain.lr`` cosine-annealed to 0, for ``inference_pretrain.env_steps`` simulator
-    steps (whole segments, at least one), the mixed scripted ego, the run's seed."""
-    k = cfg.policy.decision_interval
-    rollout = cfg.inference_pretrain.rollout_len * k
-    return IdentifyConfig(encoder=cfg.encoder, num_envs=cfg.inference_pretrain.num_envs, rollout_len=rollout,
-                          iterations=max(1, cfg.inference_pretrain.env_steps // (cfg.inference_pretrain.num_envs * rollout)),
-                          epochs=cfg.inference_pretrain.epochs, lr=cfg.inference_pretrain.lr, lr_schedule="cosine",
-                          seed=cfg.run.seed, observe_every=k)
-
-
-def _supervised(cfg: TrainConfig, env, checkpoint_dir: str | None, quiet: bool):
-    """``cfg``'s inference network trained supervised (:func:`isi_pretrain_config`) in ``env``,
-    checkpointed every 25 iterations in ``checkpoint_dir`` and resumed from it: ``(params
-    {"encoder", "isi"}, history)``; non-finite losses are a ``FloatingPointError``."""
-    params, hist = train_isi(env, cfg.env_params(), isi_pretrain_config(cfg), chunk_iterations=25,
-                             checkpoint_dir=checkpoint_dir, progress=not quiet)
-    if not np.all(np.isfinite(np.asarray(hist[0]))):
-        raise FloatingPointError("the inference network's supervised pre-training produced non-finite losses")
-    return params, hist
-
-
-def _isi_pretrained(cfg: TrainConfig, run_dir: str, env, quiet: bool):
-    """The run's supervised pre-trained inference network ``{"encoder", "isi"}`` in ``env`` (the
-    trainer's; trained and checkpointed under ``run_dir/isi_pretrain``, or restored from there;
-    resumable)."""
-    ckpt = os.path.join(run_dir, "isi_pretrain") if distribute.is_main() else None
-    return _supervised(cfg, env, ckpt, quiet)[0]
-
-
-def reader_dir(cfg: TrainConfig) -> str:
-    """Where :func:`train_reader` writes ``cfg``'s supervised inference reader:
-    ``<run.run_dir>/<run.name>_reader``."""
-    return os.path.join(cfg.run.run_dir, f"{cfg.run.name}_reader")
-
-
-def train_reader(cfg: TrainConfig, resume: bool = True, quiet: bool = False):
-    """Train ``cfg``'s inference network (graph encoder + internal-state head) alone, supervised
-    on scripted-ego rollouts (:func:`jaxnav.learn.identify.train_isi` with
-    :func:`isi_pretrain_config`: the ``encoder`` section, one observation per decision, the
-    ``inference_pretrain`` section's sizes for ``inference_pretrain.env_steps`` simulator steps),
-    into :func:`reader_dir`, with a progress bar and a checkpoint after every 25 iterations;
-    an interrupted run resumes there. A later RL run starts from it with
-    ``inference_pretrain.from_run=<that directory>``.
-
-    Returns ``(params {"encoder", "isi"}, history (loss, trait_acc, intention_acc), directory,
-    env)``.
-    Raises ``ConfigError`` when ``inference_pretrain.env_steps`` is 0 or the method has no
-    inference head, ``ValueError`` when the directory holds another reader's checkpoints."""
-    if not cfg.spec.isi_head:
-        raise ConfigError(f"a reader is the inference network of an ISI method; method.isi {cfg.method.isi!r} has none "
-                          f"(use isi: a, b, c, d or e)")
-    if not cfg.inference_pretrain.env_steps:
-        raise ConfigError("config key 'inference_pretrain.env_steps' is 0: set the reader's budget, e.g. "
-                          "inference_pretrain.env_steps=2000000")
-    directory = reader_dir(cfg)
-    if not resume and os.path.isdir(directory):
-        import shutil
-
-        shutil.rmtree(directory)
-    env = make_env(cfg.world.layout, n_vehicles=cfg.world.n_vehicles, n_pedestrians=cfg.world.n_pedestrians)
-    params, hist = _supervised(cfg, env, directory, quiet)
-    return params, hist, directory, env
-
-
-def _isi_from(cfg: TrainConfig, env):
-    """The inference network of the finished supervised run ``cfg.inference_pretrain.from_run`` and its
-    :class:`~jaxnav.learn.identify.IdentifyConfig`; a ``ConfigError`` names what does not fit
-    the run (no finished run there, another layout, encoder, width, extension or view than the
-    method's encoder at one observation per decision). A reader trained on another world than
-    the run's (another ``p_aggressive``, yielding probabilities, ...; or any world when the run
-    trains over a range, ``world.p_aggressive_spread`` > 0) is allowed — starting from it is a
-    transfer the user may want — but named in a ``UserWarning``."""
-    import warnings
-
-    world = cfg.env_params()
-    try:
-        params, icfg = restore_isi(env, world, cfg.inference_pretrain.from_run)
-    except ValueError as e:
-        raise ConfigError(f"config key 'inference_pretrain.from_run': {e}") from None
-    want = {**{f"encoder.{k}": v for k, v in dataclasses.asdict(cfg.encoder).items()},
-            "observe_every": cfg.policy.decision_interval}
-    have = {**{f"encoder.{k}": v for k, v in dataclasses.asdict(icfg.encoder).items()},
-            "observe_every": icfg.observe_every}
-    diff = [f"{k}: saved {have[k]!r}, the run's {v!r}" for k, v in want.items() if have[k] != v]
-    if diff:
-        raise ConfigError(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} "
-                          f"does not fit this run's encoder ({'; '.join(diff)}; observe_every is the run's "
-                          f"policy.decision_interval)")
-    worlds = world_differences(cfg.inference_pretrain.from_run, world)
-    if cfg.world.p_aggressive_spread > 0:
-        lo = float(world.p_aggressive)
-        worlds.append(f"the run trains over p_aggressive {lo:g} .. {lo + cfg.world.p_aggressive_spread:g} "
-                      f"(world.p_aggressive_spread), the reader on one world")
-    if worlds:
-        warnings.warn(f"config key 'inference_pretrain.from_run': the network in {cfg.inference_pretrain.from_run} was trained on "
-                      f"another world than this run's ({'; '.join(worlds)}); it starts the run all the same",
-                      UserWarning, stacklevel=2)
-    return params, icfg
-
-
-def _with_isi_pretrained(trainer: Trainer, runner, pretrained: list, seeds: int):
-    """``runner`` (lanes stacked group by group, ``seeds`` per group) with each group's lanes'
-    auxiliary encoder and inference head replaced by its pre-trained ones (Adam's state starts
-    at zero either way, so it is unchanged)."""
-    host = distribute.to_host(runner)
-    aux = dict(host.params["aux"])
-    for part in ("encoder", "isi"):
-        stacked = jax.tree.map(lambda *xs: np.concatenate([np.repeat(np.asarray(x)[None], seeds, 0) for x in xs]),
-                               *[p[part] for p in pretrained])
-        aux[part] = jax.tree.map(lambda old, new: new.astype(np.asarray(old).dtype), aux[part], stacked)
-    return trainer.place_runner(host.replace(params={**host.params, "aux": aux}))
 
 
 def _rows(cfg: TrainConfig, metrics, first_update: int) -> list[dict]:
@@ -296,9 +177,41 @@ def _start_step(ckpt_dirs: list[str], from_step: int | None) -> int | None:
 def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, from_step) -> list[TrainResult]:
     """Train groups of seed lanes that differ only in their world (``env``) and name, side by
     side; one run directory per group. With one group this is the plain program (the world is
-    compiled in); with several the lanes' :class:`EnvParams` are stacked and vmapped."""
+    compiled in); with several the lanes' :class:`EnvParams` are stacked and vmapped.
+
+    The stages: check the groups, prepare their run directories, build the runner (pre-training
+    what the method needs), restore the checkpoint to resume from, train chunk by chunk, draw
+    the learning curves, and hand back one :class:`TrainResult` per group."""
+    _check_groups(cfgs)
     cfg0 = cfgs[0]
+    run_dirs = [os.path.join(c.run.run_dir, c.run.name) for c in cfgs]
+    ckpt_dirs = [os.path.join(d, "checkpoints") for d in run_dirs]
+    trainer = get_trainer(cfg0)
+    trainer.placement(cfg0.run.num_seeds * len(cfgs))   # a batch that does not divide over the devices fails here
+    main = distribute.is_main()
+    quiet = quiet or not main
+    _prepare_run_dirs(cfgs, run_dirs, ckpt_dirs, resume, from_step, main)
+    start = _start_step(ckpt_dirs, from_step) if resume else None
+    runner, lane_worlds, cf_params = _initial_runner(trainer, cfgs, run_dirs, start, quiet)
+    metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
+    runner, done, rows = _restore(trainer, runner, cfgs, ckpt_dirs, run_dirs, metrics_paths, start, resume,
+                                  from_step, main)
+    runner, done = _train_chunks(trainer, runner, lane_worlds, cfgs, run_dirs, ckpt_dirs, metrics_paths, rows, done,
+                                 quiet, main, on_chunk)
+    if main:
+        _draw_learning_curves(cfgs, run_dirs, rows)
     S, G = cfg0.run.num_seeds, len(cfgs)
+    params = distribute.to_host(runner.params)
+    return [TrainResult(cfg=c, params=params if G == 1 else _lanes(params, g, S), cf_params=cf_params[g],
+                        metrics=rows[g], run_dir=d, step=done)
+            for g, (c, d) in enumerate(zip(cfgs, run_dirs))]
+
+
+def _check_groups(cfgs: list[TrainConfig]) -> None:
+    """A ``ConfigError`` unless the groups differ only in ``env`` and name, or a logger of
+    ``run.loggers`` lacks its package (before any work)."""
+    cfg0 = cfgs[0]
+    S = cfg0.run.num_seeds
     for c in cfgs[1:]:
         if _without_env(compiled_config(c)) != _without_env(compiled_config(cfg0)) \
                 or c.run.seed != cfg0.run.seed \
@@ -307,12 +220,11 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             raise ConfigError(f"the groups of a sweep may differ only in env and name ({c.run.name} vs {cfg0.run.name})")
     for c in cfgs:
         loggers.check_available(c.run.loggers)    # a missing package, before any work
-    run_dirs = [os.path.join(c.run.run_dir, c.run.name) for c in cfgs]
-    ckpt_dirs = [os.path.join(d, "checkpoints") for d in run_dirs]
-    trainer = get_trainer(cfg0)
-    trainer.placement(S * G)                  # a batch that does not divide over the devices fails here
-    main = distribute.is_main()
-    quiet = quiet or not main
+
+
+def _prepare_run_dirs(cfgs, run_dirs, ckpt_dirs, resume: bool, from_step, main: bool) -> None:
+    """Check ``from_step`` and that each run directory may be resumed (or delete it for a fresh
+    run), then write each group's ``config.yaml``."""
     if from_step is not None:
         check_step("from_step", from_step)
         if not resume:
@@ -333,11 +245,18 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             os.makedirs(d, exist_ok=True)
             save_config(c, os.path.join(d, "config.yaml"))
 
-    start = _start_step(ckpt_dirs, from_step) if resume else None
+
+def _initial_runner(trainer: Trainer, cfgs, run_dirs, start, quiet: bool):
+    """``(runner, lane_worlds, cf_params)``: every group's seed lanes initialised (the
+    counterfactual predictor pre-trained or restored, the inference network started from
+    ``inference_pretrain``'s reader), the stacked worlds of a sweep (``None`` for one group) and
+    each group's counterfactual parameters."""
+    cfg0 = cfgs[0]
+    S, G = cfg0.run.num_seeds, len(cfgs)
     # a resumed run restores its inference network with the rest (the source is not read again);
     # a fresh one reads it here, refused before the counterfactual pre-training if it does not fit
     # (the groups of a sweep share inference_pretrain.from_run, so one restore serves them all)
-    saved_isi = _isi_from(cfg0, trainer.env)[0] if cfg0.inference_pretrain.from_run and start is None else None
+    saved_isi = isi_from_run(cfg0, trainer.env)[0] if cfg0.inference_pretrain.from_run and start is None else None
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):
         k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.run.seed))
@@ -352,11 +271,18 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         runner = trainer.place_runner(_stack([distribute.to_host(trainer.init_seeds(k, cf, w))
                                               for k, cf, w in zip(seed_keys, cf_params, worlds)]))
     if saved_isi is not None:
-        runner = _with_isi_pretrained(trainer, runner, [saved_isi] * G, S)
+        runner = with_pretrained_isi(trainer, runner, [saved_isi] * G, S)
     elif cfg0.inference_pretrain.env_steps:
-        runner = _with_isi_pretrained(trainer, runner, [_isi_pretrained(c, d, trainer.env, quiet) for c, d in zip(cfgs, run_dirs)],
-                                      S)
-    metrics_paths = [os.path.join(d, "metrics.csv") for d in run_dirs]
+        runner = with_pretrained_isi(trainer, runner, [pretrained_isi(c, d, trainer.env, quiet)
+                                                       for c, d in zip(cfgs, run_dirs)], S)
+    return runner, lane_worlds, cf_params
+
+
+def _restore(trainer: Trainer, runner, cfgs, ckpt_dirs, run_dirs, metrics_paths, start, resume: bool, from_step,
+             main: bool):
+    """``(runner, updates done, metrics rows per group)``: the runner restored from checkpoint
+    ``start`` with the rows up to it (what came after is dropped), or as given with no rows."""
+    S, G = cfgs[0].run.num_seeds, len(cfgs)
     rows: list[list[dict]] = [[] for _ in cfgs]
     done = 0
     distribute.barrier("jaxnav_before_restore")
@@ -384,7 +310,17 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         # some groups of a sweep had checkpoints, others none: all start afresh
         for d in ckpt_dirs:
             checkpoint.discard_after(d, -1)
+    return runner, done, rows
 
+
+def _train_chunks(trainer: Trainer, runner, lane_worlds, cfgs, run_dirs, ckpt_dirs, metrics_paths, rows, done: int,
+                  quiet: bool, main: bool, on_chunk):
+    """Compiled chunks until ``cfg.num_updates``: after each, its rows are checked (finite),
+    kept in ``rows``, checkpointed and written with the metrics (main process), handed to the
+    live loggers and to ``on_chunk``; a progress bar shows the speed. Returns ``(runner,
+    updates done)``."""
+    cfg0 = cfgs[0]
+    S, G = cfg0.run.num_seeds, len(cfgs)
     total = cfg0.num_updates
     lanes = S * G
     name = cfg0.run.name if G == 1 else f"sweep {', '.join(c.run.name for c in cfgs)}"
@@ -401,13 +337,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
             jax.block_until_ready(runner.params)
             dt = time.perf_counter() - t0
             k = cfg0.run.updates_per_chunk
-            m = distribute.to_host(m)
-            new_rows = [_rows(c, _lanes(m, g, S), done) for g, c in enumerate(cfgs)]
-            bad = sorted({key for nr in new_rows for r in nr for key, v in r.items() if not np.isfinite(v)})
-            if bad:
-                raise FloatingPointError(
-                    f"non-finite training metrics {bad} in updates {done + 1}..{done + k}; nothing of this "
-                    f"chunk was saved (the newest good checkpoints are in {', '.join(ckpt_dirs)})")
+            new_rows = _chunk_rows(cfgs, distribute.to_host(m), done, ckpt_dirs)
             done += k
             for r, nr in zip(rows, new_rows):
                 r.extend(nr)
@@ -419,14 +349,7 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
                     live[g].log(new_rows[g])
             distribute.barrier("jaxnav_chunk")
             steps = k * cfg0.steps_per_update * lanes
-            last = {key: float(np.mean([nr[-1][key] for nr in new_rows])) for key in new_rows[0][-1]}
-            post = {"sps": f"{steps / dt:,.0f}", "done": f"{last['completion_rate']:.2f}",
-                    "coll": f"{last['collision_rate']:.2f}", "v_loss": f"{last['value_loss']:.3f}"}
-            if "trait_acc" in last:
-                post["trait"] = f"{last['trait_acc']:.2f}"
-            if "ade" in last:
-                post["ade"] = f"{last['ade']:.2f}"
-            bar.set_postfix(post)
+            bar.set_postfix(_postfix(new_rows, steps / dt))
             bar.update(steps)
             if on_chunk is not None:
                 on_chunk(done, rows)
@@ -439,15 +362,40 @@ def _train_groups(cfgs: list[TrainConfig], resume: bool, quiet: bool, on_chunk, 
         bar.close()
         for lg in live:                      # after the bar: a logger may print as it closes
             lg.close()
-    if main:
-        try:
-            for c, d, r in zip(cfgs, run_dirs, rows):
-                learning_curve(r, os.path.join(d, "learning_curve.png"), title=c.run.name)
-        except Exception as e:  # plotting must never lose a finished run
-            print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)
-    params = distribute.to_host(runner.params)
-    return [TrainResult(cfg=c, params=params if G == 1 else _lanes(params, g, S), cf_params=cf_params[g],
-                        metrics=rows[g], run_dir=d, step=done)
-            for g, (c, d) in enumerate(zip(cfgs, run_dirs))]
+    return runner, done
 
 
+def _chunk_rows(cfgs, m, done: int, ckpt_dirs) -> list[list[dict]]:
+    """Each group's metrics rows of a chunk (host metrics ``m``, lanes stacked group by group)
+    after ``done`` updates; a ``FloatingPointError`` if any is not finite (nothing saved)."""
+    S, k = cfgs[0].run.num_seeds, cfgs[0].run.updates_per_chunk
+    new_rows = [_rows(c, _lanes(m, g, S), done) for g, c in enumerate(cfgs)]
+    bad = sorted({key for nr in new_rows for r in nr for key, v in r.items() if not np.isfinite(v)})
+    if bad:
+        raise FloatingPointError(
+            f"non-finite training metrics {bad} in updates {done + 1}..{done + k}; nothing of this "
+            f"chunk was saved (the newest good checkpoints are in {', '.join(ckpt_dirs)})")
+    return new_rows
+
+
+def _postfix(new_rows, sps: float) -> dict:
+    """The progress bar's figures: speed, and the groups' mean completion, collision, value loss
+    (and trait accuracy, ADE where the method has them) over the chunk's last update."""
+    last = {key: float(np.mean([nr[-1][key] for nr in new_rows])) for key in new_rows[0][-1]}
+    post = {"sps": f"{sps:,.0f}", "done": f"{last['completion_rate']:.2f}",
+            "coll": f"{last['collision_rate']:.2f}", "v_loss": f"{last['value_loss']:.3f}"}
+    if "trait_acc" in last:
+        post["trait"] = f"{last['trait_acc']:.2f}"
+    if "ade" in last:
+        post["ade"] = f"{last['ade']:.2f}"
+    return post
+
+
+def _draw_learning_curves(cfgs, run_dirs, rows) -> None:
+    """Each group's ``learning_curve.png``; a failure is a warning (plotting must never lose a
+    finished run)."""
+    try:
+        for c, d, r in zip(cfgs, run_dirs, rows):
+            learning_curve(r, os.path.join(d, "learning_curve.png"), title=c.run.name)
+    except Exception as e:  # plotting must never lose a finished run
+        print(f"warning: could not draw the learning curve: {e}", file=sys.stderr)

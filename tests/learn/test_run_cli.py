@@ -272,7 +272,7 @@ def test_reader_command_trains_resumes_and_starts_a_run(tmp_path, capsys):
     # an RL run started from it reads the reader's encoder and head (4 slots x width 8)
     rl = cfg.override({"inference_pretrain.env_steps": 0, "inference_pretrain.from_run": str(reader)})
     assert env == run_mod.get_trainer(rl).env
-    params, _ = run_mod._isi_from(rl, env)
+    params, _ = run_mod.isi_from_run(rl, env)
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(first)))
     # what cannot be a reader is refused before any work, with exit status 2
     assert train_cli.main(["--config", str(config), "--reader", "--quiet", "inference_pretrain.env_steps=0"]) == 2

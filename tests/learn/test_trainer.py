@@ -394,13 +394,13 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
 
 
 def test_isi_pretrained_networks_replace_every_lane_of_their_group(cf_params):
-    from jaxnav.learn.run import _with_isi_pretrained
+    from jaxnav.learn.reader import with_pretrained_isi
 
     tr = get_trainer(tiny())
     runner = tr.init_seeds(jax.random.split(jax.random.PRNGKey(0), 4), cf_params)    # 2 groups x 2 seeds
     one = jax.tree.map(lambda x: np.asarray(x)[0], runner.params["aux"])
     groups = [{p: jax.tree.map(lambda x, g=g: x + 1.0 + g, one[p]) for p in ("encoder", "isi")} for g in range(2)]
-    out = _with_isi_pretrained(tr, runner, groups, seeds=2)
+    out = with_pretrained_isi(tr, runner, groups, seeds=2)
     for lane in range(4):
         for part in ("encoder", "isi"):
             got = jax.tree.map(lambda x: np.asarray(x)[lane], out.params["aux"][part])
@@ -418,7 +418,7 @@ def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_r
     import shutil
 
     from jaxnav.learn.identify import IdentifyConfig, train_isi
-    from jaxnav.learn.run import _isi_from
+    from jaxnav.learn.reader import isi_from_run
 
     # the computation of test_resume_equals_uninterrupted's runs: one compiled chunk serves both
     cfg = tiny(num_seeds=2, run_dir=str(tmp_path), name="from_saved")
@@ -429,15 +429,15 @@ def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_r
     saved, _ = train_isi(env, cfg.env_params(), icfg, chunk_iterations=1, checkpoint_dir=d)
     with warnings.catch_warnings():
         warnings.simplefilter("error")                  # the run's own world: no warning
-        restored, got_cfg = _isi_from(cfg.override({"inference_pretrain.from_run": d}), env)
+        restored, got_cfg = isi_from_run(cfg.override({"inference_pretrain.from_run": d}), env)
     assert got_cfg == icfg and _tree_equal(restored, saved)
     # another world, or a range of worlds, is allowed but named
     p = float(cfg.env_params().p_aggressive)
     with pytest.warns(UserWarning, match=rf"another world.*p_aggressive: saved {p!r}, now 0\.25\b"):
-        other_world, _ = _isi_from(cfg.override({"inference_pretrain.from_run": d, "world.env": {**cfg.world.env, "p_aggressive": 0.25}}), env)
+        other_world, _ = isi_from_run(cfg.override({"inference_pretrain.from_run": d, "world.env": {**cfg.world.env, "p_aggressive": 0.25}}), env)
     assert _tree_equal(other_world, saved)
     with pytest.warns(UserWarning, match=r"trains over p_aggressive .*world\.p_aggressive_spread"):
-        _isi_from(cfg.override({"inference_pretrain.from_run": d, "world.p_aggressive_spread": 0.2}), env)
+        isi_from_run(cfg.override({"inference_pretrain.from_run": d, "world.p_aggressive_spread": 0.2}), env)
 
     run = jaxnav.train(cfg.override({"inference_pretrain.from_run": d}), quiet=True)
     fresh = jaxnav.train(cfg.override({"run.name": "fresh"}), quiet=True)
@@ -456,20 +456,20 @@ def test_inference_pretrain_from_run_starts_the_run_from_a_finished_supervised_r
 
     # what does not fit is a ConfigError naming it
     with pytest.raises(jaxnav.ConfigError, match="hidden: saved 8, the run's 16"):
-        _isi_from(cfg.override({"inference_pretrain.from_run": d, "encoder.hidden": 16}), env)
+        isi_from_run(cfg.override({"inference_pretrain.from_run": d, "encoder.hidden": 16}), env)
     k = cfg.policy.decision_interval
     with pytest.raises(jaxnav.ConfigError, match=f"observe_every: saved {k}, the run's {k + 1}"):
-        _isi_from(cfg.override({"inference_pretrain.from_run": d, "policy.decision_interval": k + 1}), env)
+        isi_from_run(cfg.override({"inference_pretrain.from_run": d, "policy.decision_interval": k + 1}), env)
     with pytest.raises(jaxnav.ConfigError, match="holds no supervised identifiability run"):
-        _isi_from(cfg.override({"inference_pretrain.from_run": str(tmp_path / "nowhere")}), env)
+        isi_from_run(cfg.override({"inference_pretrain.from_run": str(tmp_path / "nowhere")}), env)
     unfinished = str(tmp_path / "unfinished")
     shutil.copytree(d, unfinished)
     shutil.rmtree(os.path.join(unfinished, "2"))
     with pytest.raises(jaxnav.ConfigError, match="has not finished: 1 of 2 iterations"):
-        _isi_from(cfg.override({"inference_pretrain.from_run": unfinished}), env)
+        isi_from_run(cfg.override({"inference_pretrain.from_run": unfinished}), env)
     other = jaxnav.make("t_junction", n_vehicles=4, n_pedestrians=2)
     with pytest.raises(jaxnav.ConfigError, match="layout"):
-        _isi_from(cfg.override({"inference_pretrain.from_run": d}), other)
+        isi_from_run(cfg.override({"inference_pretrain.from_run": d}), other)
     # refused before the counterfactual pre-training starts
     with pytest.raises(jaxnav.ConfigError, match="inference_pretrain.from_run"):
         jaxnav.train(cfg.override({"run.name": "refused", "inference_pretrain.from_run": unfinished}), quiet=True)
