@@ -1,6 +1,6 @@
 """The package's layers: every import of a jaxnav module (function-level ones included) points
-down the layer order of DESIGN.md §2, no two files import each other in a circle, and the
-simulator imports without flax or optax."""
+down the layer order of LAYERS below (README.md's "How it fits together" draws it), no two
+files import each other in a circle, and the simulator imports without flax or optax."""
 
 import ast
 import os
@@ -16,14 +16,16 @@ LAYERS = [
     {"jaxnav.sim"},
     {"jaxnav.policies", "jaxnav.nets"},                                      # parallel: neither imports the other
     {"jaxnav.methods"},
-    {"jaxnav.config", "jaxnav.config_compat"},
+    {"jaxnav.config", "jaxnav.config_sections", "jaxnav.config_compat"},
     {"jaxnav.cli_args"},
     {"jaxnav.learn"},
     {"jaxnav.evaluate"},
     {"jaxnav.study"},
     {"jaxnav"},                                                              # the package's lazy facade
 ]
-ORDERED = {("jaxnav.config", "jaxnav.config_compat")}   # (importer, imported) inside one layer
+# (importer, imported) inside one layer: config -> config_sections -> config_compat
+ORDERED = {("jaxnav.config", "jaxnav.config_compat"), ("jaxnav.config", "jaxnav.config_sections"),
+           ("jaxnav.config_sections", "jaxnav.config_compat")}
 # function-level imports of jaxnav modules, each for an optional dependency
 OPTIONAL = {("jaxnav.sim", "jaxnav.sim.gymnax_env")}
 
