@@ -80,3 +80,174 @@ tests:
 # scripted policies and planners, rows of the same tables (on the four-way, and the T-junction)
 baselines: [always_go, always_wait, gap, planner_blind, planner_knows_trait, planner_knows_intention,
             planner_motion, planner_motion_prior, planner_informed]
+
+# The paper's claims, each judged by the report on the finished cells (jaxnav/study/claims.py;
+# docs/study.md describes the kinds and their keys). An entry: the claim's short name, the
+# paper's words, a kind of comparison and its cells; unless an entry says otherwise, the test
+# condition is p_sweep, p(Aggressive) 0.5 and the metric completion_rate. `why_not` is the likely
+# reason the report gives where the claim is not shown; `opposite` where the reverse is shown.
+# `section: intention` puts a verdict in the report's intention section (beyond the paper).
+claims:
+  - name: ISI(a) +76.9 % over Base
+    paper: Base+ISI(a) improves the average completion rate by 76.9 % over Base
+    kind: pair
+    a: isi_a
+    b: base
+    size: 0.769            # +76.9 % relative to Base; holds from half that gain on
+    opposite: Base is better
+    why_not: &observable >-
+      in this world the observed motion reveals the internal states (planner_motion, a Bayes
+      filter on the motion, drives about as well as planner_informed), so labels speed learning
+      more than they inform the policy
+  - name: ISI(a) best of the five variants
+    paper: Base+ISI(a) performs the best among the five variants
+    kind: family
+    a: isi_a
+    others: [isi_b, isi_c, isi_d, isi_e]
+    why_not: *observable
+  - name: ISI(a) beats ISI(a)-LSTM
+    paper: Base+ISI(a) outperforms Base+ISI(a)-LSTM by a large margin (completion and inference)
+    kind: pair
+    a: isi_a
+    b: isi_a_lstm
+    why_not: *observable
+  - name: ISI(a) infers better than ISI(a)-LSTM
+    paper: '... and in internal state inference'
+    kind: pair
+    a: isi_a
+    b: isi_a_lstm
+    metric: trait_acc
+    why_not: a per-agent LSTM reads a driver's own motion, which carries most of the trait's evidence here
+  - name: ISI(a) beats ISI(b)
+    paper: a separate ISI encoder (a) performs better than one shared with the policy (b)
+    kind: pair
+    a: isi_a
+    b: isi_b
+    why_not: *observable
+  - name: ISI(c) beats ISI(d)
+    paper: the same holds for (c) against (d)
+    kind: pair
+    a: isi_c
+    b: isi_d
+    why_not: *observable
+  - name: ISI(a) beats ISI(c)
+    paper: ground-truth states as the policy's training input (a) beat inferred ones (c), at comparable ISI accuracy
+    kind: pair
+    a: isi_a
+    b: isi_c
+    why_not: *observable
+  - name: ISI(e) minor
+    paper: Base+ISI(e) outperforms Base only slightly, and its ISI accuracy is much worse than the others'
+    kind: conditions
+    compare:
+      - {a: isi_e, b: base, expect: not_worse, otherwise: ISI(e) is worse than Base}
+      - {a: isi_e, b: isi_a, metric: trait_acc, expect: worse, required: true,
+         otherwise: "the coupled loss's inference is not shown worse"}
+  - name: TP adds to ISI(a)
+    paper: adding TP to Base+ISI(a) increases completion
+    kind: pair
+    a: isi_a_tp
+    b: isi_a
+    why_not: *observable
+  - name: TP improves inference
+    paper: TP enhances trait and intention inference
+    kind: pair
+    a: isi_a_tp
+    b: isi_a
+    metric: trait_acc
+    why_not: the trait shows in a driver's own speed and gap, which the ISI loss alone already reads
+  - name: IS adds
+    paper: adding interactivity estimation leads to further improvement
+    kind: pair
+    a: full
+    b: isi_a_tp
+    why_not: *observable
+  - name: Interactivity weighting beats TP(E)
+    paper: the interactivity-weighted TP loss beats the equally weighted one
+    kind: pair
+    a: full
+    b: isi_a_tpe_is
+    why_not: *observable
+  - name: ISI adds beside TP+IS
+    paper: Base+ISI(a)+TP+IS beats Base+TP+IS
+    kind: pair
+    a: full
+    b: tp_is
+    why_not: *observable
+  - name: Learning faster and more stable with ISI
+    paper: policy learning is faster and more stable with internal state inference
+    kind: learning
+    a: [isi_a, full]
+    b: [base, tp_is]
+    a_name: ISI
+    b_name: without
+    opposite: the non-ISI methods learn faster
+  - name: ISI gain grows with p(Aggressive)
+    paper: the ISI gain is largest in environments with more aggressive drivers
+    kind: growth
+    a: isi_a
+    b: base
+    p: [0.5, 0.9]
+    label: ISI(a) − Base
+    opposite: the gain shrinks
+    why_not: *observable
+  - name: Time-outs dominate the non-ISI failures at p 0.9
+    paper: at p(Aggressive) 0.9 most failures of the methods without ISI(a) are time-outs
+    kind: dominates
+    cells: [base, base_a2c, tp_is]
+    metric: timeout_rate
+    over: collision_rate
+    p: 0.9
+    why_not: collisions are the larger share for some of them
+  - name: 'Cons→Aggr: fewer collisions, more time-outs'
+    paper: Cons. to Aggr. lowers the collision rate and raises the timeout rate
+    kind: shift
+    cell: full
+    test: cons2aggr
+    expect: {collision_rate: lower, timeout_rate: higher}
+    why_not: &not_shifted a shift not shown beyond the seed noise, or the other way
+  - name: 'Aggr→Cons: more collisions, fewer time-outs'
+    paper: Aggr. to Cons. raises the collision rate and slightly lowers the timeout rate
+    kind: shift
+    cell: full
+    test: aggr2cons
+    expect: {collision_rate: higher, timeout_rate: lower}
+    why_not: *not_shifted
+  - name: No pedestrians → higher completion for every method
+    paper: without pedestrians the completion rate is higher for every method
+    kind: every
+    test: no_pedestrians
+    expect: higher
+    phrase: without pedestrians
+    why_not: pedestrians here cross once per episode and rarely block the turn
+  - name: GAT beats GCN / SAGE
+    paper: ST-GAT achieves the best performance (no significant gap between the GNNs)
+    kind: best             # like the paper's Fig. 11: completion averaged over p 0.5 / 0.7 / 0.9
+    cell: full
+    others: {full_gcn: GCN, full_sage: SAGE}
+    winner: ST-{}
+    why_not: GAT is not the best by mean; the paper too saw no significant gap
+  - name: Transfer ≈ trained on the T-junction
+    paper: the policy trained on the four-way and tested on the T-junction is comparable to one trained there
+    kind: transfer         # the paper's method decides; Base's pair alone gives at most partly
+    pairs: [[full, full_t_junction], [base, base_t_junction]]
+    test: t_junction
+  # the intention flips (beyond the paper): does the policy shift as a driver told them would?
+  - name: 'Yield to Not Yield: fewer collisions, more time-outs'
+    paper: &told a driver told the flipped intentions would shift so
+    section: intention
+    kind: shift
+    cell: full
+    test: yield2not
+    expect: {collision_rate: lower, timeout_rate: higher}
+    reference: planner_informed
+    why_not: *not_shifted
+  - name: 'Not Yield to Yield: more collisions, fewer time-outs'
+    paper: *told
+    section: intention
+    kind: shift
+    cell: full
+    test: not2yield
+    expect: {collision_rate: higher, timeout_rate: lower}
+    reference: planner_informed
+    why_not: *not_shifted

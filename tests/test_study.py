@@ -2,6 +2,7 @@
 after a kill inside and between cells, a non-finite cell recorded as failed; the verdict logic
 on hand-made summaries."""
 
+import copy
 import dataclasses
 import json
 import math
@@ -16,7 +17,7 @@ import yaml
 from scipy import stats
 
 import study as study_cli
-from jaxnav.study import SpecError, plan
+from jaxnav.study import SpecError, load_spec, plan
 from jaxnav.study import cells as C
 from jaxnav.study import claims as CL
 from jaxnav.study import figures as F
@@ -27,6 +28,7 @@ from jaxnav.study.compare import compare_dirs, compare_values, config_difference
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "studies", "paper.yaml")
+CLAIMS = yaml.safe_load(open(SPEC))["claims"]
 
 pytestmark = pytest.mark.slow    # trains two tiny cells
 
@@ -214,8 +216,8 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
                      "isi_a_lstm": _cell("isi_a_lstm", [0.90, 0.91, 0.93], trait=[0.7, 0.71, 0.69]),
                      "isi_a_tp": _cell("isi_a_tp", [0.88, 0.93, 0.90])})
     res.trained["isi_a"]["eval"]["p_sweep"][0]["per_seed"]["trait_acc"] = [0.8, 0.81, 0.79]
-    verdicts = {c["claim"]: c["verdict"] for c in CL.claims(res)}
-    counted = R.verdict_count(CL.claims(res))
+    verdicts = {c["claim"]: c["verdict"] for c in CL.claims(res, CLAIMS)}
+    counted = R.verdict_count(CL.claims(res, CLAIMS))
     n = {v: list(verdicts.values()).count(v) for v in (CL.HOLDS, CL.PARTLY, CL.NOT, CL.UNMEASURED)}
     assert counted == (f"{len(verdicts)} claims, {len(verdicts) - n[CL.UNMEASURED]} measured: holds {n[CL.HOLDS]}, "
                        f"partly {n[CL.PARTLY]}, does not hold {n[CL.NOT]}; not measurable here {n[CL.UNMEASURED]}.")
@@ -228,9 +230,9 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     # a seed stuck in training is named where it widens the noise
     stuck_lstm = {**res.trained["isi_a_lstm"], "curve": {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.0, 0.0], [0.4, 0.9]]}}
     res_stuck = RS.Results({**res.cells, "isi_a_lstm": stuck_lstm})
-    why = {c["claim"]: c["reason"] for c in CL.claims(res_stuck)}["ISI(a) beats ISI(a)-LSTM"]
+    why = {c["claim"]: c["reason"] for c in CL.claims(res_stuck, CLAIMS)}["ISI(a) beats ISI(a)-LSTM"]
     assert why.startswith(f"{CL.NOISE}, widened by 1 of 3 seeds of `isi_a_lstm` stuck in training"), why
-    assert "stuck" not in {c["claim"]: c["reason"] for c in CL.claims(res)}["ISI(a) beats ISI(a)-LSTM"]
+    assert "stuck" not in {c["claim"]: c["reason"] for c in CL.claims(res, CLAIMS)}["ISI(a) beats ISI(a)-LSTM"]
     # cells with identical training curves are named as one training, in the table's text and the reasons
     curve = {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.6, 0.9], [0.4, 0.9]]}
     other = {"env_steps": [1, 2], "per_seed": [[0.5, 0.9], [0.6, 0.9], [0.4, 0.8]]}
@@ -238,7 +240,7 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
                         "isi_a_lstm": {**res.trained["isi_a_lstm"], "curve": dict(curve)},
                         "isi_a_tp": {**res.trained["isi_a_tp"], "curve": other}})
     assert RS.same_training(shared) == [["isi_a", "isi_a_lstm"]] and RS.same_training(res) == []
-    why = {c["claim"]: c["reason"] for c in CL.claims(shared)}
+    why = {c["claim"]: c["reason"] for c in CL.claims(shared, CLAIMS)}
     assert "`isi_a` and `isi_a_lstm` train the same policy" in why["ISI(a) beats ISI(a)-LSTM"]
     assert "same policy" not in why["TP adds to ISI(a)"]
     assert "`isi_a`, `isi_a_lstm` (configuration (a)" in T.shared_text(shared) and T.shared_text(res) == ""
@@ -247,7 +249,7 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
         four = _cell(name, [0.9, 0.9, 0.9])
         four["eval"]["t_junction"] = _cell(name, transferred)["eval"]["p_sweep"]
         return {name: four, f"{name}_t_junction": _cell(f"{name}_t_junction", there, layout="t_junction")}
-    transfer = lambda cells: {c["claim"]: c for c in CL.claims(RS.Results(cells))}["Transfer ≈ trained on the T-junction"]
+    transfer = lambda cells: {c["claim"]: c for c in CL.claims(RS.Results(cells), CLAIMS)}["Transfer ≈ trained on the T-junction"]
     base_only = transfer(t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"))
     assert base_only["verdict"] == CL.PARTLY and base_only["measured"].startswith("base: transferred 0.920")
     worse = {**t_cells([0.92, 0.925, 0.915], [0.93, 0.92, 0.925], "base"), **t_cells([0.5, 0.52, 0.51], [0.9, 0.91, 0.92], "full")}
@@ -255,7 +257,7 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     # the GNNs: completion averaged over the p levels, one test per pair
     gnn = lambda sage: {c["claim"]: c for c in CL.claims(RS.Results(
         {"full": _cell("full", [0.85, 0.86, 0.84]), "full_gcn": _cell("full_gcn", [0.84, 0.86, 0.83]),
-         "full_sage": _cell("full_sage", sage)}))}["GAT beats GCN / SAGE"]
+         "full_sage": _cell("full_sage", sage)}), CLAIMS)}["GAT beats GCN / SAGE"]
     assert gnn([0.83, 0.85, 0.84])["verdict"] == CL.HOLDS
     assert gnn([0.86, 0.85, 0.87])["verdict"] == CL.PARTLY                 # better by mean, inside the noise
     better = gnn([0.90, 0.91, 0.905])
@@ -270,14 +272,56 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
     assert R.machine_lines(two) == ["Measured on: x86_64, 16 cores, cpu, jax 0.10.2 (`isi_a`).",
                                     "Measured on: x86_64, 2 cores, cpu, jax 0.10.2 (`base`)."]
     # an unmeasurable claim names the cells it still needs, not those that finished
-    measured = {c["claim"]: c["measured"] for c in CL.claims(res)}
+    measured = {c["claim"]: c["measured"] for c in CL.claims(res, CLAIMS)}
     assert measured["ISI(a) beats ISI(c)"] == "cells missing: `isi_c`"
     assert measured["GAT beats GCN / SAGE"] == "cells missing: `full`, `full_gcn`, `full_sage`"
     small = RS.Results({"base": _cell("base", b), "isi_a": _cell("isi_a", [0.62, 0.63, 0.64])})
-    assert {c["claim"]: c["verdict"] for c in CL.claims(small)}["ISI(a) +76.9 % over Base"] == CL.PARTLY
+    assert {c["claim"]: c["verdict"] for c in CL.claims(small, CLAIMS)}["ISI(a) +76.9 % over Base"] == CL.PARTLY
     # the learning-speed measure: first crossing of the smoothed curve, never = None; stuck seeds
     curve = {"env_steps": [1, 2, 3, 4, 5, 6], "per_seed": [[0, 0.9, 0.9, 0.9, 0.9, 0.9], [0, 0, 0, 0, 0.1, 0.2]]}
     assert RS.steps_to(curve, 0.8, smooth=2) == [3.0, None] and RS.stuck(curve) == [False, True]
+
+
+def test_the_specs_claims_are_checked_and_a_new_entry_is_judged_by_its_kind(tmp_path):
+    spec = yaml.safe_load(open(SPEC))
+    assert [c["name"] for c in load_spec(SPEC)["claims"]] == [c["name"] for c in CLAIMS]
+    assert {c["kind"] for c in CLAIMS} == set(CL.KINDS)           # every kind is used by the paper's claims
+
+    def refused(change, match):
+        s = copy.deepcopy(spec)
+        change(s)
+        path = tmp_path / "spec.yaml"
+        path.write_text(yaml.safe_dump(s, allow_unicode=True, sort_keys=False))
+        with pytest.raises(SpecError, match=match):
+            load_spec(str(path))
+
+    refused(lambda s: s["claims"][0].update(kind="triple"),
+            r"claim 0 'ISI\(a\) \+76.9 % over Base': unknown kind 'triple'; choose from \['pair'")
+    refused(lambda s: s["claims"][2].update(b="isi_z"), r"claim 2 .*'b' names unknown cell 'isi_z'")
+    refused(lambda s: s["claims"][4].pop("a"), r"claim 4 'ISI\(a\) beats ISI\(b\)': missing key\(s\) \['a'\]")
+    refused(lambda s: s["claims"][4].update(metrc="trait_acc"), r"claim 4 .*unknown key\(s\) \['metrc'\]")
+    refused(lambda s: s["claims"][4].update(metric="trait_accuracy"), r"'metric' names unknown metric 'trait_accuracy'")
+    refused(lambda s: s["claims"][16].update(test="cons2agr"), r"claim 16 .*'test' names unknown test 'cons2agr'")
+    refused(lambda s: s["claims"][7]["compare"][1].update(b="nope"), r"claim 7 'ISI\(e\) minor': 'compare' comparison 1: "
+            r"'b' names unknown cell 'nope'")
+    refused(lambda s: s["claims"][16]["expect"].update(collision_rate="down"), r"'expect' must be one of \['higher'")
+    refused(lambda s: s["claims"][1].update(section="appendix"), r"'section' must be one of \['claims', 'intention'\]")
+    refused(lambda s: s["claims"].append(dict(s["claims"][2])), r"claim 23 'ISI\(a\) beats ISI\(a\)-LSTM': the name is used twice")
+
+    def no_p_sweep(s):
+        del s["tests"]["p_sweep"]
+        for t in s["tiers"].values():
+            t.pop("tests", None)
+    refused(no_p_sweep, r"claim 0 .*'test' \(default 'p_sweep'\) names unknown test 'p_sweep'")
+    refused(lambda s: s.update(claims={"a": 1}), r"'claims' must be a list")
+    # a new claim is a spec entry: a pair of cells, judged like the paper's
+    entry = {"name": "GT beats Base", "paper": "told the true states, Base completes more", "kind": "pair",
+             "a": "isi_gt", "b": "base", "why_not": "the states are plain to see"}
+    res = RS.Results({"base": _cell("base", [0.50, 0.55, 0.52]), "isi_gt": _cell("isi_gt", [0.90, 0.92, 0.91])})
+    (verdict,) = CL.claims(res, [entry])
+    assert verdict["verdict"] == CL.HOLDS and verdict["measured"].startswith("completion isi_gt 0.910 ± 0.010 vs base")
+    (verdict,) = CL.claims(res, [{**entry, "a": "base", "b": "isi_gt"}])
+    assert verdict["verdict"] == CL.NOT and verdict["reason"] == "the opposite is shown; the states are plain to see"
 
 
 def test_intention_flip_verdicts_and_table_follow_the_numbers():
@@ -294,13 +338,13 @@ def test_intention_flip_verdicts_and_table_follow_the_numbers():
                                                                 "timeout_rate": [0.30]}}]}
     res = RS.Results({"full": flipped("full", [0.02, 0.03, 0.02], [0.30, 0.31, 0.29]),
                      "baselines": {"cell": "baselines", "eval": {"planner_informed": planner}}})
-    verdicts = CL.intention_verdicts(res)
+    verdicts = CL.intention_verdicts(res, CLAIMS)
     assert [v["verdict"] for v in verdicts] == [CL.HOLDS, CL.NOT]     # told yielders do not yield: waits more
     assert verdicts[0]["claim"] == "Yield to Not Yield: fewer collisions, more time-outs"
     assert "*planner_informed*: collision 0.010 → 0.000, timeout 0.010 → 0.300" in verdicts[0]["measured"]
     table = T.intention_table(res)
     assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
-    assert [v["verdict"] for v in CL.intention_verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}))] == \
+    assert [v["verdict"] for v in CL.intention_verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}), CLAIMS)] == \
         [CL.UNMEASURED, CL.UNMEASURED]
 
 

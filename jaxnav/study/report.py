@@ -22,6 +22,7 @@ from jaxnav.files import atomic_write
 from jaxnav.study.claims import HOLDS, NOT, PARTLY, UNMEASURED, claims, intention_verdicts
 from jaxnav.study.figures import learning_figure
 from jaxnav.study.results import ALPHA, LEARN_LEVEL, STUCK_BELOW, Results, load_cells, table
+from jaxnav.study.spec import load_spec
 from jaxnav.study.tables import (gnn_table, headline, intention_table, learning_table, manipulation_table,
                                  outcomes_table, pedestrians_table, robustness_table, shared_text,
                                  t_junction_table)
@@ -127,13 +128,14 @@ def _verdict_rows(verdicts: list[dict]) -> list[list[str]]:
     return [[c["claim"], c["paper"], c["measured"], f"**{c['verdict']}**", c["reason"]] for c in verdicts]
 
 
-def _verdicts(res: Results) -> list[str]:
-    """The verdicts on the paper's claims, then the intention flips' section and its verdicts."""
+def _verdicts(res: Results, entries: list[dict]) -> list[str]:
+    """The verdicts on the spec's claim ``entries``: the paper's claims, then the intention flips'
+    section with its table and verdicts."""
     lines = ["", "## Verdicts on the paper's claims", "",
              "`holds`: shown in the claimed direction (and size, where the paper gives one); `partly`: part "
              "of it is shown; `does not hold`: not shown, or the opposite shown; `not measurable here`: the "
              "tier lacks the cells.", ""]
-    verdicts = claims(res)
+    verdicts = claims(res, entries)
     lines += [verdict_count(verdicts), ""]
     lines += table(["claim", "the paper says", "jaxnav measured", "verdict", "likely reason"], _verdict_rows(verdicts))
     lines += ["", "## Manipulating the intention (beyond the paper)", "",
@@ -144,14 +146,16 @@ def _verdicts(res: Results) -> list[str]:
               "trait.", ""]
     flips = intention_table(res)
     lines += flips if len(flips) > 2 else [NONE_MEASURED]
-    rows = _verdict_rows(intention_verdicts(res))
+    rows = _verdict_rows(intention_verdicts(res, entries))
     return lines + [""] + table(["expectation", "because", "jaxnav measured", "verdict", "likely reason"], rows)
 
 
 def report_text(results_dir: str, spec_path: str, tier: str) -> str:
-    """``RESULTS.md``'s text from the summaries in ``results_dir`` (deterministic)."""
+    """``RESULTS.md``'s text from the summaries in ``results_dir`` and the claims of the spec at
+    ``spec_path`` (deterministic)."""
     res = Results(load_cells(results_dir))
-    lines = _header(res, spec_path, tier) + _sections(res) + _verdicts(res)
+    entries = load_spec(spec_path).get("claims", [])
+    lines = _header(res, spec_path, tier) + _sections(res) + _verdicts(res, entries)
     return "\n".join(lines) + "\n"
 
 

@@ -1,9 +1,11 @@
 """Study specs: cells (method x world x budget x seeds) and test conditions, per tier.
 
 A spec (``studies/paper.yaml``) names ``tiers`` (budget, seeds, scenarios, which cells),
-``cells`` (a config file plus overrides), ``tests`` (evaluation conditions) and ``baselines``
-(scripted policies and planners). :func:`load_spec` checks it and :func:`plan` resolves one
-tier into :class:`Cell` objects with their validated training configs, before any work.
+``cells`` (a config file plus overrides), ``tests`` (evaluation conditions), ``baselines``
+(scripted policies and planners) and ``claims`` (the paper's claims, each a kind of comparison
+of :data:`jaxnav.study.claims.KINDS` that the report judges). :func:`load_spec` checks it and
+:func:`plan` resolves one tier into :class:`Cell` objects with their validated training
+configs, before any work.
 """
 
 from __future__ import annotations
@@ -14,8 +16,10 @@ import os
 import yaml
 
 from jaxnav.config import ConfigError, TrainConfig, load_config
+from jaxnav.evaluate.metrics import METRICS
 from jaxnav.policies import INTENTION_FLIPS, POLICIES
 from jaxnav.sim.scenarios import DEFAULT_EVAL_KEY
+from jaxnav.study.claims import COMMON, COMPARISON, DEFAULTS, EXPECT, KINDS, SECTIONS, SIGN
 
 TEST_KEYS = {"p_aggressive", "manipulate", "pedestrians", "layout"}
 TIER_KEYS = {"base", "overrides", "total_env_steps", "seeds", "episodes", "cells", "exclude", "tests", "baselines",
@@ -97,7 +101,7 @@ def load_spec(path: str) -> dict:
     for key in ("tiers", "cells", "tests"):
         if not isinstance(spec.get(key), dict) or not spec[key]:
             raise SpecError(f"{path}: '{key}' must be a non-empty mapping")
-    unknown = set(spec) - {"tiers", "cells", "tests", "baselines", "throughput"}
+    unknown = set(spec) - {"tiers", "cells", "tests", "baselines", "throughput", "claims"}
     if unknown:
         raise SpecError(f"{path}: unknown top-level key(s) {sorted(unknown)}")
     for name, tier in spec["tiers"].items():
@@ -128,7 +132,137 @@ def load_spec(path: str) -> dict:
     bad = [b for b in spec.get("baselines", []) if b not in POLICIES]
     if bad:
         raise SpecError(f"{path}: unknown baseline(s) {bad}; choose from {list(POLICIES)}")
+    _check_claims(path, spec)
     return spec
+
+
+def _is_text(v, ctx):
+    return None if isinstance(v, str) and v else "must be a non-empty string"
+
+
+def _is_number(v, ctx):
+    return None if isinstance(v, (int, float)) and not isinstance(v, bool) else "must be a number"
+
+
+def _is_flag(v, ctx):
+    return None if isinstance(v, bool) else "must be true or false"
+
+
+def _is_p(v, ctx):
+    return None if _is_number(v, ctx) is None and 0 <= v <= 1 else "must be a p(Aggressive) in [0, 1]"
+
+
+def _is_p_pair(v, ctx):
+    ok = isinstance(v, list) and len(v) == 2 and not any(_is_p(x, ctx) for x in v)
+    return None if ok else "must be two p(Aggressive) values [from, to]"
+
+
+def _is_cell(v, ctx):
+    return None if isinstance(v, str) and v in ctx["cells"] else \
+        f"names unknown cell {v!r} (neither a cell nor a baseline of the spec)"
+
+
+def _is_cells(v, ctx):
+    if not isinstance(v, (list, dict)) or not v:
+        return "must be a non-empty list of cells"
+    return next((err for c in v if (err := _is_cell(c, ctx))), None)
+
+
+def _is_named_cells(v, ctx):
+    if not isinstance(v, dict) or not all(isinstance(x, str) for x in v.values()):
+        return "must map each cell to the name the text gives it"
+    return _is_cells(v, ctx)
+
+
+def _is_cell_pairs(v, ctx):
+    if not isinstance(v, list) or not v or not all(isinstance(x, list) and len(x) == 2 for x in v):
+        return "must be a list of [cell, cell] pairs"
+    return _is_cells([c for x in v for c in x], ctx)
+
+
+def _is_test(v, ctx):
+    return None if isinstance(v, str) and v in ctx["tests"] else \
+        f"names unknown test {v!r} (the spec's tests: {sorted(ctx['tests'])})"
+
+
+def _is_metric(v, ctx):
+    return None if v in METRICS else f"names unknown metric {v!r} (choose from {list(METRICS)})"
+
+
+def _one_of(choices):
+    return lambda v, ctx: None if v in choices else f"must be one of {list(choices)}, got {v!r}"
+
+
+def _is_directions(v, ctx):
+    if not isinstance(v, dict) or not v:
+        return "must map metrics to higher / lower"
+    return next((err for m, d in v.items() if (err := _is_metric(m, ctx) or _one_of(SIGN)(d, ctx))), None)
+
+
+def _is_comparisons(v, ctx):
+    if not isinstance(v, list) or not v:
+        return "must be a non-empty list of comparisons {a, b, expect, ...}"
+    return next((f"comparison {i}: {err}" for i, x in enumerate(v)
+                 if (err := _key_problems(x, COMPARISON.required, COMPARISON.optional, ctx))), None)
+
+
+VALUE_CHECKS = {"text": _is_text, "number": _is_number, "flag": _is_flag, "p": _is_p, "p_pair": _is_p_pair,
+                "cell": _is_cell, "cells": _is_cells, "named_cells": _is_named_cells, "cell_pairs": _is_cell_pairs,
+                "test": _is_test, "metric": _is_metric, "direction": _one_of(SIGN), "directions": _is_directions,
+                "expect": _one_of(EXPECT), "comparisons": _is_comparisons, "section": _one_of(SECTIONS)}
+"""How each type of value a claim's key may have (:class:`jaxnav.study.claims.Kind`) is checked:
+None, or what is wrong."""
+
+
+def _key_problems(entry, required: dict, optional: dict, ctx: dict) -> str | None:
+    """What is wrong with ``entry``'s keys: one missing or unknown, or a value of the wrong type."""
+    if not isinstance(entry, dict):
+        return "must be a mapping"
+    missing = [k for k in required if k not in entry]
+    if missing:
+        return f"missing key(s) {missing}"
+    unknown = sorted(set(entry) - set(required) - set(optional))
+    if unknown:
+        return f"unknown key(s) {unknown}; allowed {sorted({*required, *optional})}"
+    for key, kind in {**required, **optional}.items():
+        err = VALUE_CHECKS[kind](entry[key], ctx) if key in entry else None
+        if err:
+            return f"{key!r} {err}"
+    return None
+
+
+def claim_problem(entry, cells, tests) -> str | None:
+    """What is wrong with one claim entry, or None: its kind unknown, a key missing or unknown, a
+    cell, test or metric the spec or the evaluation does not have (defaults included)."""
+    ctx = {"cells": set(cells), "tests": set(tests)}
+    if not isinstance(entry, dict):
+        return "must be a mapping"
+    kind = KINDS.get(entry.get("kind"))
+    if kind is None:
+        return f"unknown kind {entry.get('kind')!r}; choose from {list(KINDS)}"
+    err = _key_problems(entry, {**COMMON, **kind.required}, {"section": "section", **kind.optional}, ctx)
+    if err:
+        return err
+    used = {k: DEFAULTS[k] for k in kind.optional if k in DEFAULTS and k not in entry}
+    return next((f"{k!r} (default {v!r}) {err}" for k, v in used.items()
+                 if (err := VALUE_CHECKS[kind.optional[k]](v, ctx))), None)
+
+
+def _check_claims(path: str, spec: dict) -> None:
+    """The spec's ``claims`` list, each entry checked (``SpecError`` names the entry)."""
+    entries = spec.get("claims", [])
+    if not isinstance(entries, list):
+        raise SpecError(f"{path}: 'claims' must be a list of claim entries")
+    cells = {*spec["cells"], *spec.get("baselines", [])}
+    names = set()
+    for i, entry in enumerate(entries):
+        label = f"claim {i}" + (f" {entry['name']!r}" if isinstance(entry, dict) and "name" in entry else "")
+        err = claim_problem(entry, cells, spec["tests"])
+        if err is None and entry["name"] in names:
+            err = "the name is used twice"
+        if err:
+            raise SpecError(f"{path}: {label}: {err}")
+        names.add(entry["name"])
 
 
 def _root(spec_path: str) -> str:
