@@ -38,10 +38,10 @@ tiers:
 # expected wall time divides by these, by cell name or a cell's `throughput` key, else `default`
 throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_isi: 4500, paper_full: 2500, default: 5500}
 
+# in this order the cells train and are the rows of the report's tables (a T-junction cell's in its own table)
 cells:
   base:          {config: configs/variants/base.yaml}
   base_a2c:      {config: configs/variants/base_a2c.yaml}
-  isi_gt:        {config: configs/variants/isi_gt.yaml, throughput: isi_gt}
   isi_a:         {config: configs/variants/isi_a.yaml}
   isi_b:         {config: configs/variants/isi_b.yaml}
   isi_c:         {config: configs/variants/isi_c.yaml}
@@ -51,8 +51,9 @@ cells:
   isi_a_tp:      {config: configs/variants/isi_a_tp.yaml}
   isi_a_tpe_is:  {config: configs/variants/isi_a_tpe_is.yaml}
   tp_is:         {config: configs/variants/tp_is.yaml}
-  isi_gt_tp_is:  {config: configs/variants/isi_gt_tp_is.yaml}
   full:          {config: configs/variants/full.yaml}
+  isi_gt:        {config: configs/variants/isi_gt.yaml, throughput: isi_gt}
+  isi_gt_tp_is:  {config: configs/variants/isi_gt_tp_is.yaml}
   full_gcn:      {config: configs/variants/full_gcn.yaml}
   full_sage:     {config: configs/variants/full_sage.yaml}
   # trained on the T-junction (the transfer claim compares it with full evaluated there)
@@ -61,8 +62,8 @@ cells:
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}
-  paper_full:    {config: configs/paper.yaml}
   paper_isi_a:   {config: configs/paper.yaml, overrides: {method.tp: none, method.interactivity: false}, throughput: paper_isi}
+  paper_full:    {config: configs/paper.yaml}
   paper_tp_is:   {config: configs/paper.yaml, overrides: {method.isi: none}, throughput: paper_full}
 
 # test conditions; each cell is evaluated on those that apply to it (a trait flip needs a policy

@@ -4,6 +4,7 @@ on hand-made summaries."""
 
 import copy
 import dataclasses
+import glob
 import json
 import math
 import os
@@ -346,6 +347,45 @@ def test_intention_flip_verdicts_and_table_follow_the_numbers():
     assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
     assert [v["verdict"] for v in CL.intention_verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}), CLAIMS)] == \
         [CL.UNMEASURED, CL.UNMEASURED]
+
+
+def test_every_variant_config_is_a_cell_of_the_spec():
+    cells = yaml.safe_load(open(SPEC))["cells"]
+    configs = {c["config"] for c in cells.values()}
+    variants = sorted(os.path.relpath(f, ROOT).replace(os.sep, "/")
+                      for f in glob.glob(os.path.join(ROOT, "configs", "variants", "*.yaml")))
+    assert variants and [v for v in variants if v not in configs] == [], "add a cell to studies/paper.yaml"
+
+
+def _finished(name, layout="four_way"):
+    """A finished summary as a cell leaves it, every figure 0.8 (two seeds)."""
+    rows = [{"p_aggressive": p, "per_seed": {m: [0.8, 0.8] for m in ("completion_rate", "collision_rate", "timeout_rate")}}
+            for p in (0.5, 0.7, 0.9)]
+    return {"cell": name, "status": "done", "method": f"M-{name}", "wall_seconds": 3600.0, "train_processes": 1,
+            "git_commit": "0123456789ab", "hardware": {}, "eval": {"p_sweep": rows},
+            "config": {"world": {"layout": layout}, "run": {"num_seeds": 2}, "ppo": {"total_env_steps": 100},
+                       "encoder": {"kind": "gat"}}}
+
+
+def test_every_cell_of_the_spec_reaches_a_report_table_in_the_spec_order(tmp_path):
+    spec = yaml.safe_load(open(SPEC))
+    spec["cells"]["brand_new"] = {"config": "configs/variants/base.yaml"}        # a cell the code has never heard of
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(spec, allow_unicode=True, sort_keys=False))
+    layouts = {n: (c.get("overrides") or {}).get("world.layout", "four_way") for n, c in spec["cells"].items()}
+    os.makedirs(tmp_path / "results" / "cells")
+    for name, layout in layouts.items():
+        (tmp_path / "results" / "cells" / f"{name}.json").write_text(json.dumps(_finished(name, layout)))
+    text = R.report_text(str(tmp_path / "results"), str(path), "default")
+    tables = text[text.index("\n## "):text.index("## Verdicts")]
+    assert [n for n in spec["cells"] if f"(`{n}`" not in tables] == []
+    headline = tables[:tables.index("\n## ", 1)]
+    rows = [n for n in spec["cells"] if f"(`{n}`)" in headline]
+    assert rows == [n for n, layout in layouts.items() if layout == "four_way"] and rows[-1] == "brand_new"
+    assert [headline.index(f"(`{n}`)") for n in rows] == sorted(headline.index(f"(`{n}`)") for n in rows)
+    # a finished cell the spec does not name still gets its rows, after the spec's cells
+    res = RS.Results({n: _finished(n) for n in ("zeta", "base", "alpha")}, order=["base"])
+    assert RS.method_cells(res) == ["base", "alpha", "zeta"]
 
 
 def test_learning_figure_has_a_panel_per_family_and_one_for_the_rest(tmp_path, monkeypatch):

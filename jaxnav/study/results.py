@@ -23,9 +23,6 @@ P_LEVELS = (0.5, 0.7, 0.9)
 LEARN_LEVEL = 0.80        # the completion rate whose first crossing measures learning speed
 STUCK_BELOW = 0.5         # a seed whose training completion ends below this stayed stuck
 
-METHOD_ORDER = ("base", "base_a2c", "isi_a", "isi_b", "isi_c", "isi_d", "isi_e", "isi_a_lstm", "isi_a_tp",
-                "isi_a_tpe_is", "tp_is", "full", "isi_gt", "isi_gt_tp_is", "full_gcn", "full_sage",
-                "paper_base", "paper_isi_gt", "paper_isi_a", "paper_full", "paper_tp_is")
 BASELINE_ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_knows_trait",
                   "planner_knows_intention", "planner_motion", "planner_motion_prior", "planner_informed")
 
@@ -45,13 +42,17 @@ def load_cells(results_dir: str) -> dict[str, dict]:
 
 
 class Results:
-    """Look-ups into the summaries: ``values(cell, test, p, metric)`` is the per-seed list."""
+    """Look-ups into the summaries: ``values(cell, test, p, metric)`` is the per-seed list.
 
-    def __init__(self, cells: dict[str, dict]):
+    ``order`` is the report's method order, the spec's ``cells`` (its cell names in the order of
+    the spec); a finished cell it does not name comes after them, by name, so no cell is left out."""
+
+    def __init__(self, cells: dict[str, dict], order=()):
         self.cells = cells
         self.baselines = cells.get("baselines", {}).get("eval", {})
         self.trained = {k: v for k, v in cells.items() if k != "baselines" and v.get("status") == "done"}
         self.failed = {k: v for k, v in cells.items() if k != "baselines" and v.get("status") != "done"}
+        self.order = tuple(order) + tuple(sorted(n for n in self.trained if n not in set(order)))
 
     def row(self, cell: str, test: str, p: float) -> dict | None:
         """The summary's row of ``cell`` under ``test`` at p(Aggressive) ``p``, or None."""
@@ -83,9 +84,9 @@ class Results:
         return self.trained[cell]["method"] if cell in self.trained else cell
 
 
-def method_cells(res: Results, names=METHOD_ORDER) -> list[str]:
-    """The finished four-way cells among ``names``, in that order: the rows of the report's tables."""
-    return [n for n in names if n in res.trained and res.trained[n]["config"]["world"]["layout"] == "four_way"]
+def method_cells(res: Results) -> list[str]:
+    """The finished four-way cells in the report's method order (``res.order``): the rows of its tables."""
+    return [n for n in res.order if n in res.trained and res.trained[n]["config"]["world"]["layout"] == "four_way"]
 
 
 def baseline_cells(res: Results) -> list[str]:

@@ -131,16 +131,24 @@ def pedestrians_table(res: Results) -> list[str]:
 
 
 def t_junction_table(res: Results) -> list[str]:
-    """The T-junction: each method trained there, the four-way cell transferred, the baselines."""
+    """The T-junction: Base and the full method trained there and transferred from the four-way,
+    any other cell trained on another layout than the four-way, the baselines."""
     rows = []
     pairs = [("full", "full_t_junction"), ("base", "base_t_junction")]
-    for four, tj in pairs:
-        for name, test, how in ((tj, "p_sweep", "trained on the T-junction"), (four, "t_junction", "transferred")):
-            if res.row(name, test, 0.5) is None:
-                continue
-            rows.append([f"{res.method(name)} (`{name}`)", how]
-                        + [fmt(res.values(name, test, p, m)) for p in P_LEVELS for m in ("completion_rate",)]
-                        + [fmt(res.values(name, test, 0.5, m)) for m in ("collision_rate", "timeout_rate")])
+    unpaired = [n for n in res.order if n in res.trained and n not in {c for p in pairs for c in p}
+                and res.trained[n]["config"]["world"]["layout"] != "four_way"]
+    there = {"t_junction": "trained on the T-junction"}
+    listed = [(name, test, how) for four, tj in pairs
+              for name, test, how in ((tj, "p_sweep", there["t_junction"]), (four, "t_junction", "transferred"))]
+    for n in unpaired:
+        layout = res.trained[n]["config"]["world"]["layout"]
+        listed.append((n, "p_sweep", there.get(layout, f"trained on `{layout}`")))
+    for name, test, how in listed:
+        if res.row(name, test, 0.5) is None:
+            continue
+        rows.append([f"{res.method(name)} (`{name}`)", how]
+                    + [fmt(res.values(name, test, p, m)) for p in P_LEVELS for m in ("completion_rate",)]
+                    + [fmt(res.values(name, test, 0.5, m)) for m in ("collision_rate", "timeout_rate")])
     for b in baseline_cells(res):
         if res.row(b, "t_junction", 0.5) is not None:
             rows.append([f"*{b}*", "scripted"] + [fmt(res.values(b, "t_junction", p, "completion_rate")) for p in P_LEVELS]
