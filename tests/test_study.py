@@ -367,7 +367,7 @@ def _finished(name, layout="four_way"):
                        "encoder": {"kind": "gat"}}}
 
 
-def test_every_cell_of_the_spec_reaches_a_report_table_in_the_spec_order(tmp_path):
+def test_every_cell_and_baseline_of_the_spec_reaches_a_report_table_in_the_spec_order(tmp_path):
     spec = yaml.safe_load(open(SPEC))
     spec["cells"]["brand_new"] = {"config": "configs/variants/base.yaml"}        # a cell the code has never heard of
     path = tmp_path / "spec.yaml"
@@ -376,16 +376,22 @@ def test_every_cell_of_the_spec_reaches_a_report_table_in_the_spec_order(tmp_pat
     os.makedirs(tmp_path / "results" / "cells")
     for name, layout in layouts.items():
         (tmp_path / "results" / "cells" / f"{name}.json").write_text(json.dumps(_finished(name, layout)))
+    policies = {b: _finished(b)["eval"] for b in reversed(spec["baselines"])}
+    (tmp_path / "results" / "cells" / "baselines.json").write_text(json.dumps({"cell": "baselines", "eval": policies}))
     text = R.report_text(str(tmp_path / "results"), str(path), "default")
     tables = text[text.index("\n## "):text.index("## Verdicts")]
     assert [n for n in spec["cells"] if f"(`{n}`" not in tables] == []
     headline = tables[:tables.index("\n## ", 1)]
     rows = [n for n in spec["cells"] if f"(`{n}`)" in headline]
     assert rows == [n for n, layout in layouts.items() if layout == "four_way"] and rows[-1] == "brand_new"
-    assert [headline.index(f"(`{n}`)") for n in rows] == sorted(headline.index(f"(`{n}`)") for n in rows)
-    # a finished cell the spec does not name still gets its rows, after the spec's cells
-    res = RS.Results({n: _finished(n) for n in ("zeta", "base", "alpha")}, order=["base"])
+    at = [headline.index(f"(`{n}`)") for n in rows] + [headline.index(f"| *{b}* |") for b in spec["baselines"]]
+    assert at == sorted(at)                       # the spec's cells, then its baselines, each in the spec's order
+    # a finished cell or a policy the spec does not name still gets its rows, after the spec's
+    res = RS.Results({**{n: _finished(n) for n in ("zeta", "base", "alpha")},
+                      "baselines": {"cell": "baselines", "eval": {b: {} for b in ("gap", "planner_x", "always_go")}}},
+                     order=["base"], baseline_order=["always_go", "gap"])
     assert RS.method_cells(res) == ["base", "alpha", "zeta"]
+    assert RS.baseline_cells(res) == ["always_go", "gap", "planner_x"]
 
 
 def test_learning_figure_has_a_panel_per_family_and_one_for_the_rest(tmp_path, monkeypatch):

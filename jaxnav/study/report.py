@@ -152,9 +152,10 @@ def _verdicts(res: Results, entries: list[dict]) -> list[str]:
 
 def report_text(results_dir: str, spec_path: str, tier: str) -> str:
     """``RESULTS.md``'s text from the summaries in ``results_dir`` and the spec at ``spec_path``
-    (its cells' order is the tables' row order; its claims are judged), deterministic."""
+    (its cells' and baselines' order is the tables' row order; its claims are judged),
+    deterministic."""
     spec = load_spec(spec_path)
-    res = Results(load_cells(results_dir), order=spec["cells"])
+    res = Results(load_cells(results_dir), order=spec["cells"], baseline_order=spec.get("baselines", []))
     lines = _header(res, spec_path, tier) + _sections(res) + _verdicts(res, spec.get("claims", []))
     return "\n".join(lines) + "\n"
 

@@ -23,8 +23,6 @@ P_LEVELS = (0.5, 0.7, 0.9)
 LEARN_LEVEL = 0.80        # the completion rate whose first crossing measures learning speed
 STUCK_BELOW = 0.5         # a seed whose training completion ends below this stayed stuck
 
-BASELINE_ORDER = ("always_go", "always_wait", "gap", "planner_blind", "planner_knows_trait",
-                  "planner_knows_intention", "planner_motion", "planner_motion_prior", "planner_informed")
 
 
 # ================================================================================================
@@ -45,14 +43,17 @@ class Results:
     """Look-ups into the summaries: ``values(cell, test, p, metric)`` is the per-seed list.
 
     ``order`` is the report's method order, the spec's ``cells`` (its cell names in the order of
-    the spec); a finished cell it does not name comes after them, by name, so no cell is left out."""
+    the spec), and ``baseline_order`` that of the scripted policies, the spec's ``baselines``; a
+    finished cell or a policy they do not name comes after them, by name, so none is left out."""
 
-    def __init__(self, cells: dict[str, dict], order=()):
+    def __init__(self, cells: dict[str, dict], order=(), baseline_order=()):
         self.cells = cells
         self.baselines = cells.get("baselines", {}).get("eval", {})
         self.trained = {k: v for k, v in cells.items() if k != "baselines" and v.get("status") == "done"}
         self.failed = {k: v for k, v in cells.items() if k != "baselines" and v.get("status") != "done"}
         self.order = tuple(order) + tuple(sorted(n for n in self.trained if n not in set(order)))
+        self.baseline_order = tuple(baseline_order) + tuple(sorted(b for b in self.baselines
+                                                                   if b not in set(baseline_order)))
 
     def row(self, cell: str, test: str, p: float) -> dict | None:
         """The summary's row of ``cell`` under ``test`` at p(Aggressive) ``p``, or None."""
@@ -90,8 +91,8 @@ def method_cells(res: Results) -> list[str]:
 
 
 def baseline_cells(res: Results) -> list[str]:
-    """The scripted policies and planners the summaries hold, in :data:`BASELINE_ORDER`."""
-    return [b for b in BASELINE_ORDER if b in res.baselines]
+    """The scripted policies and planners the summaries hold, in ``res.baseline_order``."""
+    return [b for b in res.baseline_order if b in res.baselines]
 
 
 def label(res: Results, name: str) -> str:
