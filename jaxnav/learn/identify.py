@@ -36,7 +36,7 @@ from jaxnav.files import atomic_write
 from jaxnav.learn import losses
 from jaxnav.policies import POLICIES, make_policy
 from jaxnav.sim import driver
-from jaxnav.sim.observation import PRESENT
+from jaxnav.sim.observation import OBS_DIM, PRESENT
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,7 +199,7 @@ def _trainer(env, cfg: IdentifyConfig, env_params):
 
     def init(key):
         k_enc, k_head, k_env = jax.random.split(key, 3)
-        obs0 = jnp.zeros((a, 7), jnp.float32)
+        obs0 = jnp.zeros((a, OBS_DIM), jnp.float32)
         enc_p = enc.init(k_enc, enc.initial_carry(a), obs0, jnp.zeros(a, bool))["params"]
         head_p = head.init(k_head, jnp.zeros((n, 2 * cfg.encoder.hidden)))["params"]
         params = {"encoder": enc_p, "isi": head_p}

@@ -24,7 +24,7 @@ from jaxnav.learn.rollout import training_worlds
 from jaxnav.learn.variants import make_encoder
 from jaxnav.sim import driver
 from jaxnav.sim import make as make_env
-from jaxnav.sim.observation import PRESENT
+from jaxnav.sim.observation import OBS_DIM, PRESENT
 
 
 @struct.dataclass
@@ -59,7 +59,7 @@ class Pretrainer:
         key = raw_key(key)
         cfg, a = self.cfg, self.env.num_agents
         k_enc, k_head, k_env, key = jax.random.split(key, 4)
-        obs0 = jnp.zeros((a, 7), jnp.float32)
+        obs0 = jnp.zeros((a, OBS_DIM), jnp.float32)
         carry1 = self.encoder.initial_carry(a)
         enc_p = self.encoder.init(k_enc, carry1, obs0, jnp.zeros(a, bool))["params"]
         emb = jnp.zeros((a, 2 * cfg.encoder.hidden), jnp.float32)

@@ -32,6 +32,7 @@ from jaxnav.learn.variants import (HIDINGS, INTENTION_FLIPS, ORACLE, Networks, h
 from jaxnav.sim import driver
 from jaxnav.sim.scenarios import batched_params
 from jaxnav.sim.driver import Observation, observe
+from jaxnav.sim.observation import PRESENT
 
 __all__ = ["Observation", "Transition", "act", "aux_forward", "aux_heads", "aux_sequence", "cf_forward",
            "initial_carry", "make_policy", "observe", "policy_variables", "reset_envs", "rollout"]
@@ -154,7 +155,7 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     aux: dict[str, Any] = {}
     if networks.aux_encoder is not None:
         carry["aux"], aux = aux_forward(cfg, networks, params["aux"], carry["aux"], obs, slot_reset)
-    present = obs[:, 6] > 0.5
+    present = obs[:, PRESENT] > 0.5
     mu_without = jnp.zeros((num, cfg.auxiliary.horizon, 2), jnp.float32)
     w = jnp.zeros((num,), jnp.float32)
     if networks.cf_encoder is not None:

@@ -16,7 +16,8 @@ One update (:meth:`Trainer.update`) is four named steps, each a method with its 
                         methods add the supervised losses here; a joint optimiser (ISI(e))
                         steps all params on the coupled loss.
 
-How a method is wired (optimiser groups, shared encoder, auxiliary weight) is read from its
+The losses these steps minimise over whole sequences are :mod:`jaxnav.learn.objectives`'s. How
+a method is wired (optimiser groups, shared encoder, auxiliary weight) is read from its
 :class:`jaxnav.methods.MethodSpec` (``cfg.spec``).
 """
 
@@ -29,12 +30,12 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxnav import nets
 from jaxnav.config import TrainConfig
-from jaxnav.learn import distill, distribute, losses, rollout as R, targets
+from jaxnav.learn import distill, distribute, objectives, rollout as R, targets
 from jaxnav.learn.keys import raw_key
-from jaxnav.learn.variants import Networks, build_networks, inferred_states
+from jaxnav.learn.variants import Networks, build_networks
 from jaxnav.sim import make as make_env
+from jaxnav.sim.observation import IS_VEHICLE, OBS_DIM, PRESENT
 
 
 @struct.dataclass
@@ -122,7 +123,7 @@ class Trainer:
         """Fresh trainable params ``{"actor", "critic", "aux"?}`` for one seed."""
         cfg, nw = self.cfg, self.networks
         n, a = cfg.world.n_vehicles, self.env.num_agents
-        obs = jnp.zeros((a, 7), jnp.float32).at[0, 4].set(1.0).at[0, 6].set(1.0)
+        obs = jnp.zeros((a, OBS_DIM), jnp.float32).at[0, IS_VEHICLE].set(1.0).at[0, PRESENT].set(1.0)
         k_pol, k_enc, k_isi, k_tp = jax.random.split(key, 4)
         params: dict = {}
         aux = {}
@@ -228,81 +229,23 @@ class Trainer:
         """The layout of a seed-stacked runner on the run's devices (``None``: one device)."""
         return self.placement(int(runner.update.shape[0])).runner_shardings(runner)
 
-    # -- sequences (for the update) ----------------------------------------------------------------
+    # -- sequences and losses (jaxnav.learn.objectives) ---------------------------------------------
     def _aux_sequence(self, aux_params, carry0, traj):
         """Auxiliary encoder + heads over a [T, b] sequence
         (:func:`jaxnav.learn.rollout.aux_sequence`). Returns dict of [T, b, ...] outputs."""
         return R.aux_sequence(self.cfg, self.networks, aux_params, carry0, traj.obs, traj.slot_reset)
 
     def _policy_sequence(self, params, carry0, traj, states, context):
-        """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]. ``context``
-        ([T, b, D] ego embeddings for shared-encoder methods) may be None."""
-        nw, spec = self.networks, self.spec
-        variables = R.policy_variables(params)
+        """:func:`jaxnav.learn.objectives.policy_sequence` of this method's networks."""
+        return objectives.policy_sequence(self.networks, self.spec, params, carry0, traj, states, context)
 
-        def inputs(obs, st, w, ctx):
-            return nw.policy.apply(variables, obs, st if spec.policy_sees_states else None,
-                                   w if spec.counterfactual else None, ctx, method=nets.Policy.inputs)
-
-        # the non-recurrent part (features, ordering / attention) for all T x b steps at once;
-        # only the LSTMs' recurrences are scanned (Policy.sequence)
-        x = nets.time_tiled(jax.vmap(jax.vmap(inputs)), (traj.obs, states, traj.interactivity, context))
-        _, logits, values = nw.policy.apply(variables, carry0, x, traj.episode_start, method=nets.Policy.sequence)
-        return logits, values
-
-    # -- losses --------------------------------------------------------------------------------------
     def _aux_loss(self, out, traj, tgt, tmask):
-        """Supervised losses over a [T, b] batch: ISI cross-entropy + ``cfg.auxiliary.tp_loss_weight`` x the
-        (interactivity-weighted) TP loss; ``info`` reports both unweighted."""
-        nw = self.networks
-        total = jnp.zeros(())
-        info = {}
-        if nw.isi_head is not None:
-            l_isi, i_isi = losses.isi_loss(out["trait_logits"], out["intention_logits"], traj.trait,
-                                           traj.intention, traj.vehicle_present)
-            total = total + l_isi
-            info.update(isi_loss=l_isi, **i_isi)
-        if nw.tp_head is not None:
-            mu = out["mu"]
-            a = mu.shape[-3]
-            mask = tmask & (jnp.arange(a) > 0)[:, None]
-            weights = None
-            if self.spec.tp == "weighted":
-                w = nets.interactivity(mu, traj.mu_without)            # [T, b, A]
-                valid = mask.any(-1)
-                mean_w = jnp.sum(jnp.where(valid, w, 0.0)) / jnp.maximum(valid.sum(), 1)
-                weights = jax.lax.stop_gradient(w / (mean_w + 1e-6))
-            l_tp = nets.trajectory_loss(mu, tgt, mask, weights)
-            sq = jnp.sum(jnp.square(jnp.where(mask[..., None], mu - tgt, 0.0)), -1)
-            ade = jnp.sum(jnp.sqrt(sq + 1e-12) * mask) / jnp.maximum(mask.sum(), 1)
-            total = total + self.cfg.auxiliary.tp_loss_weight * l_tp
-            info.update(tp_loss=l_tp, ade=ade)
-        return total, info
+        """:func:`jaxnav.learn.objectives.aux_loss` of this method."""
+        return objectives.aux_loss(self.cfg, self.networks, out, traj, tgt, tmask)
 
     def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask, ent_coef):
-        cfg, spec = self.cfg, self.spec
-        info = {}
-        context = None
-        states = traj.states_in
-        aux_total = jnp.zeros(())
-        if spec.shared_encoder:
-            out = self._aux_sequence(params["aux"], carry0["aux"], traj)
-            context = out["emb"][:, :, 0]
-            if spec.states("train") == "inferred":
-                states = inferred_states(out["trait_logits"], out["intention_logits"])
-            aux_total, info = self._aux_loss(out, traj, tgt, tmask)
-        logits, values = self._policy_sequence(params, carry0["policy"], traj, states, context)
-        if cfg.method.algo == "ppo":
-            l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.ppo.clip_eps, ent_coef)
-            l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
-        elif cfg.method.algo == "distill":
-            l_pi, i_pi = losses.distill_actor_loss(logits, traj.teacher_action, ent_coef)
-            l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
-        else:
-            l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, ent_coef)
-            l_v = losses.a2c_value_loss(values, ret)
-        total = l_pi + cfg.ppo.vf_coef * l_v + spec.aux_weight * aux_total
-        return total, {**info, **i_pi, "value_loss": l_v}
+        """:func:`jaxnav.learn.objectives.policy_loss` of this method."""
+        return objectives.policy_loss(self.cfg, self.networks, params, carry0, traj, adv, ret, tgt, tmask, ent_coef)
 
     # -- one update ----------------------------------------------------------------------------------
     def update(self, runner: Runner, _=None, env_params=None):
@@ -354,7 +297,7 @@ class Trainer:
         discount = cfg.gamma_step ** traj.sim_steps.astype(jnp.float32)       # gamma per decision
         adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], discount, cfg.gae_lambda,
                                final_values=traj.final_value)
-        present = traj.obs[..., 6] > 0.5
+        present = traj.obs[..., PRESENT] > 0.5
         tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.auxiliary.horizon)
         return traj, adv, ret, tgt, tmask
 
