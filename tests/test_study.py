@@ -286,7 +286,12 @@ def test_welch_is_scipys_and_the_verdicts_follow_the_numbers():
 def test_the_specs_claims_are_checked_and_a_new_entry_is_judged_by_its_kind(tmp_path):
     spec = yaml.safe_load(open(SPEC))
     assert [c["name"] for c in load_spec(SPEC)["claims"]] == [c["name"] for c in CLAIMS]
-    assert {c["kind"] for c in CLAIMS} == set(CL.KINDS)           # every kind is used by the paper's claims
+    kinds_table = open(os.path.join(ROOT, "docs", "study.md")).read().split("| kind | keys | holds when |")[1].split("\n\n")[0]
+    documented = re.findall(r"^\| `(\w+)` \|", kinds_table, re.MULTILINE)
+    assert documented == list(CL.KINDS) and {c["kind"] for c in CLAIMS} <= set(CL.KINDS)   # docs/study.md's table
+    at = {c["name"]: i for i, c in enumerate(CLAIMS)}
+    lstm, isi_b, cons, isi_e = (at[n] for n in ("ISI(a) beats ISI(a)-LSTM", "ISI(a) beats ISI(b)",
+                                                "Cons→Aggr: fewer collisions, more time-outs", "ISI(e) minor"))
 
     def refused(change, match):
         s = copy.deepcopy(spec)
@@ -298,16 +303,17 @@ def test_the_specs_claims_are_checked_and_a_new_entry_is_judged_by_its_kind(tmp_
 
     refused(lambda s: s["claims"][0].update(kind="triple"),
             r"claim 0 'ISI\(a\) \+76.9 % over Base': unknown kind 'triple'; choose from \['pair'")
-    refused(lambda s: s["claims"][2].update(b="isi_z"), r"claim 2 .*'b' names unknown cell 'isi_z'")
-    refused(lambda s: s["claims"][4].pop("a"), r"claim 4 'ISI\(a\) beats ISI\(b\)': missing key\(s\) \['a'\]")
-    refused(lambda s: s["claims"][4].update(metrc="trait_acc"), r"claim 4 .*unknown key\(s\) \['metrc'\]")
-    refused(lambda s: s["claims"][4].update(metric="trait_accuracy"), r"'metric' names unknown metric 'trait_accuracy'")
-    refused(lambda s: s["claims"][16].update(test="cons2agr"), r"claim 16 .*'test' names unknown test 'cons2agr'")
-    refused(lambda s: s["claims"][7]["compare"][1].update(b="nope"), r"claim 7 'ISI\(e\) minor': 'compare' comparison 1: "
-            r"'b' names unknown cell 'nope'")
-    refused(lambda s: s["claims"][16]["expect"].update(collision_rate="down"), r"'expect' must be one of \['higher'")
+    refused(lambda s: s["claims"][lstm].update(b="isi_z"), rf"claim {lstm} .*'b' names unknown cell 'isi_z'")
+    refused(lambda s: s["claims"][isi_b].pop("a"), rf"claim {isi_b} 'ISI\(a\) beats ISI\(b\)': missing key\(s\) \['a'\]")
+    refused(lambda s: s["claims"][isi_b].update(metrc="trait_acc"), rf"claim {isi_b} .*unknown key\(s\) \['metrc'\]")
+    refused(lambda s: s["claims"][isi_b].update(metric="trait_accuracy"), r"'metric' names unknown metric 'trait_accuracy'")
+    refused(lambda s: s["claims"][cons].update(test="cons2agr"), rf"claim {cons} .*'test' names unknown test 'cons2agr'")
+    refused(lambda s: s["claims"][isi_e]["compare"][1].update(b="nope"),
+            rf"claim {isi_e} 'ISI\(e\) minor': 'compare' comparison 1: 'b' names unknown cell 'nope'")
+    refused(lambda s: s["claims"][cons]["expect"].update(collision_rate="down"), r"'expect' must be one of \['higher'")
     refused(lambda s: s["claims"][1].update(section="appendix"), r"'section' must be one of \['claims', 'intention'\]")
-    refused(lambda s: s["claims"].append(dict(s["claims"][2])), r"claim 23 'ISI\(a\) beats ISI\(a\)-LSTM': the name is used twice")
+    refused(lambda s: s["claims"].append(dict(s["claims"][lstm])),
+            rf"claim {len(CLAIMS)} 'ISI\(a\) beats ISI\(a\)-LSTM': the name is used twice")
 
     def no_p_sweep(s):
         del s["tests"]["p_sweep"]

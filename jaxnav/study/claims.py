@@ -55,8 +55,8 @@ def _verdict(e: dict, measured: str, verdict: str, reason: str = "") -> dict:
 
 def _unmeasured(res: Results, e: dict, cells: list[str]) -> dict:
     """The verdict of a claim the tier cannot judge yet: the claim needs ``cells``; those of them
-    without a finished summary in ``res`` are named (all of them where all have one)."""
-    missing = [c for c in cells if c not in res.trained] or cells
+    without a finished summary (or baseline row) in ``res`` are named (all of them where all have one)."""
+    missing = [c for c in cells if c not in res.trained and c not in res.baselines] or cells
     return _verdict(e, f"cells missing: {', '.join(f'`{c}`' for c in missing)}", UNMEASURED,
                     "the tier has not run them")
 
@@ -123,7 +123,7 @@ def _family(res: Results, e: dict) -> dict:
     """``a`` beats every one of ``others`` (each shown); one of them shown better: does not hold."""
     a, others = e["a"], list(e["others"])
     pairs = {v: pair(res, a, v, _get(e, "test"), _get(e, "p"), _get(e, "metric")) for v in others}
-    if a not in res.trained or any(v not in res.trained or c is None for v, c in pairs.items()):
+    if any(c is None for c in pairs.values()):
         return _unmeasured(res, e, [a, *others])
     worse = [v for v, c in pairs.items() if shown(c["d"], c["p"], -1)]
     better = [v for v, c in pairs.items() if shown(c["d"], c["p"], +1)]
