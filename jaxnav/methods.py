@@ -25,7 +25,8 @@ encoder, so policy gradients reach that encoder; "separate" means the encoder se
 auxiliary heads and the policy keeps its own LSTM. Inferred states enter the policy as
 probabilities with ``stop_gradient``. ``w`` is the config's ``auxiliary.coupled_weight`` (0.1).
 
-Adding a method: one row here and one YAML in ``configs/variants/``.
+Adding a method: one row here (for new wiring), one YAML in ``configs/variants/`` and a cell in
+``studies/paper.yaml`` (``docs/extending.md``).
 """
 
 from __future__ import annotations

@@ -82,12 +82,13 @@ tests:
 baselines: [always_go, always_wait, gap, planner_blind, planner_knows_trait, planner_knows_intention,
             planner_motion, planner_motion_prior, planner_informed]
 
-# The paper's claims, each judged by the report on the finished cells (jaxnav/study/claims.py;
-# docs/study.md describes the kinds and their keys). An entry: the claim's short name, the
-# paper's words, a kind of comparison and its cells; unless an entry says otherwise, the test
-# condition is p_sweep, p(Aggressive) 0.5 and the metric completion_rate. `why_not` is the likely
-# reason the report gives where the claim is not shown; `opposite` where the reverse is shown.
-# `section: intention` puts a verdict in the report's intention section (beyond the paper).
+# The paper's claims, each judged by the report on the finished cells, in this order
+# (jaxnav/study/claims.py; docs/study.md describes the kinds and their keys, docs/extending.md
+# how to add a claim). An entry: the claim's short name, the paper's words, a kind of comparison
+# and its cells; unless an entry says otherwise, the test condition is p_sweep, p(Aggressive) 0.5
+# and the metric completion_rate. `why_not` is the likely reason the report gives where the claim
+# is not shown; `opposite` where the reverse is shown. `section: intention` puts a verdict in the
+# report's intention section (beyond the paper).
 claims:
   - name: ISI(a) +76.9 % over Base
     paper: Base+ISI(a) improves the average completion rate by 76.9 % over Base

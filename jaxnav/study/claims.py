@@ -6,8 +6,8 @@ metric, test condition and p(Aggressive). :func:`claims` judges every entry of o
 on the summaries; each verdict is a dict with ``claim``, ``paper``, ``measured`` (the numbers:
 means ± std over seeds, the difference, Welch's p), ``verdict`` (:data:`HOLDS`, :data:`PARTLY`,
 :data:`NOT` or :data:`UNMEASURED`) and ``reason``. The kinds and their keys are described in
-``docs/study.md``; :func:`jaxnav.study.spec.load_spec` checks every entry against
-:data:`KINDS` and refuses a bad one.
+``docs/study.md`` (adding a claim or a kind: ``docs/extending.md``);
+:func:`jaxnav.study.spec.load_spec` checks every entry against :data:`KINDS` and refuses a bad one.
 """
 
 from __future__ import annotations
