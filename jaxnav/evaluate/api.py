@@ -131,54 +131,78 @@ def evaluate(result, episodes: int = 1000, p_aggressive=None, layout: str | None
     if ps is None:
         ps = [float(np.asarray(base.p_aggressive))]
     env_params = batched_params(base, ps)
-
-    num_seeds = int(np.asarray(jax.tree.leaves(result.params)[0]).shape[0])
-    seed_idx = list(range(num_seeds)) if seeds is None else [int(s) for s in seeds]
-    if not seed_idx or any(s < 0 or s >= num_seeds for s in seed_idx):
-        raise ValueError(f"seeds must be indices in [0, {num_seeds}), got {seeds!r}")
-    cf_params = result.cf_params if spec.counterfactual else None
-
+    seed_idx = _seed_indices(result, seeds)
     max_steps = int(np.asarray(base.max_steps))
     fn = compiled_method(compiled_config(cfg), layout, manipulate, bool(greedy), max_steps,
                          queue_slots(slots, episodes, batch_size, devices))
     override = jnp.asarray(-1 if action_override is None else int(action_override), jnp.int32)
     _, key_repr = eval_key(key)
     keys = scenario_keys(episodes, key)
+    stats = _run_seeds(result, fn, env_params, seed_idx, keys, override, batch_size, devices)   # [P, S, E]
+    metrics = reduce_metrics(stats)
+    seconds = time.perf_counter() - t0
+    rows = []
+    for i, p in enumerate(ps):
+        row = _row_head(result, p, layout, bool(base.pedestrians), manipulate, episodes, len(seed_idx), greedy,
+                        key_repr, action_override)
+        rows.append(_with_metrics(row, metrics, i, spec, manipulate))
+    return EvalTable(rows=rows, seconds=seconds, episode_stats=stats)
+
+
+def _row_head(result, p, layout, pedestrians, manipulate, episodes, seeds, greedy, key_repr, action_override) -> dict:
+    """A table row's description of what was evaluated (method, world, manipulation, episodes,
+    seeds, greedy, key, checkpoint step; ``action_override`` when set)."""
+    row: dict[str, Any] = dict(
+        method=method_name(result), p_aggressive=p, layout=layout, pedestrians=pedestrians,
+        manipulate=manipulate, episodes=int(episodes), seeds=seeds, greedy=bool(greedy),
+        eval_key=key_repr, checkpoint_step=checkpoint_step(result))
+    if action_override is not None:
+        row["action_override"] = int(action_override)
+    return row
+
+
+def _run_seeds(result, fn, env_params, seed_idx, keys, override, batch_size, devices):
+    """The episode accumulators ``[P, S, E]`` of the compiled evaluation ``fn`` for each seed of
+    ``seed_idx`` on the scenarios ``keys``, in chunks of ``batch_size`` over ``devices``."""
+    cf_params = result.cf_params if result.cfg.spec.counterfactual else None
     per_seed = []
     for s in seed_idx:
         params = jax.tree.map(lambda x: np.asarray(x)[s], result.params)
         per_seed.append(in_chunks(lambda k: fn(params, cf_params, env_params, k, override), keys, batch_size, devices))
-    stats = jax.tree.map(lambda *xs: np.stack(xs, axis=1), *per_seed)          # [P, S, E]
-    metrics = reduce_metrics(stats)
-    seconds = time.perf_counter() - t0
+    return jax.tree.map(lambda *xs: np.stack(xs, axis=1), *per_seed)
 
-    nets_has_isi = spec.isi_head
-    nets_has_tp = spec.tp_head
-    rows = []
-    for i, p in enumerate(ps):
-        row: dict[str, Any] = dict(
-            method=method_name(result), p_aggressive=p, layout=layout, pedestrians=bool(base.pedestrians),
-            manipulate=manipulate, episodes=int(episodes), seeds=len(seed_idx), greedy=bool(greedy),
-            eval_key=key_repr, checkpoint_step=checkpoint_step(result))
-        if action_override is not None:
-            row["action_override"] = int(action_override)
-        per_seed = {}
-        for m in METRICS:
-            if m in ("trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near") and not nets_has_isi:
-                v = None
-            elif m in ("ade", "fde") and not nets_has_tp:
-                v = None
-            elif m == "flip_frac" and manipulate not in FLIPS:
-                v = None
-            else:
-                v = np.asarray(metrics[m][i], np.float64)
-            if v is None:
-                row[f"{m}_mean"] = row[f"{m}_std"] = None
-                continue
-            finite = v[np.isfinite(v)]
-            row[f"{m}_mean"] = float(finite.mean()) if finite.size else float("nan")
-            row[f"{m}_std"] = float(finite.std()) if finite.size else float("nan")
-            per_seed[m] = [float(x) for x in v]
-        row["per_seed"] = per_seed
-        rows.append(row)
-    return EvalTable(rows=rows, seconds=seconds, episode_stats=stats)
+
+def _seed_indices(result, seeds) -> list[int]:
+    """The run's seeds to evaluate: ``seeds`` checked against the seeds ``result`` holds (all by
+    default); a ``ValueError`` for an index out of range or none at all."""
+    num_seeds = int(np.asarray(jax.tree.leaves(result.params)[0]).shape[0])
+    seed_idx = list(range(num_seeds)) if seeds is None else [int(s) for s in seeds]
+    if not seed_idx or any(s < 0 or s >= num_seeds for s in seed_idx):
+        raise ValueError(f"seeds must be indices in [0, {num_seeds}), got {seeds!r}")
+    return seed_idx
+
+
+def _with_metrics(row: dict, metrics: dict, i: int, spec, manipulate: str) -> dict:
+    """``row`` with ``<metric>_mean`` / ``_std`` over the seeds (finite values) of every metric
+    of :data:`METRICS` (``metrics[name][i]``: world ``i``'s ``[S]``) and ``per_seed``; a
+    metric the method does not have (inference without an ISI head, ADE/FDE without a TP head,
+    ``flip_frac`` without a flip) is ``None``."""
+    per_seed = {}
+    for m in METRICS:
+        if m in ("trait_acc", "intention_acc", "trait_acc_near", "intention_acc_near") and not spec.isi_head:
+            v = None
+        elif m in ("ade", "fde") and not spec.tp_head:
+            v = None
+        elif m == "flip_frac" and manipulate not in FLIPS:
+            v = None
+        else:
+            v = np.asarray(metrics[m][i], np.float64)
+        if v is None:
+            row[f"{m}_mean"] = row[f"{m}_std"] = None
+            continue
+        finite = v[np.isfinite(v)]
+        row[f"{m}_mean"] = float(finite.mean()) if finite.size else float("nan")
+        row[f"{m}_std"] = float(finite.std()) if finite.size else float("nan")
+        per_seed[m] = [float(x) for x in v]
+    row["per_seed"] = per_seed
+    return row

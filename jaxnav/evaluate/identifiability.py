@@ -21,6 +21,9 @@ from jaxnav.sim.observation import PRESENT
 from jaxnav.sim.scenarios import scenario_reset_keys, scenario_step_keys
 
 STAND_M = 0.01       # m moved in one 0.1 s step below which a vehicle counts as standing (0.1 m/s)
+#: the vehicle-step groups of :func:`heldout_accuracy` (the suffixes of its keys)
+GROUPS = ("", "_near", "_near_horizontal", "_near_vertical", "_near_horizontal_seen",
+          "_near_vertical_front_standing", "_near_vertical_queued_standing", "_near_vertical_moving")
 
 
 def standing_and_front(pos, prev_pos, present, fresh, vertical):
@@ -60,8 +63,7 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
     steps = int(np.asarray(env_params.max_steps)) if max_steps is None else int(max_steps)
     ego_policy, privileged = make_policy(cfg.ego_policy, env, env_params)
     vertical = jnp.asarray(lane_arrays(env.layout, n)["vertical"])             # [N] static
-    groups = ("", "_near", "_near_horizontal", "_near_vertical", "_near_horizontal_seen",
-              "_near_vertical_front_standing", "_near_vertical_queued_standing", "_near_vertical_moving")
+    groups = GROUPS
     seen_steps = int(round(cfg.seen_s / DT))
 
     k = cfg.observe_every
@@ -114,10 +116,15 @@ def heldout_accuracy(env, env_params, params, keys, cfg: IdentifyConfig = Identi
                                          privileged=privileged)
         return {k: v.sum() for k, v in acc.items() if k != "alive"}
 
-    tot = jax.tree.map(int, jax.jit(run)(keys))
+    return _accuracies(jax.tree.map(int, jax.jit(run)(keys)))
+
+
+def _accuracies(tot: dict) -> dict:
+    """:func:`heldout_accuracy`'s result from its counts: per group of :data:`GROUPS` the vehicle
+    steps ``n``, correct traits ``t`` and intentions ``i`` as accuracies (NaN without steps)."""
     ratio = lambda x, d: x / d if d else float("nan")
     out = {}
-    for g in groups:
+    for g in GROUPS:
         out["trait_acc" + g] = ratio(tot["t" + g], tot["n" + g])
         out["intention_acc" + g] = ratio(tot["i" + g], tot["n" + g])
         out["vehicle_steps" + g] = tot["n" + g]

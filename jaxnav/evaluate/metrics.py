@@ -110,30 +110,43 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
         out["flipped"] = stats["flipped"] + a_i * (rec["flipped"] & rec["flip_eligible"] & veh).sum()
         out["flipped_other"] = stats["flipped_other"] + a_i * (rec["flipped"] & ~rec["flip_eligible"] & veh).sum()
     if "mu" in rec:
-        # ring buffer: the prediction made at step u lives in slot u % T_f
-        pred, ring_valid = stats["pred"], stats["pred_valid"]
-        horizon = pred.shape[0]
-        j = jnp.arange(horizon)
-        slots = (t - 1 - j) % horizon                                      # made j+1 steps ago
-        pv = ring_valid[slots] & present[None] & ~new[None] & alive        # [T_f, A]
-        at_t = pred[slots, :, j]                                           # [T_f, A, 2] (h = j+1)
-        err = jnp.sqrt(jnp.sum(jnp.square(at_t - rec["true_pos"][None]), -1))
-        out["ade_sum"] = stats["ade_sum"] + jnp.sum(jnp.where(pv, err, 0.0))
-        out["ade_count"] = stats["ade_count"] + pv.sum()
-        out["fde_sum"] = stats["fde_sum"] + jnp.sum(jnp.where(pv[-1], err[-1], 0.0))
-        out["fde_count"] = stats["fde_count"] + pv[-1].sum()
-        not_ego = jnp.arange(present.shape[0]) > 0
-        w = t % horizon                                  # = slots[-1]: the oldest, now used up
-        out["pred"] = jax.lax.dynamic_update_index_in_dim(pred, rec["mu"].astype(jnp.float32), w, 0)
-        out["pred_valid"] = jax.lax.dynamic_update_index_in_dim(pv[slots], present & not_ego & alive, w, 0)
+        out.update(_fold_predictions(stats, rec, t, present, new, alive))
     if "contact" in rec:
-        c = rec["contact"].astype(bool) & rec["collision"] & alive               # [A]
-        cv, vert, not_yield = c[1:1 + n], rec["vertical"].astype(bool), rec["intention"] == 1
-        hits = (c[1 + n:].any(), (cv & vert).any(), (cv & ~vert & ~not_yield).any(), (cv & ~vert & not_yield).any())
-        for k, h in zip(HIT_KINDS, hits):
-            out[k] = stats[k] | h
+        out.update(_fold_hits(stats, rec, alive, n))
     out["alive"] = alive & ~rec["done"]
     return out
+
+
+def _fold_predictions(stats: dict, rec: dict, t, present, new, alive) -> dict:
+    """:func:`update_stats`' prediction accumulators after step ``t``: the predictions that come
+    due at ``t`` scored (``ade_*``, ``fde_*``) and ``rec["mu"]`` stored in the ring buffer."""
+    out = {}
+    # ring buffer: the prediction made at step u lives in slot u % T_f
+    pred, ring_valid = stats["pred"], stats["pred_valid"]
+    horizon = pred.shape[0]
+    j = jnp.arange(horizon)
+    slots = (t - 1 - j) % horizon                                      # made j+1 steps ago
+    pv = ring_valid[slots] & present[None] & ~new[None] & alive        # [T_f, A]
+    at_t = pred[slots, :, j]                                           # [T_f, A, 2] (h = j+1)
+    err = jnp.sqrt(jnp.sum(jnp.square(at_t - rec["true_pos"][None]), -1))
+    out["ade_sum"] = stats["ade_sum"] + jnp.sum(jnp.where(pv, err, 0.0))
+    out["ade_count"] = stats["ade_count"] + pv.sum()
+    out["fde_sum"] = stats["fde_sum"] + jnp.sum(jnp.where(pv[-1], err[-1], 0.0))
+    out["fde_count"] = stats["fde_count"] + pv[-1].sum()
+    not_ego = jnp.arange(present.shape[0]) > 0
+    w = t % horizon                                  # = slots[-1]: the oldest, now used up
+    out["pred"] = jax.lax.dynamic_update_index_in_dim(pred, rec["mu"].astype(jnp.float32), w, 0)
+    out["pred_valid"] = jax.lax.dynamic_update_index_in_dim(pv[slots], present & not_ego & alive, w, 0)
+    return out
+
+
+def _fold_hits(stats: dict, rec: dict, alive, n: int) -> dict:
+    """:func:`update_stats`' ``hit_*`` flags (:data:`HIT_KINDS`) after a transition: what the ego's
+    footprint overlapped (``rec["contact"]``) when the transition was a collision."""
+    c = rec["contact"].astype(bool) & rec["collision"] & alive               # [A]
+    cv, vert, not_yield = c[1:1 + n], rec["vertical"].astype(bool), rec["intention"] == 1
+    hits = (c[1 + n:].any(), (cv & vert).any(), (cv & ~vert & ~not_yield).any(), (cv & ~vert & not_yield).any())
+    return {k: stats[k] | h for k, h in zip(HIT_KINDS, hits)}
 
 
 def episode_stats(records: dict, horizon: int | None = None) -> dict:
