@@ -7,7 +7,9 @@ import re
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAGES = sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))
-HISTORY = re.compile(r"\bsessions? \d|\bsession-\d|(?<![\w`/])#\d{1,3}\b|\bissue \d", re.IGNORECASE)
+# comparisons with earlier versions belong in CHANGELOG.md (not a page this checks)
+HISTORY = re.compile(r"\bsessions? \d|\bsession-\d|(?<![\w`/])#\d{1,3}\b|\bissue \d|\bprevious implementation\b",
+                     re.IGNORECASE)
 
 
 def _read(path):
@@ -37,6 +39,7 @@ def test_no_development_history_in_docs_code_or_configs():
     hits = [f"{os.path.relpath(f, ROOT)}: {m.group(0)!r}" for f in files for m in HISTORY.finditer(_read(f))]
     assert not hits, hits
     assert HISTORY.search("as measured in session 23") and not HISTORY.search("issue tracker")
+    assert HISTORY.search("1.42× the previous implementation paired")
 
 
 def test_where_to_change_what_names_every_module():
