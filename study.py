@@ -14,6 +14,9 @@ recorded as failed (the error names the updates) and the study goes on.
   --fresh           retrain the --only cells even if they have finished summaries
   --loggers NAME .. every cell's run.loggers: csv (always on), tensorboard, wandb (live curves
                     of each cell under its run directory; docs/loggers.md)
+  --paired          for the --only cells (finished, their run directories still here): pair each
+                    seed's episodes with planner_motion's at p(Aggressive) 0.5 and 0.9 and add
+                    where the learner loses to the cell's summary (jaxnav.evaluate.paired)
   --compare DIR     compare the summaries in DIR (a retraining, e.g. ``--only CELL --results DIR``)
                     with those of the tier (or ``--results``): every figure against twice the
                     pooled seed std; exit status 1 when one is outside it
@@ -38,6 +41,8 @@ def parse_args(argv=None):
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--report", action="store_true")
     ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--paired", action="store_true", help="add the paired comparison with planner_motion to "
+                    "the --only cells' finished summaries")
     ap.add_argument("--compare", default=None, metavar="DIR", help="a results directory to compare with the tier's")
     ap.add_argument("--results", default=None, help="summaries and report (default: results/<tier>)")
     ap.add_argument("--runs", default="runs/study", help="run directories (default: runs/study)")
@@ -47,6 +52,8 @@ def parse_args(argv=None):
     args = ap.parse_args(argv)
     if args.fresh and not args.only:
         ap.error("--fresh retrains the cells named by --only")
+    if args.paired and not args.only:
+        ap.error("--paired adds the paired comparison to the cells named by --only")
     return args
 
 
@@ -108,6 +115,17 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.report:
+        print(f"-> {write_report(results_dir, args.spec, args.tier)}")
+        return 0
+    if args.paired:
+        from jaxnav.study.cells import add_paired
+        try:
+            for c in p.cells:
+                add_paired(c, p, results_dir)
+                print(f"{c.name}: paired with planner_motion -> {cell_path(results_dir, c.name)}", flush=True)
+        except FileNotFoundError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         print(f"-> {write_report(results_dir, args.spec, args.tier)}")
         return 0
     print_plan(p, results_dir, fresh=args.fresh)

@@ -59,6 +59,10 @@ cells:
   # trained on the T-junction (the transfer claim compares it with full evaluated there)
   full_t_junction:  {config: configs/variants/full.yaml, overrides: {world.layout: t_junction}}
   base_t_junction:  {config: configs/variants/base.yaml, overrides: {world.layout: t_junction}, throughput: base}
+  # beyond the paper: the networks of Base and Base+ISI(a) distilled from planner_informed on the
+  # states they visit (docs/distillation.md): what the architecture can represent
+  distill_informed:       {config: configs/variants/distill_informed.yaml}
+  distill_informed_isi_a: {config: configs/variants/distill_informed_isi_a.yaml}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}

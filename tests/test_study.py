@@ -523,3 +523,27 @@ def test_a_retrained_cell_is_compared_figure_by_figure_against_twice_the_pooled_
     assert "configs differ in: world.layout" in capsys.readouterr().out
     assert study_cli.main(args + [str(again), "--only", "isi_a"]) == 2          # not retrained: named
     assert "isi_a" in capsys.readouterr().err
+
+
+def test_paired_adds_where_the_learner_loses_to_a_finished_cell(smoke, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    results, runs = smoke
+    out = str(tmp_path / "results")
+    shutil.copytree(results, out)
+    monkeypatch.setattr(C, "PAIRED_AGAINST", "always_go")      # a cheap reference policy for the test
+    monkeypatch.setattr(C, "PAIRED_P", (0.5,))
+    assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", out, "--runs", runs, "--only", "base",
+                           "--paired"]) == 0
+    s = C.read_summary(out, "base")
+    t = s["paired"]["0.5"]
+    assert s["paired"]["against"] == "always_go" and t["episodes"] == 8          # 8 scenarios x 1 seed
+    assert sum(t["pairs"].values()) == pytest.approx(1.0)
+    row = s["eval"]["p_sweep"][0]
+    assert t["learner"]["goal"] == pytest.approx(row["completion_rate_mean"])    # the same episodes
+    text = open(os.path.join(out, "RESULTS.md")).read()
+    section = text[text.index("## Where the learners lose"):]
+    assert "| Base (`base`) | 0.5 |" in section
+    assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", str(tmp_path / "empty"), "--runs", runs,
+                           "--only", "base", "--paired"]) == 2              # no finished summary there
+    assert "no finished summary" in capsys.readouterr().err

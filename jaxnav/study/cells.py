@@ -24,6 +24,7 @@ import numpy as np
 from jaxnav import checkpoint
 from jaxnav.evaluate import evaluate, render
 from jaxnav.evaluate.baselines import evaluate_policy
+from jaxnav.evaluate.paired import paired
 from jaxnav.evaluate.metrics import METRICS
 from jaxnav.files import atomic_write
 from jaxnav.learn import distribute
@@ -217,6 +218,35 @@ def run_cell(cell: Cell, plan: Plan, results_dir: str, quiet: bool = True, on_ch
                "train_processes": processes + 1, "figure": figure, "eval_seconds": t_eval,
                "wall_seconds": before + t_train + t_eval,
                "peak_rss_mib": mem.peak, "curve": _curve(result.metrics, cfg.run.num_seeds), "eval": evals}
+    _write(results_dir, cell.name, summary)
+    return summary
+
+
+PAIRED_AGAINST = "planner_motion"
+PAIRED_P = (0.5, 0.9)
+
+
+def paired_summary(result, episodes: int) -> dict:
+    """A trained cell's episodes paired with :data:`PAIRED_AGAINST`'s on ``episodes`` fixed
+    scenarios at each p(Aggressive) of :data:`PAIRED_P` (:func:`jaxnav.evaluate.paired.paired`,
+    every seed): ``{"against", "0.5": tables, "0.9": tables}``, where the learner loses."""
+    out = {"against": PAIRED_AGAINST}
+    for p in PAIRED_P:
+        out[f"{p:g}"] = paired(result, against=PAIRED_AGAINST, episodes=episodes, p_aggressive=p).tables()
+    return out
+
+
+def add_paired(cell: Cell, plan: Plan, results_dir: str) -> dict:
+    """Add :func:`paired_summary` to the finished summary of ``cell`` from its run directory
+    (which must still be on this machine); returns the summary. Raises ``FileNotFoundError`` for a
+    cell without a finished summary or a run directory."""
+    summary = read_summary(results_dir, cell.name)
+    if summary is None or summary.get("status") != "done":
+        raise FileNotFoundError(f"cell {cell.name!r} has no finished summary in {results_dir}")
+    run_dir = os.path.join(cell.cfg.run.run_dir, cell.cfg.run.name)
+    if not checkpoint.all_steps(os.path.join(run_dir, "checkpoints")):
+        raise FileNotFoundError(f"cell {cell.name!r}: no run directory with checkpoints at {run_dir}")
+    summary = {**summary, "paired": paired_summary(run_dir, plan.episodes)}
     _write(results_dir, cell.name, summary)
     return summary
 

@@ -14,6 +14,7 @@ FAMILIES = (
     ("the GNN variants", ("full", "full_gcn", "full_sage")),
     ("the paper's protocol (0.1 s decisions, flat input)", ("paper_base", "paper_isi_gt", "paper_isi_a",
                                                             "paper_full", "paper_tp_is")),
+    ("distilled from planner_informed", ("distill_informed", "distill_informed_isi_a")),
 )
 """The panels of the learning-curve figure: a family of methods each (a cell may be in several;
 a trained cell in none gets an ``other cells`` panel)."""

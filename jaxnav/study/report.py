@@ -24,7 +24,7 @@ from jaxnav.study.figures import learning_figure
 from jaxnav.study.results import ALPHA, LEARN_LEVEL, STUCK_BELOW, Results, load_cells, table
 from jaxnav.study.spec import load_spec
 from jaxnav.study.tables import (gnn_table, headline, intention_table, learning_table, manipulation_table,
-                                 outcomes_table, pedestrians_table, robustness_table, shared_text,
+                                 outcomes_table, paired_table, pedestrians_table, robustness_table, shared_text,
                                  t_junction_table)
 
 NONE_MEASURED = "(no finished cell of this tier measures it)"
@@ -109,6 +109,9 @@ def _sections(res: Results) -> list[str]:
         ("With and without pedestrians", "Fig. 10: trained with pedestrians, tested without", pedestrians_table(res)),
         ("The GNN variants", "Fig. 11", gnn_table(res)),
         ("The T-junction", "Fig. 12: trained there, and transferred from the four-way", t_junction_table(res)),
+        ("Where the learners lose", "beyond the paper: each seed's episodes paired with planner_motion's on the "
+         "same fixed scenarios (`python study.py --only CELL --paired`, `jaxnav.evaluate.paired`; shares of the "
+         "paired episodes; docs/losses.md)", paired_table(res)),
     ]
     lines = []
     for title, what, rows in sections:

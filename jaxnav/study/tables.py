@@ -166,3 +166,34 @@ def gnn_table(res: Results) -> list[str]:
                         + [fmt(res.values(n, "p_sweep", 0.5, m)) for m in ("trait_acc", "intention_acc")])
     return table(["method (encoder)", *(f"completion {p}" for p in P_LEVELS), "trait acc 0.5", "intention acc 0.5"],
                  rows)
+
+
+def paired_table(res: Results) -> list[str]:
+    """Each cell with a paired comparison (its summary's ``paired``,
+    :func:`jaxnav.study.cells.paired_summary`): per p(Aggressive), the share of paired episodes
+    both complete, the learner times out or collides where the planner completes, the planner
+    fails; what the learner hit most; of the vehicles it waited for (nearest its conflict point
+    at the planner's go time) the share standing still and the share yielding; the median time
+    it stood in those time-outs."""
+    rows = []
+    for n in method_cells(res):
+        paired = res.trained[n].get("paired")
+        if not paired:
+            continue
+        for p in sorted(k for k in paired if k != "against"):
+            t = paired[p]
+            pairs, hits, waits = t["pairs"], t["collisions"], t["timeouts"]
+            kind = max(hits["kind"].items(), key=lambda kv: kv[1]) if hits["count"] else None
+            wf = waits["waited_for"]
+            rows.append([label(res, n), p, f"{pairs['goal|goal']:.3f}", f"{pairs['timeout|goal']:.3f}",
+                         f"{pairs['collision|goal']:.3f}", f"{1.0 - t['reference']['goal']:.3f}",
+                         f"{kind[0]} ({kind[1]:.0%})" if kind else "–",
+                         f"{_share(wf.get('stopped'))} / {_share(wf['kind'].get('priority vehicle, yielding'))}"
+                         if wf["count"] else "–",
+                         "–" if waits["wait_s_median"] is None else f"{waits['wait_s_median']:.1f}"])
+    return table(["method", "p(Aggr.)", "both complete", "times out, planner completes", "collides, planner completes",
+                  "planner fails", "what it hit most", "waited for: standing / yielding", "median time stood s"], rows)
+
+
+def _share(v) -> str:
+    return "–" if v is None else f"{v:.0%}"
