@@ -34,9 +34,10 @@ tiers:
 # simulator steps per second of training, all seeds together, on the 2-core CPU: what the default
 # tier's cells took (3 seeds x 5e6 steps over their summary's train_seconds; isi_gt and isi_a ran
 # beside other work), and the paper protocol's (a decision every 0.1 s: its Base and Base+ISI(GT)
-# 3e7 steps in 0.58 h; its full method 1.9e7 steps in 2.2 h, pre-training included); the plan's
-# expected wall time divides by these, by cell name or a cell's `throughput` key, else `default`
-throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_isi: 4500, paper_full: 2500, default: 5500}
+# 3e7 steps in 0.58 h; its Base+ISI(a) 3e7 steps in 2.0 h beside other work; its full method 1.9e7
+# steps in 2.2 h, pre-training included); the plan's expected wall time divides by these, by cell
+# name or a cell's `throughput` key, else `default`
+throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_isi: 4200, paper_full: 2500, default: 5500}
 
 # in this order the cells train and are the rows of the report's tables (a T-junction cell's in its own table)
 cells:
@@ -180,6 +181,32 @@ claims:
     a: full
     b: tp_is
     why_not: *observable
+  # the same claims under the paper's own protocol (configs/paper.yaml), judged on the paper tier's cells
+  - name: ISI(a) +76.9 % over Base, the paper's protocol
+    section: paper_protocol
+    paper: Base+ISI(a) improves the average completion rate by 76.9 % over Base
+    kind: pair
+    a: paper_isi_a
+    b: paper_base
+    size: 0.769
+    opposite: Base is better
+    why_not: *observable
+  - name: ISI adds beside TP+IS, the paper's protocol
+    section: paper_protocol
+    paper: Base+ISI(a)+TP+IS beats Base+TP+IS
+    kind: pair
+    a: paper_full
+    b: paper_tp_is
+    why_not: *observable
+  - name: Time-outs dominate the non-ISI failures at p 0.9, the paper's protocol
+    section: paper_protocol
+    paper: at p(Aggressive) 0.9 most failures of the methods without ISI(a) are time-outs
+    kind: dominates
+    cells: [paper_base, paper_tp_is]
+    metric: timeout_rate
+    over: collision_rate
+    p: 0.9
+    why_not: collisions are the larger share for some of them
   - name: Learning faster and more stable with ISI
     paper: policy learning is faster and more stable with internal state inference
     kind: learning

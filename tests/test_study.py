@@ -311,7 +311,7 @@ def test_the_specs_claims_are_checked_and_a_new_entry_is_judged_by_its_kind(tmp_
     refused(lambda s: s["claims"][isi_e]["compare"][1].update(b="nope"),
             rf"claim {isi_e} 'ISI\(e\) minor': 'compare' comparison 1: 'b' names unknown cell 'nope'")
     refused(lambda s: s["claims"][cons]["expect"].update(collision_rate="down"), r"'expect' must be one of \['higher'")
-    refused(lambda s: s["claims"][1].update(section="appendix"), r"'section' must be one of \['claims', 'intention'\]")
+    refused(lambda s: s["claims"][1].update(section="appendix"), r"'section' must be one of \['claims', 'paper_protocol', 'intention'\]")
     refused(lambda s: s["claims"].append(dict(s["claims"][lstm])),
             rf"claim {len(CLAIMS)} 'ISI\(a\) beats ISI\(a\)-LSTM': the name is used twice")
 
@@ -547,3 +547,17 @@ def test_paired_adds_where_the_learner_loses_to_a_finished_cell(smoke, tmp_path,
     assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--results", str(tmp_path / "empty"), "--runs", runs,
                            "--only", "base", "--paired"]) == 2              # no finished summary there
     assert "no finished summary" in capsys.readouterr().err
+
+
+def test_the_paper_protocol_verdicts_show_once_their_cells_are_measured():
+    entries = load_spec(SPEC)["claims"]
+    protocol = [e for e in entries if e.get("section") == "paper_protocol"]
+    assert {e["name"] for e in protocol} >= {"ISI(a) +76.9 % over Base, the paper's protocol"}
+    without = "\n".join(R._verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}), entries))
+    assert "### Under the paper's own protocol" not in without
+    res = RS.Results({"paper_base": _cell("paper_base", [0.0, 0.0, 0.0]),
+                      "paper_isi_a": _cell("paper_isi_a", [0.72, 0.74, 0.69])})
+    text = "\n".join(R._verdicts(res, entries))
+    assert "### Under the paper's own protocol" in text
+    row = next(line for line in text.splitlines() if line.startswith("| ISI(a) +76.9 % over Base, the paper's protocol"))
+    assert "relative: unbounded (paper_base completion 0)" in row and "**holds**" in row

@@ -25,8 +25,10 @@ HOLDS, PARTLY, NOT, UNMEASURED = "holds", "partly", "does not hold", "not measur
 NOISE = "the difference is inside the seed noise"
 OPPOSITE = "the opposite is shown"
 UNTESTED = "the cells' summaries predate the test condition"
-SECTIONS = ("claims", "intention")
-"""Where a verdict is shown: the claims table, or the intention flips' section (beyond the paper)."""
+SECTIONS = ("claims", "paper_protocol", "intention")
+"""Where a verdict is shown: the claims table, the same claims under the paper's own protocol (a
+table shown once one of its entries is measured), or the intention flips' section (beyond the
+paper)."""
 DEFAULTS = {"test": "p_sweep", "p": 0.5, "metric": "completion_rate", "against": "p_sweep"}
 """The value of a key an entry leaves out (where its kind has the key)."""
 SIGN = {"higher": +1, "lower": -1}
@@ -103,8 +105,9 @@ def _pair(res: Results, e: dict) -> dict:
     text = _cmp_text(res, a, b, c, _label(metric))
     why_not, opposite = e.get("why_not", ""), e.get("opposite", OPPOSITE)
     if "size" in e:
-        rel = c["d"] / max(float(np.mean(c["b"])), 1e-9)
-        text += f"; relative {rel:+.1%}"
+        base = float(np.mean(c["b"]))
+        rel = c["d"] / base if base > 0 else (math.inf if c["d"] > 0 else 0.0)
+        text += f"; relative {rel:+.1%}" if base > 0 else f"; relative: unbounded ({res.method(b)} {_label(metric)} 0)"
         if not shown(c["d"], c["p"], +1):
             return _verdict(e, text, NOT, _join(NOISE if not shown(c["d"], c["p"], -1) else opposite, why_not))
         if rel >= e["size"] / 2:

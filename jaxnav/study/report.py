@@ -141,6 +141,14 @@ def _verdicts(res: Results, entries: list[dict]) -> list[str]:
     verdicts = claims(res, entries)
     lines += [verdict_count(verdicts), ""]
     lines += table(["claim", "the paper says", "jaxnav measured", "verdict", "likely reason"], _verdict_rows(verdicts))
+    protocol = claims(res, entries, section="paper_protocol")
+    if any(c["verdict"] != UNMEASURED for c in protocol):
+        lines += ["", "### Under the paper's own protocol", "",
+                  "The claims its cells can judge, on the `paper_*` cells (`configs/paper.yaml`: the flat "
+                  "policy input, a decision every 0.1 s, lr 1e-4), beside the verdicts above on jaxnav's "
+                  "protocol.", ""]
+        lines += table(["claim", "the paper says", "jaxnav measured", "verdict", "likely reason"],
+                       _verdict_rows(protocol))
     lines += ["", "## Manipulating the intention (beyond the paper)", "",
               "p(Aggressive) 0.5: the intention a policy reads (the true one for ISI(GT), else the inferred "
               "one) of yielding (not yielding) vehicles flipped with probability 0.5, one draw per vehicle "
