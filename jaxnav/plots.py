@@ -60,6 +60,21 @@ def learning_curve(rows, path: str, title: str = "", smooth: int = 5):
 _PALETTE = ("#1f5fd6", "#2ca02c", "#d62728", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 
 
+def _draw_bands(ax, runs: dict, references, smooth: int, lw: float, alpha: float, seeds: str, ref_lw: float = 1.0):
+    """One line (seed mean) and band (seed std) per labelled run of ``metrics.csv`` rows, and
+    each reference completion rate as a dashed line; ``seeds`` formats the seed count ``n`` in
+    the legend."""
+    for i, (label, rows) in enumerate(runs.items()):
+        if not rows:
+            continue
+        steps, mean, std, n = _seed_band(rows, smooth if len(rows) >= smooth else 1)
+        color = _PALETTE[i % len(_PALETTE)]
+        ax.plot(steps, mean, color=color, lw=lw, label=f"{label} ({seeds.format(n=n)})")
+        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=alpha)
+    for j, (label, rate) in enumerate((references or {}).items()):
+        ax.axhline(rate, color="#444444", lw=ref_lw, ls=("--", ":", "-.")[j % 3], alpha=0.8, label=f"{label} {rate:.2f}")
+
+
 def learning_curves(runs: dict, path: str, title: str = "", smooth: int = 5, references: dict | None = None):
     """Several methods' training completion vs environment steps, one line (seed mean) and band
     (seed std) per method, moving average over ``smooth`` updates. ``runs`` maps a label to its
@@ -67,15 +82,7 @@ def learning_curves(runs: dict, path: str, title: str = "", smooth: int = 5, ref
     to a completion rate drawn as a dashed horizontal line."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.6, 3.8), dpi=110)
-    for i, (label, rows) in enumerate(runs.items()):
-        if not rows:
-            continue
-        steps, mean, std, n = _seed_band(rows, smooth if len(rows) >= smooth else 1)
-        color = _PALETTE[i % len(_PALETTE)]
-        ax.plot(steps, mean, color=color, lw=1.8, label=f"{label} ({n} seed(s))")
-        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.18)
-    for j, (label, rate) in enumerate((references or {}).items()):
-        ax.axhline(rate, color="#444444", lw=1.0, ls=("--", ":", "-.")[j % 3], alpha=0.8, label=f"{label} {rate:.2f}")
+    _draw_bands(ax, runs, references, smooth, lw=1.8, alpha=0.18, seeds="{n} seed(s)")
     return _save_rates(plt, fig, ax, path, title, "completion rate (training episodes)", "lower right", 7)
 
 
@@ -93,15 +100,7 @@ def learning_panels(panels: dict, path: str, title: str = "", smooth: int = 5, r
     fig, axes = plt.subplots(rows_n, cols, figsize=(4.4 * cols, 3.3 * rows_n), dpi=100, sharex=True, sharey=True,
                              squeeze=False)
     for ax, name in zip(axes.ravel(), names):
-        for i, (label, rows) in enumerate(panels[name].items()):
-            if not rows:
-                continue
-            steps, mean, std, n = _seed_band(rows, smooth if len(rows) >= smooth else 1)
-            color = _PALETTE[i % len(_PALETTE)]
-            ax.plot(steps, mean, color=color, lw=1.6, label=f"{label} ({n})")
-            ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.16)
-        for j, (label, rate) in enumerate((references or {}).items()):
-            ax.axhline(rate, color="#444444", lw=0.9, ls=("--", ":", "-.")[j % 3], alpha=0.8, label=f"{label} {rate:.2f}")
+        _draw_bands(ax, panels[name], references, smooth, lw=1.6, alpha=0.16, seeds="{n}", ref_lw=0.9)
         ax.set_title(name, fontsize=9)
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)

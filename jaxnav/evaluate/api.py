@@ -46,6 +46,22 @@ def load(result_or_run_dir):
         raise checkpoint.CheckpointError(f"could not load the run in {path}: {type(e).__name__}: {e}") from e
 
 
+def one_world(result, p_aggressive, layout: str | None, pedestrians: bool | None, who: str):
+    """The loaded run and the single evaluation world that :func:`~jaxnav.evaluate.render` and
+    :func:`~jaxnav.evaluate.paired.paired` trace it in: ``(result, layout, env_params)``, the
+    layout defaulting to the training one and ``p_aggressive`` (at most one value, else a
+    ``ValueError`` naming ``who``) overriding the evaluation world's."""
+    ps = check_p(p_aggressive)
+    if ps is not None and len(ps) != 1:
+        raise ValueError(f"{who} takes a single p_aggressive value")
+    result = load(result)
+    layout = result.cfg.world.layout if layout is None else layout
+    base = eval_env_params(result.cfg, layout, pedestrians)
+    if ps is not None:
+        base = base.replace(p_aggressive=ps[0])
+    return result, layout, jax.tree.map(jnp.asarray, base)
+
+
 def checkpoint_step(result) -> int | None:
     """The checkpoint a result's params came from (``result.step`` when it was loaded from one,
     else the run directory's newest, else the last update trained)."""

@@ -33,9 +33,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.evaluate.api import check_args, check_p, load, method_name
+from jaxnav.evaluate.api import check_args, method_name, one_world
 from jaxnav.evaluate.baselines import compiled_policy_trace
-from jaxnav.evaluate.scenarios import compiled_method_trace, eval_env_params, scenario_keys
+from jaxnav.evaluate.scenarios import compiled_method_trace, scenario_keys
 from jaxnav.learn.rundir import compiled_config
 from jaxnav.policies import POLICIES, PolicyOptions
 from jaxnav.sim import layout as L
@@ -173,21 +173,13 @@ def paired(result, against: str = "planner_motion", episodes: int = 1000, p_aggr
     if against not in POLICIES:
         raise ValueError(f"unknown policy {against!r} to compare with; choose one of {list(POLICIES)}")
     check_args(episodes, layout, "none", batch_size, None)
-    ps = check_p(p_aggressive)
-    if ps is not None and len(ps) != 1:
-        raise ValueError("paired takes a single p_aggressive value")
-    result = load(result)
+    result, layout, env_params = one_world(result, p_aggressive, layout, pedestrians, "paired")
     cfg = result.cfg
-    layout = cfg.world.layout if layout is None else layout
-    base = eval_env_params(cfg, layout, pedestrians)
-    if ps is not None:
-        base = base.replace(p_aggressive=ps[0])
-    env_params = jax.tree.map(jnp.asarray, base)
     num_seeds = int(np.asarray(jax.tree.leaves(result.params)[0]).shape[0])
     seed_idx = list(range(num_seeds)) if seeds is None else [int(s) for s in seeds]
     if not seed_idx or any(s < 0 or s >= num_seeds for s in seed_idx):
         raise ValueError(f"seeds must be indices in [0, {num_seeds}), got {seeds!r}")
-    n, m, max_steps = cfg.world.n_vehicles, cfg.world.n_pedestrians, int(np.asarray(base.max_steps))
+    n, m, max_steps = cfg.world.n_vehicles, cfg.world.n_pedestrians, int(np.asarray(env_params.max_steps))
     lanes = L.lane_arrays(L.LAYOUTS[layout], n)
     learner_fn = compiled_method_trace(compiled_config(cfg), layout, "none", True, max_steps)
     reference_fn = compiled_policy_trace(against, layout, n, m, options, max_steps)
@@ -229,8 +221,8 @@ def paired(result, against: str = "planner_motion", episodes: int = 1000, p_aggr
             rows += summ
         learner.append(rows)
         waits.append(wait)
-    setting = dict(layout=layout, p_aggressive=float(np.asarray(base.p_aggressive)),
-                   pedestrians=bool(base.pedestrians), episodes=int(episodes))
+    setting = dict(layout=layout, p_aggressive=float(np.asarray(env_params.p_aggressive)),
+                   pedestrians=bool(env_params.pedestrians), episodes=int(episodes))
     return Paired(method=method_name(result), against=against, setting=setting, seeds=seed_idx, learner=learner,
                   reference=reference, waits=waits, example=example)
 

@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.evaluate.api import check_args, check_manipulation, check_p, load, method_name
-from jaxnav.evaluate.scenarios import compiled_method_trace, eval_env_params, scenario_keys
+from jaxnav.evaluate.api import check_args, check_manipulation, method_name, one_world
+from jaxnav.evaluate.scenarios import compiled_method_trace, scenario_keys
 from jaxnav.learn.rundir import compiled_config
 from jaxnav.sim import layout as L
 from jaxnav.sim import render as rnd
@@ -55,24 +55,16 @@ def render(result, k: int = 4, out_dir: str | None = None, p_aggressive: float |
         raise ValueError(f"k (scenarios to render) must be >= 1, got {k!r}")
     if int(every) < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
-    ps = check_p(p_aggressive)
-    if ps is not None and len(ps) != 1:
-        raise ValueError("render takes a single p_aggressive value")
-    result = load(result)
+    result, layout, env_params = one_world(result, p_aggressive, layout, pedestrians, "render")
     cfg = result.cfg
-    layout = cfg.world.layout if layout is None else layout
     spec = cfg.spec
     check_manipulation(manipulate, spec, f"isi={cfg.method.isi!r}")
-    base = eval_env_params(cfg, layout, pedestrians)
-    if ps is not None:
-        base = base.replace(p_aggressive=ps[0])
-    env_params = jax.tree.map(jnp.asarray, base)
     num_seeds = int(np.asarray(jax.tree.leaves(result.params)[0]).shape[0])
     if not 0 <= int(seed) < num_seeds:
         raise ValueError(f"seed must be an index in [0, {num_seeds}), got {seed!r}")
     params = jax.tree.map(lambda x: np.asarray(x)[int(seed)], result.params)
     cf_params = result.cf_params if spec.counterfactual else None
-    fn = compiled_method_trace(compiled_config(cfg), layout, manipulate, bool(greedy), int(np.asarray(base.max_steps)))
+    fn = compiled_method_trace(compiled_config(cfg), layout, manipulate, bool(greedy), int(np.asarray(env_params.max_steps)))
     _, trace = fn(params, cf_params, env_params, scenario_keys(int(k), key), jnp.asarray(-1, jnp.int32))
     trace = jax.tree.map(np.asarray, trace)                                    # [K, T, ...]
 
