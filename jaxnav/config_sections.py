@@ -238,7 +238,7 @@ class DistillConfig:
     first ``beta_fraction`` of the updates."""
 
     SECTION: typing.ClassVar[str] = "distill"
-    teacher: Literal["planner_informed", "planner_knows_intention", "planner_blind"] = "planner_informed"
+    teacher: Literal["planner_informed", "planner_knows_intention", "planner_blind", "planner_motion"] = "planner_informed"
     horizon_s: float = 6.0
     beta0: float = 1.0
     beta_fraction: float = 0.25

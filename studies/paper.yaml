@@ -37,7 +37,7 @@ tiers:
 # 3e7 steps in 0.58 h; its Base+ISI(a) 3e7 steps in 2.0 h beside other work; its full method 1.9e7
 # steps in 2.2 h, pre-training included); the plan's expected wall time divides by these, by cell
 # name or a cell's `throughput` key, else `default`
-throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_isi: 4200, paper_full: 2500, default: 5500}
+throughput: {base: 15000, base_a2c: 36000, isi_gt: 11500, paper_flat: 14500, paper_isi: 4200, paper_full: 2500, distill_motion: 3000, default: 5500}
 
 # in this order the cells train and are the rows of the report's tables (a T-junction cell's in its own table)
 cells:
@@ -64,6 +64,8 @@ cells:
   # states they visit (docs/distillation.md): what the architecture can represent
   distill_informed:       {config: configs/variants/distill_informed.yaml}
   distill_informed_isi_a: {config: configs/variants/distill_informed_isi_a.yaml}
+  # ... and Base's network distilled from planner_motion, the teacher that reads the motion alone
+  distill_motion:         {config: configs/variants/distill_motion.yaml, throughput: distill_motion}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}

@@ -91,6 +91,36 @@ def test_an_exact_hypothesis_never_loses_weight_and_the_intention_shows(update, 
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("intention", [0, 1])
+def test_a_reader_deciding_every_third_step_reads_the_intention(intention):
+    # the scene above seen every 0.3 s (a policy holding its action three steps): one three-step
+    # prediction per decision, the true hypothesis still gains most and the intention shows
+    k, slot, steps = B.K_PER_CLASS, 0, 3
+    j = (2 + intention) * k + 3
+    st = _as_particle(_scene({slot: (L.LANE_HALF - 30.0, 8.5, 1, intention, False)}, ego_s=L.EGO_STOP_S - 14.0,
+                             ego_v=3.0), slot, j)
+    log_w = B.prior_log_weights(PARTS, NO_SPAWN, N)
+    held = jax.jit(lambda s, a, key: B.advance(ENV, key, s, a, NO_SPAWN, steps))
+    update3 = jax.jit(lambda w, prev, a, nxt: B.update(ENV, NO_SPAWN, PARTS, w, prev, a, nxt, jnp.zeros(N, bool),
+                                                       jax.random.key(0), steps))
+    one = jax.jit(lambda s, a, key: ENV.simulate(key, s, a, NO_SPAWN)[0])
+    for t in range(10):                                             # 3 s
+        action = Pol.hold_action(st.ego.s)
+        key = jax.random.key(t)
+        nxt = held(st, action, key)
+        by_hand = st
+        for kk in jax.random.split(key, steps):                     # advance is the transition, held
+            by_hand = one(by_hand, action, kk)
+        np.testing.assert_array_equal(np.asarray(nxt.vehicles.v), np.asarray(by_hand.vehicles.v))
+        new_w = update3(log_w, st, action, nxt)
+        gain = np.asarray(new_w[:, slot] - log_w[:, slot])
+        assert (gain[j] >= gain - 1e-4).all(), t
+        log_w, st = new_w, nxt
+    p_not_yield = np.asarray(B.class_posterior(PARTS, log_w)[1])
+    assert (p_not_yield[slot] < 0.1) if intention == 0 else (p_not_yield[slot] > 0.9)
+
+
+@pytest.mark.slow
 def test_a_new_vehicle_restarts_from_the_prior(update):
     st = _scene({0: (20.0, 8.5, 0, 0, False), 3: (20.0, 8.5, 1, 1, False)}, ego_s=-12.0)
     nxt = ENV.simulate(jax.random.key(1), st, jnp.int32(0), NO_SPAWN)[0]

@@ -59,7 +59,7 @@ def _policy_scenarios(name, layout, n_vehicles, n_pedestrians, options, max_step
         else:
             carry0 = jnp.zeros((b,), jnp.int32)
         return run_scenarios(env, policy, carry0, env_params, keys, max_steps, horizon=1, step_record=step_record,
-                             privileged=privileged, slots=slots, trace=trace,
+                             privileged=privileged, slots=slots, trace=trace, decision_interval=options.decision_interval,
                              sweep_axis=None if trace else SWEEP_AXIS)
 
     return run

@@ -10,6 +10,12 @@ teacher's actions by cross-entropy (:func:`jaxnav.learn.losses.distill_actor_los
 falls linearly from ``distill.beta0`` to 0 over the first ``distill.beta_fraction`` of the
 updates, after which the student drives alone and is corrected where it goes.
 
+A teacher that reads the motion (``planner_motion``) keeps its Bayes filter over the training
+environments: its carry rides beside the student's (``runner_env["teacher"]``,
+:func:`teacher_carry`), is restarted at every episode's first observation, scores the
+``policy.decision_interval``-step transition the executed action made (the student's or its
+own) and so reads exactly the motion the student's observations show.
+
 The student sees only what its method's policy sees (the teacher's true state never enters the
 network), so a student that cannot reach its teacher's completion names the architecture or
 the observation as the bottleneck, not the reinforcement learning.
@@ -20,20 +26,32 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxnav.policies import PolicyOptions, make_policy
+from jaxnav.policies import PolicyOptions, belief, make_policy
 
-#: teachers a student can imitate: planners whose carry is not read (one scalar per environment)
-TEACHERS = ("planner_informed", "planner_knows_intention", "planner_blind")
+#: teachers a student can imitate
+TEACHERS = ("planner_informed", "planner_knows_intention", "planner_blind", "planner_motion")
+#: teachers with a memory (the motion filter's carry, kept per training environment)
+CARRYING = ("planner_motion",)
 
 
 def teacher_policy(cfg, env, env_params):
     """The teacher of ``cfg.distill`` as a privileged driver policy ``(carry, ob, key) ->
-    (carry, action, extras)`` in the one world ``env_params`` (its lookahead ``horizon_s``)."""
+    (carry, action, extras)`` in the one world ``env_params`` (its lookahead ``horizon_s``; a
+    motion-reading teacher's filter steps ``cfg.policy.decision_interval`` simulator steps)."""
     name = cfg.distill.teacher
     if name not in TEACHERS:
         raise ValueError(f"distill.teacher must be one of {list(TEACHERS)}, got {name!r}")
-    policy, _ = make_policy(name, env, env_params, PolicyOptions(horizon_s=cfg.distill.horizon_s))
+    options = PolicyOptions(horizon_s=cfg.distill.horizon_s, decision_interval=cfg.policy.decision_interval)
+    policy, _ = make_policy(name, env, env_params, options)
     return policy
+
+
+def teacher_carry(cfg, env, env_params, batch: int):
+    """The teacher's memory for ``batch`` training environments (:func:`jaxnav.policies.belief.initial_carry`,
+    ``[batch]`` leading axis), or ``None`` for a teacher without one."""
+    if cfg.method.algo != "distill" or cfg.distill.teacher not in CARRYING:
+        return None
+    return belief.initial_carry(env, env_params, batch)
 
 
 def mixing_probability(cfg, update):
@@ -43,18 +61,27 @@ def mixing_probability(cfg, update):
     return cfg.distill.beta0 * jnp.clip(1.0 - update.astype(jnp.float32) / span, 0.0, 1.0)
 
 
-def dagger_policy(student, teacher, beta):
+def dagger_policy(student, teacher, beta, carrying: bool = False):
     """The rollout policy of a distillation update: ``student`` acts (its carry advances), the
     ``teacher`` labels the same privileged observation, and the teacher's action is executed
     with probability ``beta``. Extras: the student's, with ``teacher_action`` and the ``logp`` of
-    the executed action under the student."""
+    the executed action under the student.
+
+    With ``carrying`` (a teacher of :data:`CARRYING`) the carry is ``{"student", "teacher"}`` and
+    the teacher's next carry records the executed action (the motion its filter will score);
+    otherwise the carry is the student's and the teacher's is not read."""
 
     def policy(carry, ob, key):
         k_student, k_teacher, k_mix = jax.random.split(key, 3)
-        carry, action, extras = student(carry, ob, k_student)
-        _, taught, _ = teacher(jnp.zeros((), jnp.int32), ob, k_teacher)
+        s_carry, t_carry = (carry["student"], carry["teacher"]) if carrying else (carry, jnp.zeros((), jnp.int32))
+        s_carry, action, extras = student(s_carry, ob, k_student)
+        t_carry, taught, _ = teacher(t_carry, ob, k_teacher)
         executed = jnp.where(jax.random.uniform(k_mix) < beta, taught, action).astype(action.dtype)
         logp = jax.nn.log_softmax(extras["logits"])[executed]
-        return carry, executed, {**extras, "logp": logp, "teacher_action": taught.astype(jnp.int32)}
+        extras = {**extras, "logp": logp, "teacher_action": taught.astype(jnp.int32)}
+        if carrying:
+            return {"student": s_carry, "teacher": {**t_carry, "action": executed.astype(t_carry["action"].dtype)}}, \
+                executed, extras
+        return s_carry, executed, extras
 
     return policy

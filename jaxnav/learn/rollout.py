@@ -250,23 +250,29 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     batch = runner_env["ob"].obs.shape[0]
     policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
     privileged = cfg.method.algo == "distill" and phase == "train"
+    carrying = privileged and "teacher" in runner_env
     if privileged:
         if driver.params_axis(env_params) is not None:
             raise ValueError("distillation needs one shared training world (world.p_aggressive_spread: 0)")
         policy = distill.dagger_policy(policy, distill.teacher_policy(cfg, env, env_params),
-                                       jnp.asarray(1.0 if beta is None else beta, jnp.float32))
+                                       jnp.asarray(1.0 if beta is None else beta, jnp.float32), carrying)
+    student_of = (lambda c: c["student"]) if carrying else (lambda c: c)
     bootstrap = None
     if cfg.ppo.bootstrap_truncation:
         value_key = jax.random.PRNGKey(0)        # the value does not depend on the key
 
         def bootstrap(carry, final_ob):
-            return act(cfg, networks, params, cf_params, carry, final_ob, value_key, phase)[2]["value"]
+            return act(cfg, networks, params, cf_params, student_of(carry), final_ob, value_key, phase)[2]["value"]
 
+    carry0 = {"student": runner_env["carry"], "teacher": runner_env["teacher"]} if carrying else runner_env["carry"]
     (env_state, ob, carry, _), traj = driver.drive(
-        env, policy, env_params, runner_env["env_state"], runner_env["ob"], runner_env["carry"],
+        env, policy, env_params, runner_env["env_state"], runner_env["ob"], carry0,
         driver.step_keys(key, steps, batch), record=_transition, decision_interval=cfg.policy.decision_interval,
         reward_discount=cfg.gamma_step, bootstrap=bootstrap, privileged=privileged)
-    return {"env_state": env_state, "ob": ob, "carry": carry}, traj
+    out = {**runner_env, "env_state": env_state, "ob": ob, "carry": student_of(carry)}
+    if carrying:
+        out["teacher"] = carry["teacher"]
+    return out, traj
 
 
 def training_worlds(cfg, env_params, num_envs: int | None = None):
@@ -287,7 +293,12 @@ def training_worlds(cfg, env_params, num_envs: int | None = None):
 
 def reset_envs(cfg, env, networks, env_params, key, batch):
     """Reset ``batch`` environments (keys ``split(key, batch)``); returns a runner_env dict
-    (see :func:`rollout`)."""
+    (see :func:`rollout`), with the distillation teacher's memory under ``"teacher"`` where it
+    has one (:func:`jaxnav.learn.distill.teacher_carry`)."""
     st, ob = driver.reset(env, jax.random.split(key, batch), env_params)
     carry = jax.vmap(lambda _: initial_carry(cfg, networks, env.num_agents))(jnp.arange(batch))
-    return {"env_state": st, "ob": ob, "carry": carry}
+    runner_env = {"env_state": st, "ob": ob, "carry": carry}
+    teacher = distill.teacher_carry(cfg, env, env_params, batch)
+    if teacher is not None:
+        runner_env["teacher"] = teacher
+    return runner_env

@@ -83,6 +83,9 @@ class PolicyOptions:
         (:func:`~jaxnav.policies.planners.flip_intentions`): the shift a policy that reads the
         states perfectly shows when told them wrong.
       prior_p_aggressive: ``planner_motion_prior``: the p(Aggressive) of its model of the world.
+      decision_interval: the motion planners: simulator steps between two of its decisions (1:
+        every 0.1 s; k > 1: its filter scores k-step predictions, for a driver that holds each
+        action k steps, e.g. a distillation teacher beside a student deciding every k steps).
     """
 
     critical_gap_s: float = 2.5
@@ -91,12 +94,15 @@ class PolicyOptions:
     quorum: float = 1.0
     manipulate: str = "none"
     prior_p_aggressive: float = 0.5
+    decision_interval: int = 1
 
     def __post_init__(self):
         if not self.critical_gap_s > 0 or not self.horizon_s > 0:
             raise ValueError(f"critical_gap_s and horizon_s must be > 0, got {self}")
         if int(self.copies) < 1:
             raise ValueError(f"copies must be >= 1, got {self.copies!r}")
+        if int(self.decision_interval) < 1:
+            raise ValueError(f"decision_interval must be >= 1, got {self.decision_interval!r}")
         if not 0.0 < self.quorum <= 1.0:
             raise ValueError(f"quorum must lie in (0, 1], got {self.quorum!r}")
         if not 0.0 <= self.prior_p_aggressive <= 1.0:
@@ -143,5 +149,5 @@ def make_policy(name: str, env, params, options: PolicyOptions = PolicyOptions()
                               options.manipulate), True
     if name in MOTION:
         return motion_planner_policy(env, model_params(name, params, options), options.horizon_s, options.copies,
-                                     options.quorum), True
+                                     options.quorum, options.decision_interval), True
     raise ValueError(f"unknown policy {name!r}; choose one of {list(POLICIES)}")

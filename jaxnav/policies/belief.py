@@ -27,6 +27,12 @@ desired speed and gap exactly, and a sharper likelihood would let that mismatch 
 class evidence) and a flag that disagrees with probability :data:`FLAG_ERROR`. A slot that
 took a new vehicle, or is empty, restarts from the prior.
 
+**Decisions every k steps.** A reader that sees every ``k``-th state (a policy deciding every
+``k`` simulator steps, its action held) scores one ``k``-step prediction of each hypothesis
+instead (``steps = k``): the transition applied ``k`` times with the action held, the speed
+noise widened to ``SPEED_NOISE * sqrt(k)``, so that a constant acceleration mismatch gathers the
+same evidence per second as ``k`` one-step updates would.
+
 Shapes: weights are ``[P, N]`` log-probabilities normalised over ``P`` per slot.
 """
 
@@ -92,13 +98,23 @@ def with_hypotheses(vehicles, hyp, replace):
                             v_des=pick(v_des, vehicles.v_des), s0=pick(s0, vehicles.s0))
 
 
-def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_vehicle, key):
-    """The posterior after one transition ``prev_state --prev_action--> state``.
+def advance(env, key, state, action, params, steps: int = 1):
+    """``state`` after ``steps`` simulator transitions with ``action`` held (static ``steps``;
+    one transition uses ``key`` itself, several its ``split(key, steps)``)."""
+    if steps == 1:
+        return env.simulate(key, state, action, params)[0]
+    one = lambda s, k: (env.simulate(k, s, action, params)[0], None)
+    return jax.lax.scan(one, state, jax.random.split(key, steps))[0]
+
+
+def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_vehicle, key, steps: int = 1):
+    """The posterior after ``steps`` transitions ``prev_state --prev_action--> state``.
 
     Args:
       log_w: ``[P, N]`` weights before it. prev_state, state: true EnvStates (unbatched).
-      new_vehicle: bool ``[N]``, slots that took a new vehicle in the transition.
+      new_vehicle: bool ``[N]``, slots that took a new vehicle in the transitions.
       key: any key (the drivers' dynamics draw nothing).
+      steps: simulator steps between ``prev_state`` and ``state`` (static; the action held).
     Returns:
       ``[P, N]`` normalised log weights; new and empty slots hold the prior.
     """
@@ -116,13 +132,13 @@ def update(env, params, parts: dict, log_w, prev_state, prev_action, state, new_
         out = []
         for replace in (~vertical, vertical):
             st = prev_state.replace(vehicles=with_hypotheses(believed, h_n, replace))
-            out.append(env.simulate(key, st, prev_action, params)[0].vehicles)
+            out.append(advance(env, key, st, prev_action, params, steps).vehicles)
         pick = lambda a, b: jnp.where(vertical, b, a)
         return pick(out[0].v, out[1].v), pick(out[0].stopped, out[1].stopped), pick(out[0].committed, out[1].committed)
 
     v, stopped, committed = jax.vmap(predict)(hyp)                  # [P, N]
     obs = state.vehicles
-    ll = norm.logpdf(v, obs.v[None], SPEED_NOISE)
+    ll = norm.logpdf(v, obs.v[None], SPEED_NOISE * float(np.sqrt(steps)))
     flag_ll = jnp.log(FLAG_ERROR)
     ll = ll + jnp.where(stopped != obs.stopped[None], flag_ll, 0.0) + jnp.where(committed != obs.committed[None], flag_ll, 0.0)
     seen = prev_state.vehicles.active & obs.active & ~new_vehicle
@@ -159,14 +175,15 @@ def initial_carry(env, params, b: int) -> dict:
             "log_w": jnp.zeros((b, len(particles()["trait"]), env.n_vehicles))}
 
 
-def observe(env, params, parts: dict, carry: dict, ob, key):
+def observe(env, params, parts: dict, carry: dict, ob, key, steps: int = 1):
     """The posterior at privileged observation ``ob`` (one scenario), from :func:`initial_carry`'s
-    carry of the step before (the prior at an episode's start). Returns ``(log_w [P, N],
+    carry of the decision before, ``steps`` simulator steps earlier (the prior at an episode's
+    start). Returns ``(log_w [P, N],
     extras)``: ``p_conservative``, and ``trait_correct`` / ``intention_correct`` ``[N]`` of the
     posterior's most likely state. After acting, the next carry is :func:`next_carry`."""
     n = env.n_vehicles
     log_w = update(env, params, parts, carry["log_w"], carry["prev"], carry["action"], ob.state,
-                   ob.new_agent[1:1 + n], key)
+                   ob.new_agent[1:1 + n], key, steps)
     log_w = jnp.where(ob.episode_start, prior_log_weights(parts, params, n), log_w)
     p_aggr, p_not_yield = class_posterior(parts, log_w)
     veh = ob.state.vehicles
@@ -175,7 +192,8 @@ def observe(env, params, parts: dict, carry: dict, ob, key):
 
 
 def next_carry(ob, action, log_w) -> dict:
-    """The carry :func:`observe` takes at the next step."""
+    """The carry :func:`observe` takes at the next decision; ``action`` is the one the ego
+    executes from ``ob`` (a policy whose action is overridden replaces ``carry["action"]``)."""
     return {"prev": ob.state, "action": action, "log_w": log_w}
 
 

@@ -145,12 +145,13 @@ def planner_policy(env, params, horizon_s: float, copies: int, knows: str = "all
     return policy
 
 
-def motion_planner_policy(env, params, horizon_s: float, copies: int, quorum: float = 1.0):
+def motion_planner_policy(env, params, horizon_s: float, copies: int, quorum: float = 1.0, decision_interval: int = 1):
     """``planner_motion``: the blind planner whose copies draw every driver's internal states
     from the Bayes filter of :mod:`jaxnav.policies.belief` — the posterior given the motion
     seen so far — instead of the prior. Its carry holds the
     previous true state, the action taken from it and the filter's weights ``[P, N]``
-    (:func:`jaxnav.policies.belief.initial_carry`). Extras:
+    (:func:`jaxnav.policies.belief.initial_carry`). With ``decision_interval`` k > 1 it sees
+    every k-th state and its filter scores k-step predictions. Extras:
     ``trait_correct`` / ``intention_correct`` ``[N]`` of the posterior's most likely state."""
     steps = max(1, int(round(horizon_s / L.DT)))
     parts = belief.particles()
@@ -158,7 +159,7 @@ def motion_planner_policy(env, params, horizon_s: float, copies: int, quorum: fl
     def policy(carry, ob, key):
         state = ob.state
         k_filter, k_plan = jax.random.split(key)
-        log_w, extras = belief.observe(env, params, parts, carry, ob, k_filter)
+        log_w, extras = belief.observe(env, params, parts, carry, ob, k_filter, int(decision_interval))
         copy_state = lambda k: state.replace(vehicles=belief.draw_states(parts, params, log_w, k, state.vehicles))
         action, go_ok, hold_ok = _planned_action(env, state, params, copy_state, k_plan, int(copies), steps, quorum)
         return belief.next_carry(ob, action, log_w), action, {"go_ok": go_ok, "hold_ok": hold_ok, **extras}

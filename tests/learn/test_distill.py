@@ -11,6 +11,7 @@ from jaxnav.config import ConfigError
 from jaxnav.learn import distill, losses
 from jaxnav.learn import rollout as R
 from jaxnav.learn.rundir import get_trainer
+from jaxnav.policies import belief
 from tests.learn.conftest import TINY
 
 BASE = {**TINY, "method.algo": "distill", "method.isi": "none", "method.tp": "none", "method.interactivity": False,
@@ -66,10 +67,32 @@ def test_rollouts_record_the_planners_labels(trainer_and_runner):
     acts = np.asarray(own.action)
     assert set(np.unique(np.asarray(own.teacher_action))) <= {0, 1, 2}
     assert (acts != np.asarray(own.teacher_action)).any()         # an untrained student disagrees somewhere
+    assert "teacher" not in runner.env                              # the informed teacher keeps no memory
+
+
+@pytest.fixture(scope="module")
+def motion_trainer():
+    cfg = jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion", "policy.decision_interval": 2,
+                                        "ppo.total_env_steps": 2 * BASE["ppo.total_env_steps"]})   # 8 updates
+    tr = get_trainer(cfg)
+    return cfg, tr, tr.init(jax.random.PRNGKey(0))
+
+
+def test_a_motion_teacher_keeps_its_filter_beside_the_student(motion_trainer):
+    cfg, tr, runner = motion_trainer
+    b, n = cfg.ppo.num_envs, cfg.world.n_vehicles
+    assert runner.env["teacher"]["log_w"].shape == (b, 4 * belief.K_PER_CLASS, n)
+    env_out, traj = jax.jit(lambda r, k: tr._collect(r, k, None, jnp.asarray(0.0)))(runner, jax.random.PRNGKey(1))
+    # the filter's next transition is the one the executed (here the student's) action makes
+    np.testing.assert_array_equal(np.asarray(env_out["teacher"]["action"]), np.asarray(traj.action[-1]))
+    w = np.exp(np.asarray(env_out["teacher"]["log_w"]))
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, rtol=1e-4)      # a posterior per slot
+    assert set(np.unique(np.asarray(traj.teacher_action))) <= {0, 1, 2}
     runner2, metrics = tr.chunk(runner)
     assert np.asarray(metrics["beta"]).tolist() == [1.0, 0.5]       # 8 updates, a quarter of them mixed
     assert 0.0 <= float(np.asarray(metrics["teacher_agreement"]).mean()) <= 1.0
     assert np.isfinite(np.asarray(metrics["pg_loss"])).all()
+    assert set(runner2.env) == {"env_state", "ob", "carry", "teacher"}
 
 
 def test_distill_configs_are_checked():
@@ -80,7 +103,7 @@ def test_distill_configs_are_checked():
     with pytest.raises(ConfigError, match="p_aggressive_spread"):
         jaxnav.load_config(overrides={**BASE, "world.p_aggressive_spread": 0.2})
     with pytest.raises(ConfigError, match="distill.teacher"):
-        jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion"})
+        jaxnav.load_config(overrides={**BASE, "distill.teacher": "gap"})
     # the PPO path records the action taken as its own label
     ppo = jaxnav.load_config(overrides={**BASE, "method.algo": "ppo"})
     assert R.Transition.__dataclass_fields__["teacher_action"] and ppo.method.algo == "ppo"
