@@ -121,6 +121,8 @@ class TrainConfig:
             label += f" ({kind.upper().replace('_', '-')})"
         if self.world.layout != "four_way":
             label += f" [{self.world.layout}]"
+        if self.run.start_from:
+            label += f" started from {os.path.basename(os.path.normpath(self.run.start_from))}"
         return label
 
     def env_params(self) -> EnvParams:

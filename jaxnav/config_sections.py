@@ -67,6 +67,7 @@ class RunConfig:
     run_dir: str = "runs"
     eval_episodes: int = 256          # quick evaluation at the end of training (0: skip)
     loggers: tuple = ("csv",)         # where the metrics go: csv (always), tensorboard, wandb
+    start_from: str = research("", "a finished run of the same networks whose parameters start every seed")
 
     def check(self):
         _positive(self, "num_seeds", "updates_per_chunk")

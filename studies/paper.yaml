@@ -65,7 +65,10 @@ cells:
   distill_informed:       {config: configs/variants/distill_informed.yaml}
   distill_informed_isi_a: {config: configs/variants/distill_informed_isi_a.yaml}
   # ... and Base's network distilled from planner_motion, the teacher that reads the motion alone
-  distill_motion:         {config: configs/variants/distill_motion.yaml, throughput: distill_motion}
+  # (2e6 steps per seed: a fifth of the paper's 1e7, so that PPO started from it stays within it)
+  distill_motion:         {config: configs/variants/distill_motion.yaml, throughput: distill_motion, budget: 0.4}
+  # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
+  base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}

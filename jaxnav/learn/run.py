@@ -19,7 +19,7 @@ import numpy as np
 
 from jaxnav import checkpoint
 from jaxnav.config import ConfigError, TrainConfig, from_dict, save_config
-from jaxnav.learn import distribute, loggers
+from jaxnav.learn import distribute, loggers, warmstart
 from jaxnav.learn.pretrain import pretrain_counterfactual
 from jaxnav.learn.reader import (isi_from_run, isi_pretrain_config, pretrained_isi, reader_dir,  # noqa: F401 (re-exported)
                                  train_reader, with_pretrained_isi)
@@ -249,7 +249,7 @@ def _prepare_run_dirs(cfgs, run_dirs, ckpt_dirs, resume: bool, from_step, main: 
 def _initial_runner(trainer: Trainer, cfgs, run_dirs, start, quiet: bool):
     """``(runner, lane_worlds, cf_params)``: every group's seed lanes initialised (the
     counterfactual predictor pre-trained or restored, the inference network started from
-    ``inference_pretrain``'s reader), the stacked worlds of a sweep (``None`` for one group) and
+    ``inference_pretrain``'s reader, every network from ``run.start_from``'s run), the stacked worlds of a sweep (``None`` for one group) and
     each group's counterfactual parameters."""
     cfg0 = cfgs[0]
     S, G = cfg0.run.num_seeds, len(cfgs)
@@ -257,6 +257,7 @@ def _initial_runner(trainer: Trainer, cfgs, run_dirs, start, quiet: bool):
     # a fresh one reads it here, refused before the counterfactual pre-training if it does not fit
     # (the groups of a sweep share inference_pretrain.from_run, so one restore serves them all)
     saved_isi = isi_from_run(cfg0, trainer.env)[0] if cfg0.inference_pretrain.from_run and start is None else None
+    started = warmstart.load_source(trainer, cfg0, S) if cfg0.run.start_from and start is None else None
     cf_params, seed_keys = [], []
     for c, d in zip(cfgs, run_dirs):
         k_cf, k_train = jax.random.split(jax.random.PRNGKey(c.run.seed))
@@ -275,6 +276,8 @@ def _initial_runner(trainer: Trainer, cfgs, run_dirs, start, quiet: bool):
     elif cfg0.inference_pretrain.env_steps:
         runner = with_pretrained_isi(trainer, runner, [pretrained_isi(c, d, trainer.env, quiet)
                                                        for c, d in zip(cfgs, run_dirs)], S)
+    if started is not None:
+        runner = warmstart.started_runner(trainer, runner, started, G)
     return runner, lane_worlds, cf_params
 
 

@@ -53,7 +53,7 @@ class TrainResult:
 
 # keys that do not change what is computed inside a compiled chunk
 _NOT_COMPILED = {"run.name": "_", "run.run_dir": "_", "ppo.total_env_steps": 1, "run.eval_episodes": 0, "run.seed": 0,
-                 "run.num_seeds": 1, "run.loggers": ["csv"],
+                 "run.num_seeds": 1, "run.loggers": ["csv"], "run.start_from": "",
                  # the inference network's pre-training runs before the trainer (its own compile)
                  **{f"inference_pretrain.{f.name}": f.default for f in dataclasses.fields(InferencePretrainConfig)}}
 

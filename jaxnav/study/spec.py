@@ -22,6 +22,9 @@ from jaxnav.sim.scenarios import DEFAULT_EVAL_KEY
 from jaxnav.study.claims import COMMON, COMPARISON, DEFAULTS, EXPECT, KINDS, SECTIONS, SIGN
 
 TEST_KEYS = {"p_aggressive", "manipulate", "pedestrians", "layout"}
+#: a cell's keys: its config, overrides, throughput key, the fraction of its tier's budget it
+#: trains (``budget``) and the cell whose finished run starts its networks (``start_from``)
+CELL_KEYS = {"config", "overrides", "throughput", "budget", "start_from"}
 TIER_KEYS = {"base", "overrides", "total_env_steps", "seeds", "episodes", "cells", "exclude", "tests", "baselines",
              "baselines_from", "render"}
 
@@ -122,9 +125,17 @@ def load_spec(path: str) -> dict:
         bad = set(test or {}) - TEST_KEYS
         if bad or "p_aggressive" not in (test or {}):
             raise SpecError(f"{path}: test {name!r} needs p_aggressive and only {sorted(TEST_KEYS)}")
+    order = list(spec["cells"])
     for name, cell in spec["cells"].items():
-        if not isinstance(cell, dict) or "config" not in cell or set(cell) - {"config", "overrides", "throughput"}:
-            raise SpecError(f"{path}: cell {name!r} needs 'config' (and optionally 'overrides', 'throughput')")
+        if not isinstance(cell, dict) or "config" not in cell or set(cell) - CELL_KEYS:
+            raise SpecError(f"{path}: cell {name!r} needs 'config' (and optionally {sorted(CELL_KEYS - {'config'})})")
+        budget = cell.get("budget", 1.0)
+        if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not 0.0 < budget <= 1.0:
+            raise SpecError(f"{path}: cell {name!r} budget must be a fraction in (0, 1] of its tier's "
+                            f"total_env_steps, got {budget!r}")
+        src = cell.get("start_from")
+        if src is not None and (src not in spec["cells"] or order.index(src) >= order.index(name)):
+            raise SpecError(f"{path}: cell {name!r} start_from must name a cell listed before it, got {src!r}")
         key = cell.get("throughput")
         if key is not None and key not in (spec.get("throughput") or {}):
             raise SpecError(f"{path}: cell {name!r} names throughput {key!r}, which the spec's throughput "
@@ -281,6 +292,7 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
     t = spec["tiers"][tier] or {}
     names = list(t.get("cells", spec["cells"]))
     names = [n for n in names if n not in set(t.get("exclude", []))]
+    tier_names = list(names)
     if only:
         unknown = [n for n in only if n not in names]
         if unknown:
@@ -303,6 +315,13 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
         for key, value in (("ppo.total_env_steps", t.get("total_env_steps")), ("run.num_seeds", t.get("seeds"))):
             if value is not None:
                 over[key] = value
+        if "budget" in c and t.get("total_env_steps") is not None:
+            over["ppo.total_env_steps"] = max(1, int(round(t["total_env_steps"] * float(c["budget"]))))
+        if c.get("start_from") is not None:
+            if c["start_from"] not in tier_names:
+                raise SpecError(f"{spec_path}: cell {name!r} starts from cell {c['start_from']!r}, which tier "
+                                f"{tier!r} does not train")
+            over["run.start_from"] = os.path.join(run_dir, tier, f"{tier}_{c['start_from']}")
         path = c["config"] if os.path.isabs(c["config"]) else os.path.join(root, c["config"])
         try:
             base = t.get("base")
