@@ -98,10 +98,15 @@ def main(argv=None):
     if cfg.run.eval_episodes and not args.no_eval:
         from jaxnav.evaluate import write_eval_json
 
+        from jaxnav.learn import loggers
+
         for result in results:
             table = jaxnav.evaluate(result, episodes=cfg.run.eval_episodes)
             print(table)
             print(f"-> {write_eval_json(table, result.run_dir)}")
+            loggers.log_evaluation(result.cfg.run.loggers, result.run_dir, result.cfg.to_dict(), result.step,
+                                   int(result.metrics[-1]["env_steps"]), loggers.eval_scalars(table.rows),
+                                   tag=f"update {result.step}, {cfg.run.eval_episodes} scenarios")
     return 0
 
 

@@ -164,7 +164,7 @@ def test_a_non_finite_cell_is_recorded_as_failed_and_the_study_goes_on(tmp_path,
 def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys, tmp_path):
     assert study_cli.main(["--spec", SPEC, "--tier", "default", "--dry-run", "--results", "/nonexistent"]) == 0
     out = capsys.readouterr().out
-    assert "tier default: 21 cell(s), 1000 scenarios" in out and "full_t_junction" in out and "paper_full" not in out
+    assert "tier default: 22 cell(s), 1000 scenarios" in out and "full_t_junction" in out and "paper_full" not in out
     hours = float(re.search(r"expected training time: ([0-9.]+) h", out).group(1))
     assert 5 < hours < 30
     assert study_cli.main(["--spec", SPEC, "--tier", "nope", "--dry-run"]) == 2
@@ -188,6 +188,18 @@ def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys, tmp_p
     bad.write_text(open(SPEC).read().replace("baselines_from: default", "baselines_from: nope"))
     with pytest.raises(SpecError, match=r"tier 'paper' baselines_from must name another tier, got 'nope'"):
         plan(str(bad), "paper")
+    # a cell's budget is a fraction of its tier's; start_from names an earlier cell's run directory
+    d = {c.name: c.cfg for c in plan(SPEC, "default", only=["distill_motion", "base_from_distill_motion"],
+                                     run_dir="elsewhere").cells}
+    assert d["distill_motion"].ppo.total_env_steps == 2_000_000
+    assert d["base_from_distill_motion"].ppo.total_env_steps == 5_000_000
+    assert d["base_from_distill_motion"].run.start_from == os.path.join("elsewhere", "default", "default_distill_motion")
+    for old, new, match in (("budget: 0.4}", "budget: 1.5}", r"cell 'distill_motion' budget must be a fraction"),
+                            ("start_from: distill_motion,", "start_from: full_zzz,",
+                             r"cell 'base_from_distill_motion' start_from must name a cell listed before it")):
+        bad.write_text(open(SPEC).read().replace(old, new))
+        with pytest.raises(SpecError, match=match):
+            plan(str(bad), "default")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -17,6 +17,10 @@ every scalar is the row's ``env_steps`` (simulator steps per seed); ``update`` a
 ``env_steps`` themselves are not logged. The config, flattened to dotted keys, is the run's
 hyperparameters (TensorBoard: an HParams entry and a ``config`` text table; W&B: ``config=``).
 
+An evaluation (``train.py``'s closing one) is logged once per checkpoint and scenario count
+(:func:`log_evaluation`): ``eval/<metric>`` (``eval/p=<p>/<metric>`` for several worlds) at the
+run's last step, for each metric of :data:`jaxnav.evaluate.metrics.METRICS` the method has.
+
 No step is logged twice: ``<run_dir>/loggers.json`` records, per logger, the update it has
 logged through (and the W&B run's id). A resumed run logs only the rows after both that update
 and the checkpoint it resumes from; a logger first asked for on a resumed run starts there
@@ -125,6 +129,17 @@ class Logger:
         self.state["logged_through"] = int(new[-1]["update"])
         _update_state(self.run_dir, self.name, self.state)
 
+    def log_values(self, step: int, values: dict, tag: str) -> None:
+        """Log ``values`` (``{scalar name: float}``) at ``step`` unless values tagged ``tag``
+        were logged before (an evaluation, say)."""
+        done = self.state.setdefault("logged_values", [])
+        if tag in done:
+            return
+        self._write(int(step), values)
+        self._flush()
+        done.append(tag)
+        _update_state(self.run_dir, self.name, self.state)
+
     def close(self) -> None:
         self._stop()
 
@@ -231,3 +246,33 @@ class Loggers(Logger):
     def close(self) -> None:
         while self.opened:
             self.opened.pop().close()
+
+
+def eval_scalars(rows: list[dict]) -> dict:
+    """An evaluation table's rows (:class:`jaxnav.evaluate.EvalTable`) as ``{scalar name: float}``:
+    ``eval/<metric>`` from each ``<metric>_mean`` that is not ``None``, under ``eval/p=<p>/`` when
+    the rows cover several p(Aggressive)."""
+    from jaxnav.evaluate.metrics import METRICS
+
+    several = len({r["p_aggressive"] for r in rows}) > 1
+    out = {}
+    for r in rows:
+        prefix = f"eval/p={r['p_aggressive']:g}/" if several else "eval/"
+        out.update({prefix + m: float(r[f"{m}_mean"]) for m in METRICS if r.get(f"{m}_mean") is not None})
+    return out
+
+
+def log_evaluation(names, run_dir: str, config: dict, update: int, step: int, values: dict, tag: str) -> None:
+    """Log an evaluation's ``values`` (:func:`eval_scalars`) of the run in ``run_dir`` at ``step``
+    (its ``env_steps``) to the live loggers of ``names``, once per ``tag`` (e.g. the checkpoint
+    and the scenario count); ``update``: the run's last update (nothing of the training is
+    logged again)."""
+    group = Loggers(names)
+    if not group.members:
+        return
+    group.open(run_dir, config, update)
+    try:
+        for m in group.opened:
+            m.log_values(step, values, tag)
+    finally:
+        group.close()

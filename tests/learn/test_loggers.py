@@ -247,6 +247,24 @@ def test_tensorboard_scalars_are_the_metrics_rows_each_step_once(logged):
     assert state["tensorboard"]["logged_through"] == rows[-1]["update"]
 
 
+def test_an_evaluation_is_logged_once_per_tag_under_eval(tmp_path):
+    pytest.importorskip("tensorboardX", reason="the tensorboard logger needs pip install 'jaxnav[tensorboard]'")
+    rows = [{"p_aggressive": 0.5, "completion_rate_mean": 0.75, "collision_rate_mean": 0.25, "ade_mean": None}]
+    values = loggers.eval_scalars(rows)
+    assert values == {"eval/completion_rate": 0.75, "eval/collision_rate": 0.25}
+    two = loggers.eval_scalars(rows + [{**rows[0], "p_aggressive": 0.9, "completion_rate_mean": 0.5}])
+    assert two["eval/p=0.5/completion_rate"] == 0.75 and two["eval/p=0.9/completion_rate"] == 0.5
+    config = tiny(**FAST).to_dict()
+    for tag in ("update 4, 16 scenarios", "update 4, 16 scenarios", "update 4, 32 scenarios"):
+        loggers.log_evaluation(["csv", "tensorboard"], str(tmp_path), config, 4, 512, values, tag)
+    _, events = _tensorboard(tmp_path)
+    logged = [(v.tag, e.step, v.simple_value) for e in events for v in e.summary.value
+              if not v.metadata.plugin_data.plugin_name]
+    assert sorted(logged) == sorted([("eval/completion_rate", 512, 0.75), ("eval/collision_rate", 512, 0.25)] * 2)
+    loggers.log_evaluation(["csv"], str(tmp_path / "none"), config, 4, 512, values, "x")    # csv alone: nothing
+    assert not (tmp_path / "none").exists()
+
+
 @pytest.mark.slow       # trains a tiny run
 def test_tensorboard_holds_the_config_once(logged):
     from tensorboardX.proto.plugin_hparams_pb2 import HParamsPluginData
