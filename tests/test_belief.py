@@ -90,9 +90,19 @@ def test_an_exact_hypothesis_never_loses_weight_and_the_intention_shows(update, 
                                atol=1e-5)
 
 
+@pytest.fixture(scope="module")
+def every_third():
+    """The three-step transition held, one step, and the three-step update, each compiled once."""
+    held = jax.jit(lambda s, a, key: B.advance(ENV, key, s, a, NO_SPAWN, 3))
+    one = jax.jit(lambda s, a, key: ENV.simulate(key, s, a, NO_SPAWN)[0])
+    update3 = jax.jit(lambda w, prev, a, nxt: B.update(ENV, NO_SPAWN, PARTS, w, prev, a, nxt, jnp.zeros(N, bool),
+                                                       jax.random.key(0), 3))
+    return held, one, update3
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("intention", [0, 1])
-def test_a_reader_deciding_every_third_step_reads_the_intention(intention):
+def test_a_reader_deciding_every_third_step_reads_the_intention(every_third, intention):
     # the scene above seen every 0.3 s (a policy holding its action three steps): one three-step
     # prediction per decision, the true hypothesis still gains most and the intention shows
     k, slot, steps = B.K_PER_CLASS, 0, 3
@@ -100,10 +110,7 @@ def test_a_reader_deciding_every_third_step_reads_the_intention(intention):
     st = _as_particle(_scene({slot: (L.LANE_HALF - 30.0, 8.5, 1, intention, False)}, ego_s=L.EGO_STOP_S - 14.0,
                              ego_v=3.0), slot, j)
     log_w = B.prior_log_weights(PARTS, NO_SPAWN, N)
-    held = jax.jit(lambda s, a, key: B.advance(ENV, key, s, a, NO_SPAWN, steps))
-    update3 = jax.jit(lambda w, prev, a, nxt: B.update(ENV, NO_SPAWN, PARTS, w, prev, a, nxt, jnp.zeros(N, bool),
-                                                       jax.random.key(0), steps))
-    one = jax.jit(lambda s, a, key: ENV.simulate(key, s, a, NO_SPAWN)[0])
+    held, one, update3 = every_third
     for t in range(10):                                             # 3 s
         action = Pol.hold_action(st.ego.s)
         key = jax.random.key(t)

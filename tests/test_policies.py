@@ -26,7 +26,8 @@ def tables():
     # planner_blind and the planner_knows_* run one program with different redraws of the
     # internal states (tested below, unit by unit), and planner_motion runs it with the filter's
     # draws: leaving the first three out saves three planner compiles (~15 s each)
-    names = [n for n in Pol.POLICIES if n not in Pol.PLANNERS or n == "planner_informed"]
+    # planner_motion_prior is planner_motion with another model world (checked below without a compile)
+    names = [n for n in Pol.POLICIES if (n not in Pol.PLANNERS or n == "planner_informed") and n != "planner_motion_prior"]
     return {name: evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
             for name in names}
 
@@ -56,11 +57,15 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
             assert all(0.0 <= r[k] <= r["collision_rate_mean"] for k in kinds)
             assert sum(r[k] for k in kinds) >= r["collision_rate_mean"] - 1e-9
     assert go[0]["collision_non_yielder_rate_mean"] > go[0]["collision_yielder_rate_mean"]
-    # the motion planner that keeps the prior 0.5 is the motion planner where the world's is 0.5
-    same, prior = tables["planner_motion"].rows[0], tables["planner_motion_prior"].rows[0]
-    for m in ("completion_rate", "collision_rate", "timeout_rate", "trait_acc", "intention_acc"):
-        assert prior[f"{m}_mean"] == pytest.approx(same[f"{m}_mean"], abs=1e-6), m
-    assert prior["policy_options"]["prior_p_aggressive"] == 0.5
+    # the motion planner that keeps the prior 0.5 models the world it drives in with p(Aggressive)
+    # 0.5 and nothing else changed; where the world's is 0.5 that is the world itself
+    world = jaxnav.make("four_way", **SMALL).default_params
+    for p in (0.5, 0.9):
+        told = world.replace(p_aggressive=jnp.float32(p))
+        kept = Pol.model_params("planner_motion_prior", told, Pol.PolicyOptions())
+        assert float(kept.p_aggressive) == 0.5 and Pol.model_params("planner_motion", told) is told
+        same = [np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(told))]
+        assert all(same) == (p == 0.5) and sum(not x for x in same) == (p != 0.5)
 
 
 @pytest.mark.slow

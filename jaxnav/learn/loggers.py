@@ -19,7 +19,7 @@ hyperparameters (TensorBoard: an HParams entry and a ``config`` text table; W&B:
 
 An evaluation (``train.py``'s closing one) is logged once per checkpoint and scenario count
 (:func:`log_evaluation`): ``eval/<metric>`` (``eval/p=<p>/<metric>`` for several worlds) at the
-run's last step, for each metric of :data:`jaxnav.evaluate.metrics.METRICS` the method has.
+run's last step, for each metric the evaluation gives the method (its ``<metric>_mean`` columns).
 
 No step is logged twice: ``<run_dir>/loggers.json`` records, per logger, the update it has
 logged through (and the W&B run's id). A resumed run logs only the rows after both that update
@@ -252,13 +252,11 @@ def eval_scalars(rows: list[dict]) -> dict:
     """An evaluation table's rows (:class:`jaxnav.evaluate.EvalTable`) as ``{scalar name: float}``:
     ``eval/<metric>`` from each ``<metric>_mean`` that is not ``None``, under ``eval/p=<p>/`` when
     the rows cover several p(Aggressive)."""
-    from jaxnav.evaluate.metrics import METRICS
-
     several = len({r["p_aggressive"] for r in rows}) > 1
     out = {}
     for r in rows:
         prefix = f"eval/p={r['p_aggressive']:g}/" if several else "eval/"
-        out.update({prefix + m: float(r[f"{m}_mean"]) for m in METRICS if r.get(f"{m}_mean") is not None})
+        out.update({prefix + k[:-len("_mean")]: float(v) for k, v in r.items() if k.endswith("_mean") and v is not None})
     return out
 
 

@@ -13,7 +13,6 @@ import sys
 import jax
 import numpy as np
 
-from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.trainer import Trainer
 from tests.learn.conftest import tiny
 
@@ -37,10 +36,12 @@ def _train(cfg, num_seeds, cf):
 
 
 def check_envs():
-    """One seed, 8 environments split over 4 devices == one device with all 8."""
+    """One seed, 8 environments split over 4 devices == one device with all 8 (Base+ISI(a): the
+    graph encoder and the inference head beside the policy; the counterfactual parts are
+    replicated like every other parameter)."""
     assert len(jax.devices()) == 4, jax.devices()
-    cfg = tiny(num_envs=8, num_minibatches=2)
-    cf = jax.jit(Pretrainer(cfg).init)(jax.random.PRNGKey(5)).params
+    cfg = tiny(num_envs=8, num_minibatches=2, tp="none", interactivity=False)
+    cf = None
     tr4, r4, m4 = _train(cfg.override({"run.devices": "4"}), 1, cf)
     assert tr4.placement(1).mode == "envs"
     env_leaf = jax.tree.leaves(r4.env)[0]
@@ -91,7 +92,7 @@ def check_eval():
     """Scenarios split over 4 devices give one device's metrics (an odd count: padded)."""
     from jaxnav.evaluate.baselines import evaluate_policy
 
-    for name in ("always_go", "gap"):
+    for name in ("gap",):                   # reads the observations, goes and waits
         one = evaluate_policy(name, episodes=10, p_aggressive=[0.5, 0.9], n_vehicles=4, n_pedestrians=2)
         four = evaluate_policy(name, episodes=10, p_aggressive=[0.5, 0.9], n_vehicles=4, n_pedestrians=2,
                                devices="all")

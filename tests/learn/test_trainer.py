@@ -12,6 +12,7 @@ import jaxnav
 from jaxnav.learn import rollout as R
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.run import get_trainer
+from jaxnav.learn.rundir import load_run
 from jaxnav.learn.trainer import make_train
 from jaxnav.learn.variants import flip_eligible, hide_states, manipulate_states
 from tests.learn.conftest import tiny
@@ -342,6 +343,7 @@ def test_resume_equals_uninterrupted(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         jaxnav.train(cfg2, quiet=True, on_chunk=stop_after_first)
+    afresh = load_run(str(tmp_path / "interrupted"))        # its first chunk: two updates from the start
     resumed = jaxnav.train(cfg2, quiet=True)
     assert _tree_equal(straight.params, resumed.params)
     assert len(resumed.metrics) == len(straight.metrics) == cfg.num_updates
@@ -358,7 +360,6 @@ def test_resume_equals_uninterrupted(tmp_path):
     # compiled chunk); after two updates it is nearer its source than a run started afresh
     start = {"run.start_from": str(tmp_path / "straight"), "ppo.total_env_steps": 4 * 8 * 2}
     started = jaxnav.train(cfg.override({"run.name": "started", **start}), quiet=True)
-    afresh = jaxnav.train(cfg.override({"run.name": "afresh", "ppo.total_env_steps": 4 * 8 * 2}), quiet=True)
     dist = lambda a: float(sum(np.sum((np.asarray(x) - np.asarray(y)) ** 2)
                                for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(straight.params))))
     assert 0 < dist(started.params) < 0.5 * dist(afresh.params)      # ignored, it would equal afresh's
