@@ -69,6 +69,9 @@ cells:
   distill_motion:         {config: configs/variants/distill_motion.yaml, throughput: distill_motion, budget: 0.4}
   # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
   base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
+  # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)
+  base_from_distill_motion_ent001: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base,
+                                    overrides: {ppo.ent_coef: 0.01}}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}
