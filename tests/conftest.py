@@ -47,8 +47,8 @@ def pytest_unconfigure(config):
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
     "tests/learn/test_trainer.py": 151, "tests/learn/test_variants.py": 130,
-    "tests/test_evaluate.py": 115, "tests/test_policies.py": 100, "tests/learn/test_distribute.py": 60,
-    "tests/learn/test_distill.py": 45,
+    "tests/test_evaluate.py": 115, "tests/test_policies.py": 85, "tests/learn/test_distribute.py": 60,
+    "tests/learn/test_distill.py": 40,
     "tests/learn/test_multihost.py": 71, "tests/test_notebook.py": 69, "tests/test_study.py": 40,
     "tests/learn/test_run_cli.py": 40, "tests/test_golden.py": 38, "tests/learn/test_loggers.py": 30,
     "tests/learn/test_identify.py": 28,

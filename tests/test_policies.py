@@ -26,8 +26,10 @@ def tables():
     # planner_blind and the planner_knows_* run one program with different redraws of the
     # internal states (tested below, unit by unit), and planner_motion runs it with the filter's
     # draws: leaving the first three out saves three planner compiles (~15 s each)
-    # planner_motion_prior is planner_motion with another model world (checked below without a compile)
-    names = [n for n in Pol.POLICIES if (n not in Pol.PLANNERS or n == "planner_informed") and n != "planner_motion_prior"]
+    # planner_motion_prior is planner_motion with another model world (checked below without a
+    # compile); always_wait is evaluated beside the eval command below
+    names = [n for n in Pol.POLICIES if (n not in Pol.PLANNERS or n == "planner_informed")
+             and n not in ("planner_motion_prior", "always_wait")]
     return {name: evaluate_policy(name, episodes=24, p_aggressive=[0.5, 0.9], options=opts, **SMALL)
             for name in names}
 
@@ -43,8 +45,6 @@ def test_rows_sum_to_one_and_fixed_policies_behave(tables):
                 assert all(0.0 <= r[f"{m}_mean"] <= 1.0 for m in ("trait_acc", "intention_acc", "trait_acc_near"))
             else:
                 assert r["trait_acc_mean"] is None
-    wait = tables["always_wait"].rows[0]
-    assert wait["completion_rate_mean"] == 0.0 and wait["timeout_rate_mean"] == 1.0
     # the informed planner completes at least as often as driving blind, with fewer collisions
     go, informed = tables["always_go"].rows, tables["planner_informed"].rows
     for g, i in zip(go, informed):
@@ -246,6 +246,8 @@ def test_eval_cli_adds_policy_rows(capsys):
     assert cli.main(["--policy", "always_go", "always_wait", "--episodes", "6"]) == 0
     out = capsys.readouterr().out
     assert "always_go" in out and "always_wait" in out
+    wait = evaluate_policy("always_wait", episodes=6).rows[0]          # the program the command compiled
+    assert wait["completion_rate_mean"] == 0.0 and wait["timeout_rate_mean"] == 1.0
     with pytest.raises(SystemExit) as e:
         cli.main(["--policy", "teleport"])
     assert e.value.code == 2

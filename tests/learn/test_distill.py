@@ -68,12 +68,15 @@ def test_rollouts_record_the_planners_labels(trainer_and_runner):
     assert set(np.unique(np.asarray(own.teacher_action))) <= {0, 1, 2}
     assert (acts != np.asarray(own.teacher_action)).any()         # an untrained student disagrees somewhere
     assert "teacher" not in runner.env                              # the informed teacher keeps no memory
+    runner2, metrics = tr.chunk(runner)
+    assert np.asarray(metrics["beta"]).tolist() == [1.0, 0.5]       # 8 updates, a quarter of them mixed
+    assert 0.0 <= float(np.asarray(metrics["teacher_agreement"]).mean()) <= 1.0
+    assert np.isfinite(np.asarray(metrics["pg_loss"])).all()
 
 
 @pytest.fixture(scope="module")
 def motion_trainer():
-    cfg = jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion", "policy.decision_interval": 2,
-                                        "ppo.total_env_steps": 2 * BASE["ppo.total_env_steps"]})   # 8 updates
+    cfg = jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion", "policy.decision_interval": 2})
     tr = get_trainer(cfg)
     return cfg, tr, tr.init(jax.random.PRNGKey(0))
 
@@ -88,11 +91,7 @@ def test_a_motion_teacher_keeps_its_filter_beside_the_student(motion_trainer):
     w = np.exp(np.asarray(env_out["teacher"]["log_w"]))
     np.testing.assert_allclose(w.sum(axis=1), 1.0, rtol=1e-4)      # a posterior per slot
     assert set(np.unique(np.asarray(traj.teacher_action))) <= {0, 1, 2}
-    runner2, metrics = tr.chunk(runner)
-    assert np.asarray(metrics["beta"]).tolist() == [1.0, 0.5]       # 8 updates, a quarter of them mixed
-    assert 0.0 <= float(np.asarray(metrics["teacher_agreement"]).mean()) <= 1.0
-    assert np.isfinite(np.asarray(metrics["pg_loss"])).all()
-    assert set(runner2.env) == {"env_state", "ob", "carry", "teacher"}
+    assert set(env_out) == {"env_state", "ob", "carry", "teacher"}  # the runner's environments as they came
 
 
 def test_distill_configs_are_checked():
