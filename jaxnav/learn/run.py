@@ -249,8 +249,8 @@ def _prepare_run_dirs(cfgs, run_dirs, ckpt_dirs, resume: bool, from_step, main: 
 def _initial_runner(trainer: Trainer, cfgs, run_dirs, start, quiet: bool):
     """``(runner, lane_worlds, cf_params)``: every group's seed lanes initialised (the
     counterfactual predictor pre-trained or restored, the inference network started from
-    ``inference_pretrain``'s reader, every network from ``run.start_from``'s run), the stacked worlds of a sweep (``None`` for one group) and
-    each group's counterfactual parameters."""
+    ``inference_pretrain``'s reader, every network from ``run.start_from``'s run), the stacked
+    worlds of a sweep (``None`` for one group) and each group's counterfactual parameters."""
     cfg0 = cfgs[0]
     S, G = cfg0.run.num_seeds, len(cfgs)
     # a resumed run restores its inference network with the rest (the source is not read again);
