@@ -117,10 +117,12 @@ def main(argv=None) -> int:
     if args.report:
         print(f"-> {write_report(results_dir, args.spec, args.tier)}")
         return 0
+    # the cells to act on: --only names them (--only baselines alone names none)
+    cells = [] if args.only and only is None else list(p.cells)
     if args.paired:
         from jaxnav.study.cells import add_paired
         try:
-            for c in p.cells:
+            for c in cells:
                 add_paired(c, p, results_dir)
                 print(f"{c.name}: paired with planner_motion -> {cell_path(results_dir, c.name)}", flush=True)
         except FileNotFoundError as e:
@@ -135,7 +137,7 @@ def main(argv=None) -> int:
     from jaxnav.learn.loggers import check_available
 
     try:
-        for c in p.cells:
+        for c in cells:
             check_available(c.cfg.run.loggers)        # before the baselines and the first cell
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -147,7 +149,7 @@ def main(argv=None) -> int:
             print(f"\n== {BASELINES}: {', '.join(p.baselines)}", flush=True)
             run_baselines(p, results_dir, fresh=args.fresh)
             write_report(results_dir, args.spec, args.tier)
-        for c in p.cells:
+        for c in cells:
             if is_finished(results_dir, c.name) and not args.fresh:
                 continue
             if args.fresh:

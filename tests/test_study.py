@@ -537,6 +537,19 @@ def test_a_retrained_cell_is_compared_figure_by_figure_against_twice_the_pooled_
     assert "isi_a" in capsys.readouterr().err
 
 
+def test_only_baselines_trains_no_cell(smoke, tmp_path):
+    import shutil
+
+    results, runs = smoke
+    out = str(tmp_path / "results")
+    shutil.copytree(results, out)
+    os.remove(os.path.join(out, "cells", "base.json"))             # an unfinished cell
+    assert study_cli.main(["--spec", SPEC, "--tier", "smoke", "--only", "baselines", "--results", out,
+                           "--runs", str(tmp_path / "runs"), "--quiet"]) == 0
+    assert sorted(os.listdir(os.path.join(out, "cells"))) == ["baselines.json", "isi_gt.json"]
+    assert not os.path.exists(tmp_path / "runs")
+
+
 def test_paired_adds_where_the_learner_loses_to_a_finished_cell(smoke, tmp_path, monkeypatch, capsys):
     import shutil
 
