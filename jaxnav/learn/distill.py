@@ -46,10 +46,15 @@ def teacher_policy(cfg, env, env_params):
     return policy
 
 
+def carries(cfg) -> bool:
+    """Whether ``cfg`` distils from a teacher with a memory (:data:`CARRYING`)."""
+    return cfg.method.algo == "distill" and cfg.distill.teacher in CARRYING
+
+
 def teacher_carry(cfg, env, env_params, batch: int):
     """The teacher's memory for ``batch`` training environments (:func:`jaxnav.policies.belief.initial_carry`,
     ``[batch]`` leading axis), or ``None`` for a teacher without one."""
-    if cfg.method.algo != "distill" or cfg.distill.teacher not in CARRYING:
+    if not carries(cfg):
         return None
     return belief.initial_carry(env, env_params, batch)
 

@@ -94,6 +94,11 @@ def _read_state(run_dir: str) -> dict:
         return json.load(f)
 
 
+def _logged(state: dict, tag: str) -> bool:
+    """Whether a logger's saved ``state`` records values tagged ``tag``."""
+    return tag in state.get("logged_values", [])
+
+
 def _update_state(run_dir: str, name: str, state: dict) -> None:
     data = _read_state(run_dir)
     data[name] = state
@@ -132,12 +137,11 @@ class Logger:
     def log_values(self, step: int, values: dict, tag: str) -> None:
         """Log ``values`` (``{scalar name: float}``) at ``step`` unless values tagged ``tag``
         were logged before (an evaluation, say)."""
-        done = self.state.setdefault("logged_values", [])
-        if tag in done:
+        if _logged(self.state, tag):
             return
         self._write(int(step), values)
         self._flush()
-        done.append(tag)
+        self.state.setdefault("logged_values", []).append(tag)
         _update_state(self.run_dir, self.name, self.state)
 
     def close(self) -> None:
@@ -265,7 +269,8 @@ def log_evaluation(names, run_dir: str, config: dict, update: int, step: int, va
     (its ``env_steps``) to the live loggers of ``names``, once per ``tag`` (e.g. the checkpoint
     and the scenario count); ``update``: the run's last update (nothing of the training is
     logged again)."""
-    group = Loggers(names)
+    saved = _read_state(run_dir)
+    group = Loggers([n for n in names if not _logged(saved.get(n, {}), tag)])   # a logged one is not opened
     if not group.members:
         return
     group.open(run_dir, config, update)

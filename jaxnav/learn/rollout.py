@@ -250,7 +250,7 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     batch = runner_env["ob"].obs.shape[0]
     policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
     privileged = cfg.method.algo == "distill" and phase == "train"
-    carrying = privileged and "teacher" in runner_env
+    carrying = privileged and distill.carries(cfg)
     if privileged:
         if driver.params_axis(env_params) is not None:
             raise ValueError("distillation needs one shared training world (world.p_aggressive_spread: 0)")

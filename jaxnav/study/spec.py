@@ -281,6 +281,11 @@ def _root(spec_path: str) -> str:
     return os.path.dirname(os.path.dirname(os.path.abspath(spec_path)))
 
 
+def _run_name(tier: str, cell: str) -> str:
+    """A cell's ``run.name``: its run directory under ``<run_dir>/<tier>/``."""
+    return f"{tier}_{cell}"
+
+
 def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str = "runs/study",
          loggers: list[str] | None = None) -> Plan:
     """Resolve ``tier`` of the spec at ``spec_path`` (optionally ``only`` some cells) into a
@@ -308,7 +313,7 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
     for name in names:
         c = spec["cells"][name]
         over = {**(t.get("overrides") or {}), **(c.get("overrides") or {}),
-                "run.name": f"{tier}_{name}", "run.run_dir": os.path.join(run_dir, tier),
+                "run.name": _run_name(tier, name), "run.run_dir": os.path.join(run_dir, tier),
                 "run.eval_episodes": 0}
         if loggers is not None:
             over["run.loggers"] = list(loggers)
@@ -321,7 +326,7 @@ def plan(spec_path: str, tier: str, only: list[str] | None = None, run_dir: str 
             if c["start_from"] not in tier_names:
                 raise SpecError(f"{spec_path}: cell {name!r} starts from cell {c['start_from']!r}, which tier "
                                 f"{tier!r} does not train")
-            over["run.start_from"] = os.path.join(run_dir, tier, f"{tier}_{c['start_from']}")
+            over["run.start_from"] = os.path.join(run_dir, tier, _run_name(tier, c["start_from"]))
         path = c["config"] if os.path.isabs(c["config"]) else os.path.join(root, c["config"])
         try:
             base = t.get("base")

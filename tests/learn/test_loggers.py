@@ -257,7 +257,8 @@ def test_an_evaluation_is_logged_once_per_tag_under_eval(tmp_path):
     config = tiny(**FAST).to_dict()
     for tag in ("update 4, 16 scenarios", "update 4, 16 scenarios", "update 4, 32 scenarios"):
         loggers.log_evaluation(["csv", "tensorboard"], str(tmp_path), config, 4, 512, values, tag)
-    _, events = _tensorboard(tmp_path)
+    files, events = _tensorboard(tmp_path)
+    assert len(files) == 2                                         # the repeated tag opened no writer
     logged = [(v.tag, e.step, v.simple_value) for e in events for v in e.summary.value
               if not v.metadata.plugin_data.plugin_name]
     assert sorted(logged) == sorted([("eval/completion_rate", 512, 0.75), ("eval/collision_rate", 512, 0.25)] * 2)
