@@ -108,7 +108,8 @@ class TrainConfig:
     def label(self) -> str:
         """The method's name as the paper writes it, with what sets this run apart: the
         algorithm (``Base(A2C)``), a non-graph or other graph encoder (``-LSTM``, ``(ST-GCN)``),
-        another training layout (``[t_junction]``)."""
+        another training layout (``[t_junction]``), a training world's p(Aggressive) set by
+        ``world.env`` (``[p(Aggressive) 0.9]``)."""
         label = self.spec.label
         if self.method.algo == "a2c":
             label = label.replace("Base", "Base(A2C)", 1)
@@ -121,6 +122,8 @@ class TrainConfig:
             label += f" ({kind.upper().replace('_', '-')})"
         if self.world.layout != "four_way":
             label += f" [{self.world.layout}]"
+        if "p_aggressive" in self.world.env:
+            label += f" [p(Aggressive) {self.world.env['p_aggressive']:g}]"
         if self.run.start_from:
             label += f" started from {os.path.basename(os.path.normpath(self.run.start_from))}"
         return label

@@ -72,6 +72,11 @@ cells:
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)
   base_from_distill_motion_ent001: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base,
                                     overrides: {ppo.ent_coef: 0.01}}
+  # Base trained in the hardest world, p(Aggressive) 0.9: from scratch, and started from base's
+  # networks (trained at 0.5; 1e7 steps in all), a warm start from an easier world
+  base_p09:           {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, throughput: base}
+  base_p09_from_base: {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, start_from: base,
+                       throughput: base}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}

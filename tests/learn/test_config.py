@@ -36,6 +36,7 @@ def test_overrides_and_env_keys():
                                  "method.tp=equal"])
     assert cfg.ppo.lr_policy == 3e-4 and cfg.world.env == {"p_aggressive": 0.7} and not cfg.method.interactivity
     assert cfg.env_params().p_aggressive == 0.7
+    assert cfg.label.endswith(" [p(Aggressive) 0.7]")          # the training world's p names the run
     assert cfg.encoder.hidden == 16                               # the file's value kept beside the overrides
     assert parse_overrides(["ppo.num_envs=32"]) == {"ppo": {"num_envs": 32}}
     assert load_config(overrides={"ppo.total_env_steps": 2e6}).ppo.total_env_steps == 2_000_000
