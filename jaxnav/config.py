@@ -109,7 +109,7 @@ class TrainConfig:
         """The method's name as the paper writes it, with what sets this run apart: the
         algorithm (``Base(A2C)``), a non-graph or other graph encoder (``-LSTM``, ``(ST-GCN)``),
         another training layout (``[t_junction]``), a training world's p(Aggressive) set by
-        ``world.env`` (``[p(Aggressive) 0.9]``)."""
+        ``world.env`` (``[p(Aggressive) 0.9]``), a critic told the true states."""
         label = self.spec.label
         if self.method.algo == "a2c":
             label = label.replace("Base", "Base(A2C)", 1)
@@ -124,6 +124,8 @@ class TrainConfig:
             label += f" [{self.world.layout}]"
         if "p_aggressive" in self.world.env:
             label += f" [p(Aggressive) {self.world.env['p_aggressive']:g}]"
+        if self.policy.privileged_critic:
+            label += " (privileged critic)"
         if self.run.start_from:
             label += f" started from {os.path.basename(os.path.normpath(self.run.start_from))}"
         return label

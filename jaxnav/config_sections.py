@@ -139,6 +139,8 @@ class PolicyConfig:
     SECTION: typing.ClassVar[str] = "policy"
     input: Literal["flat", "ego_attention"] = "flat"   # how the policy reads the rows (nets.policy)
     decision_interval: int = 1        # simulator steps per policy decision (the action is held)
+    # the critic (never the actor) reads the true internal states beside the history it remembers
+    privileged_critic: bool = research(False, "the value function also reads the true internal states")
 
     def check(self):
         _positive(self, "decision_interval")

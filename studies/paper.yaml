@@ -72,6 +72,10 @@ cells:
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)
   base_from_distill_motion_ent001: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base,
                                     overrides: {ppo.ent_coef: 0.01}}
+  # Base with a privileged critic: its value function also reads the true internal states in
+  # training (asymmetric actor-critic); the actor reads what Base's does
+  base_privileged_critic: {config: configs/variants/base.yaml, overrides: {policy.privileged_critic: true},
+                           throughput: base}
   # Base trained in the hardest world, p(Aggressive) 0.9: from scratch, and started from base's
   # networks (trained at 0.5; 1e7 steps in all), a warm start from an easier world
   base_p09:           {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, throughput: base}

@@ -164,7 +164,11 @@ def test_a_non_finite_cell_is_recorded_as_failed_and_the_study_goes_on(tmp_path,
 def test_dry_run_prints_the_default_plan_and_bad_names_are_refused(capsys, tmp_path):
     assert study_cli.main(["--spec", SPEC, "--tier", "default", "--dry-run", "--results", "/nonexistent"]) == 0
     out = capsys.readouterr().out
-    assert "tier default: 23 cell(s), 1000 scenarios" in out and "full_t_junction" in out and "paper_full" not in out
+    with open(SPEC) as f:
+        raw = yaml.safe_load(f)
+    trained = len(raw["cells"]) - len(raw["tiers"]["default"]["exclude"])     # every cell but the paper protocol's
+    assert f"tier default: {trained} cell(s), 1000 scenarios" in out and "full_t_junction" in out
+    assert "paper_full" not in out
     hours = float(re.search(r"expected training time: ([0-9.]+) h", out).group(1))
     assert 5 < hours < 30
     assert study_cli.main(["--spec", SPEC, "--tier", "nope", "--dry-run"]) == 2

@@ -15,20 +15,21 @@ from jaxnav.learn import losses, rollout as R
 from jaxnav.learn.variants import Networks, inferred_states
 
 
-def policy_sequence(networks: Networks, spec, params, carry0, traj, states, context):
+def policy_sequence(networks: Networks, spec, params, carry0, traj, states, context, critic_states=None):
     """Policy over a [T, b] sequence -> logits [T, b, 3], values [T, b]. ``context``
-    ([T, b, D] ego embeddings for shared-encoder methods) may be None; ``spec`` is the method's
-    :class:`jaxnav.methods.MethodSpec`."""
+    ([T, b, D] ego embeddings for shared-encoder methods) and ``critic_states`` ([T, b, N, 4],
+    what a privileged critic reads: :func:`jaxnav.learn.rollout.critic_states`) may be None;
+    ``spec`` is the method's :class:`jaxnav.methods.MethodSpec`."""
     nw = networks
     variables = R.policy_variables(params)
 
-    def inputs(obs, st, w, ctx):
+    def inputs(obs, st, w, ctx, critic_st):
         return nw.policy.apply(variables, obs, st if spec.policy_sees_states else None,
-                               w if spec.counterfactual else None, ctx, method=nets.Policy.inputs)
+                               w if spec.counterfactual else None, ctx, critic_st, method=nets.Policy.inputs)
 
     # the non-recurrent part (features, ordering / attention) for all T x b steps at once;
     # only the LSTMs' recurrences are scanned (Policy.sequence)
-    x = nets.time_tiled(jax.vmap(jax.vmap(inputs)), (traj.obs, states, traj.interactivity, context))
+    x = nets.time_tiled(jax.vmap(jax.vmap(inputs)), (traj.obs, states, traj.interactivity, context, critic_states))
     _, logits, values = nw.policy.apply(variables, carry0, x, traj.episode_start, method=nets.Policy.sequence)
     return logits, values
 
@@ -79,7 +80,8 @@ def policy_loss(cfg: TrainConfig, networks: Networks, params, carry0, traj, adv,
         if spec.states("train") == "inferred":
             states = inferred_states(out["trait_logits"], out["intention_logits"])
         aux_total, info = aux_loss(cfg, networks, out, traj, tgt, tmask)
-    logits, values = policy_sequence(networks, spec, params, carry0["policy"], traj, states, context)
+    logits, values = policy_sequence(networks, spec, params, carry0["policy"], traj, states, context,
+                                     R.critic_states(cfg, traj))
     if cfg.method.algo == "ppo":
         l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.ppo.clip_eps, ent_coef)
         l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)

@@ -184,7 +184,8 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
     pcarry, logits, value = networks.policy.apply(
         policy_variables(params), carry["policy"], obs, ob.episode_start,
         internal_state=states if spec.policy_sees_states else None,
-        interactivity=w if spec.counterfactual else None, context=context)
+        interactivity=w if spec.counterfactual else None, context=context,
+        critic_internal_state=critic_states(cfg, ob))
     if not with_value:
         pcarry, value = {**pcarry, "critic": carry["policy"]["critic"]}, jnp.zeros_like(value)
     carry["policy"] = pcarry
@@ -202,6 +203,14 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
                   trait_logits=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)),
                   intention_logits=aux["intention_logits"] if "intention_logits" in aux else jnp.zeros((n, 2)))
     return carry, action, extras
+
+
+def critic_states(cfg: TrainConfig, source):
+    """The true internal states ``[..., N, 4]`` a privileged critic reads
+    (``policy.privileged_critic``) from ``source``'s ``trait`` and ``intention`` (an
+    :class:`Observation` or a :class:`Transition` batch), else None (the critic reads what the
+    actor reads)."""
+    return one_hot_states(source.trait, source.intention) if cfg.policy.privileged_critic else None
 
 
 def make_policy(cfg: TrainConfig, networks: Networks, params, cf_params, phase: str = "train",

@@ -237,7 +237,8 @@ class Trainer:
 
     def _policy_sequence(self, params, carry0, traj, states, context):
         """:func:`jaxnav.learn.objectives.policy_sequence` of this method's networks."""
-        return objectives.policy_sequence(self.networks, self.spec, params, carry0, traj, states, context)
+        return objectives.policy_sequence(self.networks, self.spec, params, carry0, traj, states, context,
+                                          R.critic_states(self.cfg, traj))
 
     def _aux_loss(self, out, traj, tgt, tmask):
         """:func:`jaxnav.learn.objectives.aux_loss` of this method."""

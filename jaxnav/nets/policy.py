@@ -245,7 +245,9 @@ class Policy(nn.Module):
     internal_state=None, interactivity=None)`` with ``carry`` from :meth:`initial_carry`,
     ``obs`` float32 ``[A, 7]``, ``reset`` bool scalar (restarts both LSTM carries *before*
     reading ``obs``), ``internal_state`` ``[N, 4]`` or ``[A, 4]``, ``interactivity`` ``[A]``,
-    ``context`` optional float ``[D]`` appended to the flattened input (shared-encoder variants);
+    ``context`` optional float ``[D]`` appended to the flattened input (shared-encoder variants),
+    ``critic_internal_state`` optional ``[N, 4]`` the critic reads in place of ``internal_state``
+    (an asymmetric actor-critic: the value function told the true states in training);
     returns ``logits`` float32 ``[num_actions]`` (wrap with :func:`action_distribution`)
     and ``value`` float32 scalar. Params: ``{"actor": ..., "critic": ...}``, each
     [``attention`` (``arch="ego_attention"``)] -> ``lstm`` (hidden) -> ``dense`` (hidden, tanh)
@@ -274,21 +276,28 @@ class Policy(nn.Module):
         z = jnp.zeros((self.hidden,), jnp.float32)
         return {"actor": (z, z), "critic": (z, z)}
 
-    def inputs(self, obs, internal_state=None, interactivity=None, context=None):
-        """The LSTM inputs ``{"actor": x, "critic": x}`` (float ``[F]`` each) of one step."""
+    def inputs(self, obs, internal_state=None, interactivity=None, context=None, critic_internal_state=None):
+        """The LSTM inputs ``{"actor": x, "critic": x}`` (float ``[F]`` each) of one step.
+        ``critic_internal_state`` (``[N, 4]`` or ``[A, 4]``), when given, replaces
+        ``internal_state`` in the critic's rows alone (a privileged critic)."""
         check_obs(obs)
         if context is not None:
             # shared-encoder variants (ISI b/d/e): e.g. the ego's graph embedding [D]
             chex.assert_rank(context, 1)
-        rows = policy_features(obs, internal_state, interactivity)
+        x = self._trunk_input(obs, policy_features(obs, internal_state, interactivity), context)
+        x_critic = x
+        if critic_internal_state is not None:
+            x_critic = self._trunk_input(obs, policy_features(obs, critic_internal_state, interactivity), context)
+        return {"actor": self.actor.embed(x), "critic": self.critic.embed(x_critic)}
+
+    def _trunk_input(self, obs, rows, context):
         if self.arch == "flat":
             # features attached per slot first, then the rows are put in distance order
             x = rows[distance_order(obs)].reshape(-1)
             if context is not None:
                 x = jnp.concatenate([x, context.astype(x.dtype)])
-        else:
-            x = (attention_rows(rows), context)
-        return {"actor": self.actor.embed(x), "critic": self.critic.embed(x)}
+            return x
+        return attention_rows(rows), context
 
     def recurrent(self, carry, inputs, reset):
         """One recurrent step from :meth:`inputs`: ``(carry, logits [num_actions], value [])``;
@@ -312,9 +321,11 @@ class Policy(nn.Module):
         logits, value = self.actor.head(h_actor), self.critic.head(h_critic)
         return {"actor": actor_carry, "critic": critic_carry}, logits, value[..., 0]
 
-    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None):
+    def __call__(self, carry, obs, reset, internal_state=None, interactivity=None, context=None,
+                 critic_internal_state=None):
         chex.assert_rank(reset, 0)
-        return self.recurrent(carry, self.inputs(obs, internal_state, interactivity, context), reset)
+        return self.recurrent(carry, self.inputs(obs, internal_state, interactivity, context, critic_internal_state),
+                              reset)
 
 
 ActorCritic = Policy

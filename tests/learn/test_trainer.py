@@ -9,7 +9,7 @@ import pytest
 from flax import struct
 
 import jaxnav
-from jaxnav.learn import rollout as R
+from jaxnav.learn import objectives, rollout as R
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.run import get_trainer
 from jaxnav.learn.rundir import load_run
@@ -373,23 +373,31 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     """k = 2 with 5-step episodes: decisions of 2, 2, 1 simulator steps, the last truncated
-    with a bootstrap value; the entropy coefficient falls linearly; after the run's last update
+    with a bootstrap value; a privileged critic's values in the rollout are the loss's; the entropy coefficient falls linearly; after the run's last update
     the linearly annealed rates are 0, so one more update leaves the params as they are. (One
     compiled program: the first segment's rollout, then the run's 3 updates and one more in a
     scan, which compiles the update once.)"""
     cfg = tiny(decision_interval=2, env={"max_steps": 5}, lr_schedule="linear", ent_schedule="linear",
-               ent_coef=0.02, ent_coef_end=0.005, total_env_steps=4 * 8 * 2 * 3)
+               ent_coef=0.02, ent_coef_end=0.005, total_env_steps=4 * 8 * 2 * 3, privileged_critic=True,
+               isi="c")                        # its policy reads inferred states in training, its critic the true ones
     assert cfg.num_updates == 3
     tr = get_trainer(cfg)
 
     def program(key):
         runner = tr.init(key, cf_params)
         _, traj = tr._collect(runner, jax.random.PRNGKey(1))
+        # the values the loss recomputes on the rollout, with the privileged critic's true states and without
+        carry0 = runner.env["carry"]["policy"]
+        values = tr._policy_sequence(runner.params, carry0, traj, traj.states_in, None)[1]
+        blind = objectives.policy_sequence(tr.networks, tr.spec, runner.params, carry0, traj, traj.states_in, None)[1]
         step = lambda r, _: (lambda out: (out[0], (out[1], out[0].params)))(tr.update(r, None))
         _, (metrics, params) = jax.lax.scan(step, runner, None, length=cfg.num_updates + 1)
-        return runner.params, traj, metrics, params
+        return runner.params, traj, metrics, params, values, blind
 
-    start, traj, metrics, params = jax.jit(program)(jax.random.PRNGKey(0))
+    start, traj, metrics, params, values, blind = jax.jit(program)(jax.random.PRNGKey(0))
+    # a privileged critic reads the true states in the rollout and in the loss alike
+    np.testing.assert_allclose(np.asarray(values), np.asarray(traj.value), rtol=1e-4, atol=1e-5)
+    assert not np.allclose(np.asarray(blind), np.asarray(traj.value), atol=1e-4)
     steps = np.asarray(traj.sim_steps)[:, 0]
     np.testing.assert_array_equal(steps[:6], [2, 2, 1, 2, 2, 1])
     trunc = np.asarray(traj.truncated) & ~(np.asarray(traj.goal) | np.asarray(traj.collision))

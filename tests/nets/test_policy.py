@@ -329,6 +329,23 @@ def test_policy_sequence_is_the_policy_stepped(which, request, scene):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("which", ["policy", "att_policy"])
+def test_a_privileged_critic_reads_its_states_and_the_actor_does_not(which, request, scene):
+    """critic_internal_state goes into the critic's rows alone: the actor's input and logits are
+    those without it, the critic's input that of a policy told those states."""
+    pol, params, apply = request.getfixturevalue(which)
+    states = jnp.tile(jnp.array([[0.0, 1.0, 1.0, 0.0]]), (3, 1))       # vehicle slots 1..3
+    inputs = lambda *a, **k: pol.apply(params, scene, *a, method=nets.Policy.inputs, **k)
+    blind, told, privileged = inputs(), inputs(states), inputs(critic_internal_state=states)
+    np.testing.assert_array_equal(privileged["actor"], blind["actor"])
+    np.testing.assert_array_equal(privileged["critic"], told["critic"])
+    assert not np.allclose(told["critic"], blind["critic"])
+    _, logits, value = apply(params, pol.initial_carry(), scene, jnp.bool_(True))
+    _, logits_p, value_p = apply(params, pol.initial_carry(), scene, jnp.bool_(True), critic_internal_state=states)
+    np.testing.assert_array_equal(logits_p, logits)
+    assert value_p != value
+
+
 def test_time_tiled_gives_the_untiled_values_and_gradients():
     rng = np.random.default_rng(5)
     xs = jnp.asarray(rng.normal(size=(12, 3, 4)), jnp.float32)
