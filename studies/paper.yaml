@@ -76,6 +76,8 @@ cells:
   # training (asymmetric actor-critic); the actor reads what Base's does
   base_privileged_critic: {config: configs/variants/base.yaml, overrides: {policy.privileged_critic: true},
                            throughput: base}
+  # Base with the actor's learning rate of the PPO anchors (CleanRL, PureJaxRL: 2.5e-4; the default config's 1e-3)
+  base_lr_policy_2.5e-4: {config: configs/variants/base.yaml, overrides: {ppo.lr_policy: 2.5e-4}, throughput: base}
   # Base trained in the hardest world, p(Aggressive) 0.9: from scratch, and started from base's
   # networks (trained at 0.5; 1e7 steps in all), a warm start from an easier world
   base_p09:           {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, throughput: base}
