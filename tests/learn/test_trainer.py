@@ -373,8 +373,9 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     """k = 2 with 5-step episodes: decisions of 2, 2, 1 simulator steps, the last truncated
-    with a bootstrap value; a privileged critic's values in the rollout are the loss's; the entropy coefficient falls linearly; after the run's last update
-    the linearly annealed rates are 0, so one more update leaves the params as they are. (One
+    with a bootstrap value; a privileged critic's values in the rollout are the loss's; the
+    entropy coefficient falls linearly; after the run's last update the linearly annealed rates
+    are 0, so one more update leaves the params as they are. (One
     compiled program: the first segment's rollout, then the run's 3 updates and one more in a
     scan, which compiles the update once.)"""
     cfg = tiny(decision_interval=2, env={"max_steps": 5}, lr_schedule="linear", ent_schedule="linear",
