@@ -78,6 +78,8 @@ cells:
                            throughput: base}
   # Base+ISI(c) (its policy trains on inferred states; one of its three seeds stuck) with the privileged critic
   isi_c_privileged_critic: {config: configs/variants/isi_c.yaml, overrides: {policy.privileged_critic: true}}
+  # Base+TP+IS (one of its three seeds stuck) with the privileged critic
+  tp_is_privileged_critic: {config: configs/variants/tp_is.yaml, overrides: {policy.privileged_critic: true}}
   # Base with the actor's learning rate of the PPO anchors (CleanRL, PureJaxRL: 2.5e-4; the default config's 1e-3)
   base_lr_policy_2.5e-4: {config: configs/variants/base.yaml, overrides: {ppo.lr_policy: 2.5e-4}, throughput: base}
   # Base trained in the hardest world, p(Aggressive) 0.9: from scratch, and started from base's
