@@ -174,6 +174,24 @@ def test_episode_stats_counts_only_the_first_episode_and_present_vehicles():
     assert np.isnan(E.reduce_metrics(jax.tree.map(lambda x: x[None], old))["trait_acc_near"])
 
 
+def test_discounted_return_sums_the_first_episode_from_its_start():
+    """``return_sum`` discounts each decision's reward by RETURN_GAMMA_STEP to the simulator steps
+    before it (decisions of 3 steps here) and stops after the episode's ending transition."""
+    T, N, M = 5, 1, 0
+    r = _record(T, N, M)
+    r["present"][:, 0] = True
+    r["sim_steps"] = np.full(T, 3, np.int32)
+    r["reward"] = np.asarray([0.01, 0.02, 2.0, 5.0, 5.0], np.float32)
+    r["done"][2] = r["goal"][2] = True                   # ends on the third decision
+    s = jax.tree.map(np.asarray, E.episode_stats(jax.tree.map(jnp.asarray, r)))
+    d = E.metrics.RETURN_GAMMA_STEP
+    assert d == pytest.approx(0.95 ** 0.1)
+    assert s["return_sum"] == pytest.approx(0.01 + d ** 3 * 0.02 + d ** 6 * 2.0, rel=1e-6)
+    m = E.reduce_metrics(jax.tree.map(lambda x: np.stack([x, 0 * x]), s))        # two episodes
+    assert m["discounted_return"] == pytest.approx(s["return_sum"] / 2, rel=1e-6)
+    assert np.isnan(E.reduce_metrics(_stats(goal=[1], collision=[0], timeout=[0]))["discounted_return"])
+
+
 def test_prediction_errors_match_future_trajectories():
     """Online ADE/FDE == future_trajectories targets over the first episode, ego excluded."""
     rng = np.random.default_rng(0)
@@ -235,6 +253,16 @@ def test_sweep_one_row_per_p_and_rates_sum_to_one(sweep, run):
             assert 0.0 <= r[f"{m}_mean"] <= 1.0
         assert np.isfinite(r["ade_mean"]) and r["fde_mean"] >= 0 and r["flip_frac_mean"] is None
     assert (st["pedestrian_steps"].sum(-1) > 0).all()
+    # the return: the outcome's reward discounted to the ending step, plus a speed reward of at
+    # most 0.01 x V_MAX / 4.5 per simulator step (0.95 per s)
+    d = E.metrics.RETURN_GAMMA_STEP
+    steps = st["steps"].astype(np.float64)
+    terminal = 2.0 * d ** (steps - 1) * (st["goal"].astype(float) - st["collision"].astype(float))
+    speed = st["return_sum"] - terminal
+    assert (speed >= -1e-5).all() and (speed <= 0.01 * 6.0 / 4.5 * (1 - d ** steps) / (1 - d) + 1e-5).all()
+    assert (speed > 0).any()
+    for i, r in enumerate(sweep.rows):
+        assert r["discounted_return_mean"] == pytest.approx(st["return_sum"][i].mean(), rel=1e-5)
     text = str(sweep)
     assert "completion" in text and "0.70" in text and len(text.splitlines()) == 2 + 3 + 1
     assert sweep.seconds > 0
@@ -457,6 +485,16 @@ def test_cli_evaluates_merges_eval_json_and_compares(run, cli, tmp_path, capsys)
     assert "completion" in capsys.readouterr().out
     data = json.load(open(os.path.join(d, "eval.json")))
     assert {"four_way|p=0.5|peds|none|n=32", "four_way|p=0.9|peds|none|n=32"} <= set(data)
+    # a cached row is reused while it holds every metric; one written before a metric existed is not
+    setting = dict(layout="four_way", p_aggressive=0.5, pedestrians=True, manipulate="none", episodes=32)
+    assert E.table.cached_rows(d, [setting])[0]["discounted_return_mean"] is not None
+    stale = json.loads(json.dumps(data))
+    del stale["four_way|p=0.5|peds|none|n=32"]["discounted_return_mean"]
+    with open(os.path.join(d, "eval.json"), "w") as f:
+        json.dump(stale, f)
+    assert E.table.cached_rows(d, [setting]) is None
+    with open(os.path.join(d, "eval.json"), "w") as f:
+        json.dump(data, f)
     assert cli.main(["--run", d, "--episodes", "8", "--p-aggressive", "0.5", "0.7", "0.9",
                      "--no-pedestrians"]) == 0
     data = json.load(open(os.path.join(d, "eval.json")))

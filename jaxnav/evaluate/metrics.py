@@ -22,10 +22,15 @@ HIT_KINDS = ("hit_pedestrian", "hit_stop_sign", "hit_yielder", "hit_non_yielder"
 HIT_RATES = tuple(f"collision_{k[len('hit_'):]}_rate" for k in HIT_KINDS)
 METRICS = ("completion_rate", "collision_rate", "timeout_rate", "time_to_completion", "trait_acc",
            "intention_acc", "trait_acc_near", "intention_acc_near", "ade", "fde", "aggr_frac", "flip_frac",
-           *HIT_RATES)
+           *HIT_RATES, "discounted_return")
 #: m, the radius around the intersection centre (the ego's conflict point) of the ``*_near``
 #: accuracies (as in :mod:`jaxnav.learn.identify`)
 NEAR_M = 30.0
+#: the discount per second of ``discounted_return``: the default config's ``ppo.gamma_per_s``, so
+#: that every policy is scored by the objective jaxnav's learners maximise (the paper's reward
+#: of :mod:`jaxnav.sim.env`, discounted per simulator step by ``0.95 ** 0.1``)
+RETURN_GAMMA_PER_S = 0.95
+RETURN_GAMMA_STEP = RETURN_GAMMA_PER_S ** L.DT
 
 
 
@@ -40,7 +45,7 @@ def init_stats(num_agents: int, n_vehicles: int, horizon: int) -> dict:
         vehicle_steps_near=i0, trait_correct_near=i0, intention_correct_near=i0,
         entered=i0, entered_aggressive=i0, pedestrian_steps=i0,
         ade_sum=f0, ade_count=i0, fde_sum=f0, fde_count=i0,
-        flip_eligible=i0, flipped=i0, flipped_other=i0,
+        flip_eligible=i0, flipped=i0, flipped_other=i0, return_sum=f0,
         **{k: b0 for k in HIT_KINDS},
         # ring buffer of the last T_f predictions (made at step u: slot u % T_f) and whether the
         # agent each was about is still the same, present agent in the same episode
@@ -57,7 +62,10 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
     transition taken from it:
 
     * ``done``, ``goal``, ``collision``, ``timeout``: bool scalars of the transition; optional
-      ``sim_steps`` int, the simulator steps it took (a decision interval; default 1);
+      ``sim_steps`` int, the simulator steps it took (a decision interval; default 1); optional
+      ``reward`` float, the transition's reward (over a decision interval, its steps' rewards
+      discounted per step by :data:`RETURN_GAMMA_STEP`), summed into ``return_sum`` discounted
+      from the episode's start;
     * ``present`` bool ``[A]`` and ``new_agent`` bool ``[A]`` of observation ``t``;
     * ``trait`` int ``[N]``; ``trait_correct``, ``intention_correct`` bool ``[N]`` (inference at t);
     * ``true_pos`` ``[A, 2]`` noise-free positions at t; optional ``mu`` ``[A, T_f, 2]`` predicted
@@ -94,6 +102,9 @@ def update_stats(stats: dict, rec: dict, t) -> dict:
     out["collision"] = stats["collision"] | (alive & rec["collision"])
     out["timeout"] = stats["timeout"] | (alive & rec["timeout"])
     out["steps"] = stats["steps"] + a_i * rec.get("sim_steps", 1)
+    if "reward" in rec:
+        discount = jnp.power(jnp.float32(RETURN_GAMMA_STEP), stats["steps"].astype(jnp.float32))
+        out["return_sum"] = stats["return_sum"] + jnp.where(alive, discount * rec["reward"], 0.0)
     out["vehicle_steps"] = stats["vehicle_steps"] + a_i * veh.sum()
     out["trait_correct"] = stats["trait_correct"] + a_i * (rec["trait_correct"] & veh).sum()
     out["intention_correct"] = stats["intention_correct"] + a_i * (rec["intention_correct"] & veh).sum()
@@ -188,7 +199,9 @@ def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
     vehicle-steps (``*_near``: of vehicles within :data:`NEAR_M` of the centre); ADE/FDE pool all scored predictions; ``aggr_frac`` pools entered vehicles;
     ``flip_frac`` pools eligible vehicle-steps; ``collision_<kind>_rate`` the fraction of
     episodes whose collision hit a pedestrian / a stop-sign-lane vehicle / a crossing yielder /
-    a crossing non-yielder (``nan`` for accumulators without the ``hit_*`` counts). A ratio with
+    a crossing non-yielder (``nan`` for accumulators without the ``hit_*`` counts);
+    ``discounted_return`` the mean over episodes of the first episode's return discounted at
+    :data:`RETURN_GAMMA_PER_S` (``nan`` for accumulators without ``return_sum``). A ratio with
     nothing to count is ``nan``.
     """
     s = {k: np.asarray(v) for k, v in stats.items()}
@@ -211,4 +224,6 @@ def reduce_metrics(stats: dict, dt: float = L.DT) -> dict:
         "flip_frac": _ratio(s["flipped"].sum(-1), s["flip_eligible"].sum(-1)),
         **{rate: (s[k].astype(bool).sum(-1) / e if k in s else np.full(goal.shape[:-1], np.nan))
            for k, rate in zip(HIT_KINDS, HIT_RATES)},
+        "discounted_return": (s["return_sum"].astype(np.float64).mean(-1) if "return_sum" in s
+                              else np.full(goal.shape[:-1], np.nan)),
     }

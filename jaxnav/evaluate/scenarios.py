@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxnav.evaluate.metrics import init_stats, public_stats, update_stats
+from jaxnav.evaluate.metrics import RETURN_GAMMA_STEP, init_stats, public_stats, update_stats
 from jaxnav.learn import distribute
 from jaxnav.learn import rollout as R
 from jaxnav.learn.variants import (FLIPS, HIDINGS, ORACLE, TRAIT_FLIPS, build_networks, flip_eligible,
@@ -156,7 +156,7 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
 
     def fold(stats, t, ob, action, extras, result):
         rec = dict(done=result.done, goal=result.goal, collision=result.collision, timeout=result.timeout,
-                   sim_steps=result.steps,
+                   sim_steps=result.steps, reward=result.reward,
                    present=ob.obs[:, PRESENT] > 0.5, new_agent=ob.new_agent, trait=ob.trait, true_pos=ob.true_pos,
                    contact=result.contact, intention=ob.intention, vertical=vertical,
                    **step_record(ob, action, extras, result))
@@ -184,7 +184,8 @@ def run_scenarios(env, policy: Callable, carry0, env_params, keys, max_steps: in
 
     (_, _, _, stats), steps_out = driver.drive(
         env, policy, env_params, state, ob, carry0, steps, fold=fold, acc=stats0,
-        record=record if trace else None, privileged=privileged or trace, decision_interval=decision_interval)
+        record=record if trace else None, privileged=privileged or trace, decision_interval=decision_interval,
+        reward_discount=RETURN_GAMMA_STEP)
     if trace:
         steps_out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), steps_out)      # [B, T, ...]
     return public_stats(stats), steps_out
@@ -243,7 +244,7 @@ def run_queued(env, policy: Callable, carry0, env_params, keys, decisions: int, 
 
     def body(c):
         step = driver.act_step(env, policy, c["params"] if per_scenario else env_params, privileged=privileged,
-                               decision_interval=decision_interval)
+                               decision_interval=decision_interval, reward_discount=RETURN_GAMMA_STEP)
         k = jax.vmap(scenario_step_key)(keys[c["sid"]], c["t"])
         k_pol, k_env = driver.split_decision_keys(k)
         seen, action, extras, carry, state, ob, result = step(c["state"], c["ob"], c["carry"], k_pol, k_env)

@@ -23,7 +23,7 @@ _COLUMNS = (  # (header, metric, format)
     ("trait acc", "trait_acc", "{:.3f}"), ("int acc", "intention_acc", "{:.3f}"),
     ("trait 30m", "trait_acc_near", "{:.3f}"), ("int 30m", "intention_acc_near", "{:.3f}"),
     ("ADE m", "ade", "{:.2f}"), ("FDE m", "fde", "{:.2f}"), ("aggr frac", "aggr_frac", "{:.2f}"),
-    ("flip frac", "flip_frac", "{:.2f}"),
+    ("flip frac", "flip_frac", "{:.2f}"), ("return", "discounted_return", "{:.3f}"),
 )
 _HIT_COLUMNS = (("collision", "collision_rate", "{:.3f}"),) + tuple(  # EvalTable.collisions
     (head, rate, "{:.3f}") for head, rate in zip(("pedestrian", "stop-sign lane", "yielder", "non-yielder"), HIT_RATES))
@@ -198,7 +198,8 @@ def write_eval_json(table: EvalTable, run_dir: str) -> str:
 
 def cached_rows(run_dir: str, settings: Sequence[dict]) -> list[dict] | None:
     """Rows of ``eval.json`` for all ``settings`` (dicts with the :func:`setting_key` fields),
-    or ``None`` when one is missing or was computed from an older checkpoint."""
+    or ``None`` when one is missing, was computed from an older checkpoint, or lacks a metric of
+    :data:`METRICS` (written before jaxnav computed it)."""
     data = read_eval_json(run_dir)
     try:
         step = checkpoint.latest_step(os.path.join(run_dir, "checkpoints"))
@@ -207,7 +208,7 @@ def cached_rows(run_dir: str, settings: Sequence[dict]) -> list[dict] | None:
     rows = []
     for s in settings:
         r = data.get(setting_key(s))
-        if r is None or r.get("checkpoint_step") != step:
+        if r is None or r.get("checkpoint_step") != step or any(f"{m}_mean" not in r for m in METRICS):
             return None
         rows.append({**restore_row(r), "method": os.path.basename(os.path.normpath(run_dir))})
     return rows
