@@ -109,12 +109,14 @@ class TrainConfig:
         """The method's name as the paper writes it, with what sets this run apart: the
         algorithm (``Base(A2C)``), a non-graph or other graph encoder (``-LSTM``, ``(ST-GCN)``),
         another training layout (``[t_junction]``), a training world's p(Aggressive) set by
-        ``world.env`` (``[p(Aggressive) 0.9]``), a critic told the true states."""
+        ``world.env`` (``[p(Aggressive) 0.9]``), a critic told the true states, an imitation term."""
         label = self.spec.label
         if self.method.algo == "a2c":
             label = label.replace("Base", "Base(A2C)", 1)
         elif self.method.algo == "distill":
             label = f"{label} distilled from {self.distill.teacher}"
+        elif self.distill.imitation_coef:
+            label = f"{label} (PPO + imitation of {self.distill.teacher})"
         kind = self.encoder.kind
         if kind == "lstm":
             label += "-LSTM"
@@ -180,6 +182,12 @@ def _check(cfg: TrainConfig) -> None:
                           f"world.env.p_aggressive plus the spread)")
     if cfg.method.algo == "distill" and cfg.world.p_aggressive_spread:
         raise ConfigError("config key 'method.algo': distill labels the rollouts with a planner of one world; "
+                          "set world.p_aggressive_spread: 0")
+    if cfg.distill.imitation_coef and cfg.method.algo != "ppo":
+        raise ConfigError(f"config key 'distill.imitation_coef' adds an imitation term to PPO; method.algo is "
+                          f"{cfg.method.algo!r} (use ppo, or imitation_coef: 0)")
+    if cfg.distill.imitation_coef and cfg.world.p_aggressive_spread:
+        raise ConfigError("config key 'distill.imitation_coef' labels the rollouts with a planner of one world; "
                           "set world.p_aggressive_spread: 0")
     if ip.env_steps and not spec.isi_head:
         raise ConfigError(f"config key 'inference_pretrain.env_steps' pre-trains the inferred-state head; method.isi "

@@ -238,17 +238,27 @@ class DistillConfig:
     """On-policy distillation of a planner (``method.algo: distill``, :mod:`jaxnav.learn.distill`;
     jaxnav's, beyond the paper): the teacher, its lookahead, and the probability ``beta`` that a
     training decision executes the teacher's action, falling linearly from ``beta0`` to 0 over the
-    first ``beta_fraction`` of the updates."""
+    first ``beta_fraction`` of the updates.
+
+    ``imitation_coef`` > 0 with ``method.algo: ppo`` is PPO with an imitation term instead: the
+    teacher labels every training decision, the student's own action is always executed (PPO
+    stays on-policy), and the actor loss gains ``imitation_coef`` x the cross-entropy to the
+    teacher's labels, falling linearly to 0 over the first ``imitation_fraction`` of the
+    updates."""
 
     SECTION: typing.ClassVar[str] = "distill"
     teacher: Literal["planner_informed", "planner_knows_intention", "planner_blind", "planner_motion"] = "planner_informed"
     horizon_s: float = 6.0
     beta0: float = 1.0
     beta_fraction: float = 0.25
+    imitation_coef: float = 0.0
+    imitation_fraction: float = 0.5
 
     def check(self):
         _above_zero(self, "horizon_s")
-        for k in ("beta0", "beta_fraction"):
+        if not self.imitation_coef >= 0.0:
+            raise ConfigError(f"config key 'distill.imitation_coef' must be >= 0, got {self.imitation_coef!r}")
+        for k in ("beta0", "beta_fraction", "imitation_fraction"):
             if not 0.0 <= getattr(self, k) <= 1.0:
                 raise ConfigError(f"config key 'distill.{k}' must lie in [0, 1], got {getattr(self, k)!r}")
 

@@ -72,6 +72,11 @@ cells:
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)
   base_from_distill_motion_ent001: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base,
                                     overrides: {ppo.ent_coef: 0.01}}
+  # Base by PPO with a decaying imitation term: the cross-entropy to planner_informed's labels of
+  # its own rollouts, weight 1 falling to 0 over the first half of the updates (its inputs, reward
+  # and PPO the paper's)
+  base_imitation_informed: {config: configs/variants/base.yaml, overrides: {distill.imitation_coef: 1.0,
+                            distill.imitation_fraction: 0.5}}
   # Base with a privileged critic: its value function also reads the true internal states in
   # training (asymmetric actor-critic); the actor reads what Base's does
   base_privileged_critic: {config: configs/variants/base.yaml, overrides: {policy.privileged_critic: true},

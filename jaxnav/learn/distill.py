@@ -10,6 +10,11 @@ teacher's actions by cross-entropy (:func:`jaxnav.learn.losses.distill_actor_los
 falls linearly from ``distill.beta0`` to 0 over the first ``distill.beta_fraction`` of the
 updates, after which the student drives alone and is corrected where it goes.
 
+With ``method.algo: ppo`` and ``distill.imitation_coef`` > 0 the same teacher labels PPO's
+rollouts with ``beta`` 0 (the student's action is always executed, so the rollout is PPO's own)
+and the actor loss gains the decaying cross-entropy to the labels (:func:`imitation_coefficient`):
+PPO with an imitation term, a start near the planner that reinforcement learning then leaves.
+
 A teacher that reads the motion (``planner_motion``) keeps its Bayes filter over the training
 environments: its carry rides beside the student's (``runner_env["teacher"]``,
 :func:`teacher_carry`), is restarted at every episode's first observation, scores the
@@ -46,9 +51,15 @@ def teacher_policy(cfg, env, env_params):
     return policy
 
 
+def labels(cfg) -> bool:
+    """Whether a teacher labels ``cfg``'s training decisions: distillation, or PPO with an
+    imitation term (``distill.imitation_coef`` > 0)."""
+    return cfg.method.algo == "distill" or (cfg.method.algo == "ppo" and cfg.distill.imitation_coef > 0)
+
+
 def carries(cfg) -> bool:
-    """Whether ``cfg`` distils from a teacher with a memory (:data:`CARRYING`)."""
-    return cfg.method.algo == "distill" and cfg.distill.teacher in CARRYING
+    """Whether ``cfg``'s training decisions are labelled by a teacher with a memory (:data:`CARRYING`)."""
+    return labels(cfg) and cfg.distill.teacher in CARRYING
 
 
 def teacher_carry(cfg, env, env_params, batch: int):
@@ -64,6 +75,15 @@ def mixing_probability(cfg, update):
     executes the teacher's action, ``beta0 * max(0, 1 - update / (beta_fraction * updates))``."""
     span = jnp.maximum(1.0, cfg.distill.beta_fraction * cfg.num_updates)
     return cfg.distill.beta0 * jnp.clip(1.0 - update.astype(jnp.float32) / span, 0.0, 1.0)
+
+
+def imitation_coefficient(cfg, update):
+    """PPO's imitation weight at update ``update`` (int32 scalar), ``imitation_coef * max(0, 1 -
+    update / (imitation_fraction * updates))``: float32 0 without an imitation term."""
+    span = jnp.maximum(1.0, cfg.distill.imitation_fraction * cfg.num_updates)
+    frac = jnp.clip(1.0 - jnp.asarray(update).astype(jnp.float32) / span, 0.0, 1.0)
+    return (cfg.distill.imitation_coef * frac).astype(jnp.float32) if cfg.method.algo == "ppo" \
+        else jnp.zeros((), jnp.float32)
 
 
 def dagger_policy(student, teacher, beta, carrying: bool = False):

@@ -63,9 +63,12 @@ def aux_loss(cfg: TrainConfig, networks: Networks, out, traj, tgt, tmask):
     return total, info
 
 
-def policy_loss(cfg: TrainConfig, networks: Networks, params, carry0, traj, adv, ret, tgt, tmask, ent_coef):
+def policy_loss(cfg: TrainConfig, networks: Networks, params, carry0, traj, adv, ret, tgt, tmask, ent_coef,
+                imitation_coef=0.0):
     """The policy minibatch's loss over a [T, b] sequence: the actor loss of ``method.algo``
-    (PPO's clipped surrogate, A2C's, or the cross-entropy to the distillation teacher's actions)
+    (PPO's clipped surrogate, A2C's, or the cross-entropy to the distillation teacher's actions;
+    with ``distill.imitation_coef`` PPO's plus ``imitation_coef`` x the cross-entropy to the
+    teacher's labels, :func:`jaxnav.learn.distill.imitation_coefficient`)
     + ``ppo.vf_coef`` x the value loss + the method's auxiliary weight x the supervised losses
     (shared-encoder methods, whose inferred states the policy then reads). Returns ``(loss,
     info)``."""
@@ -85,6 +88,10 @@ def policy_loss(cfg: TrainConfig, networks: Networks, params, carry0, traj, adv,
     if cfg.method.algo == "ppo":
         l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.ppo.clip_eps, ent_coef)
         l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
+        if cfg.distill.imitation_coef:
+            l_im, i_im = losses.distill_actor_loss(logits, traj.teacher_action, 0.0)
+            l_pi = l_pi + imitation_coef * l_im
+            i_pi = {**i_pi, "imitation_loss": i_im["pg_loss"], "teacher_agreement": i_im["teacher_agreement"]}
     elif cfg.method.algo == "distill":
         l_pi, i_pi = losses.distill_actor_loss(logits, traj.teacher_action, ent_coef)
         l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)

@@ -258,11 +258,11 @@ def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, 
     steps = cfg.ppo.rollout_len if steps is None else steps
     batch = runner_env["ob"].obs.shape[0]
     policy = make_policy(cfg, networks, params, cf_params, phase, manipulate, greedy)
-    privileged = cfg.method.algo == "distill" and phase == "train"
+    privileged = distill.labels(cfg) and phase == "train"
     carrying = privileged and distill.carries(cfg)
     if privileged:
         if driver.params_axis(env_params) is not None:
-            raise ValueError("distillation needs one shared training world (world.p_aggressive_spread: 0)")
+            raise ValueError("a teacher's labels need one shared training world (world.p_aggressive_spread: 0)")
         policy = distill.dagger_policy(policy, distill.teacher_policy(cfg, env, env_params),
                                        jnp.asarray(1.0 if beta is None else beta, jnp.float32), carrying)
     student_of = (lambda c: c["student"]) if carrying else (lambda c: c)

@@ -62,7 +62,8 @@ def compiled_config(cfg: TrainConfig) -> TrainConfig:
     """``cfg`` with the keys that do not change compiled code normalised, so configs that
     compute the same share one :class:`Trainer` / compiled evaluation."""
     keep = {}
-    if cfg.ppo.lr_schedule == "linear" or cfg.ppo.ent_schedule == "linear" or cfg.method.algo == "distill":
+    if cfg.ppo.lr_schedule == "linear" or cfg.ppo.ent_schedule == "linear" or cfg.method.algo == "distill" \
+            or cfg.distill.imitation_coef:
         keep["ppo.total_env_steps"] = cfg.ppo.total_env_steps        # the schedules' length is compiled in
     return cfg.override({**_NOT_COMPILED, **keep})
 

@@ -244,9 +244,10 @@ class Trainer:
         """:func:`jaxnav.learn.objectives.aux_loss` of this method."""
         return objectives.aux_loss(self.cfg, self.networks, out, traj, tgt, tmask)
 
-    def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask, ent_coef):
+    def _ppo_loss(self, params, carry0, traj, adv, ret, tgt, tmask, ent_coef, imitation_coef=0.0):
         """:func:`jaxnav.learn.objectives.policy_loss` of this method."""
-        return objectives.policy_loss(self.cfg, self.networks, params, carry0, traj, adv, ret, tgt, tmask, ent_coef)
+        return objectives.policy_loss(self.cfg, self.networks, params, carry0, traj, adv, ret, tgt, tmask, ent_coef,
+                                      imitation_coef)
 
     # -- one update ----------------------------------------------------------------------------------
     def update(self, runner: Runner, _=None, env_params=None):
@@ -264,9 +265,13 @@ class Trainer:
             with jax.named_scope("auxiliary_update"):
                 params, opt_state, aux_info = self._update_auxiliary(params, opt_state, carry0, data, k_aux)
         ent_coef = self.ent_coef(runner.update)
+        imitation = distill.imitation_coefficient(self.cfg, runner.update)
         with jax.named_scope("ppo_update"):
-            params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef)
+            params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef,
+                                                              imitation)
         metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info, "ent_coef": ent_coef}
+        if self.cfg.distill.imitation_coef:
+            metrics["imitation_coef"] = imitation
         if self.cfg.method.algo == "distill":
             metrics["beta"] = self.beta(runner.update)
         runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
@@ -277,7 +282,9 @@ class Trainer:
         """Distillation (``method.algo: distill``): the probability a training decision executes
         the teacher's action at ``update`` (:func:`jaxnav.learn.distill.mixing_probability`);
         ``None`` otherwise."""
-        return distill.mixing_probability(self.cfg, update) if self.cfg.method.algo == "distill" else None
+        if self.cfg.method.algo == "distill":
+            return distill.mixing_probability(self.cfg, update)
+        return jnp.zeros((), jnp.float32) if distill.labels(self.cfg) else None
 
     def _collect(self, runner: Runner, key, env_params=None, beta=None):
         """COLLECT TRAJECTORIES: ``cfg.ppo.rollout_len`` act+env steps of the ``cfg.ppo.num_envs``
@@ -335,7 +342,7 @@ class Trainer:
         (params, opt_state), info = jax.lax.scan(aux_epoch, (params, opt_state), jax.random.split(key, cfg.auxiliary.epochs))
         return params, opt_state, jax.tree.map(jnp.mean, info)
 
-    def _update_policy(self, params, opt_state, carry0, data, key, ent_coef):
+    def _update_policy(self, params, opt_state, carry0, data, key, ent_coef, imitation_coef=0.0):
         """UPDATE NETWORK: recurrent PPO (``cfg.ppo.update_epochs`` x ``cfg.ppo.num_minibatches``) or A2C
         (one full-batch step) on :meth:`_ppo_loss`, stepping the spec's optimiser groups.
         Returns (params, opt_state, mean metrics)."""
@@ -347,7 +354,8 @@ class Trainer:
             def ppo_mb(c2, mb):
                 p, o = c2
                 c0, (tr, a, r, tg, tm) = mb
-                (_, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm, ent_coef)
+                (_, inf), g = jax.value_and_grad(self._ppo_loss, has_aux=True)(p, c0, tr, a, r, tg, tm, ent_coef,
+                                                                                  imitation_coef)
                 if "all" not in groups:
                     g = {k_: g[k_] for k_ in groups}
                 p, o = self._apply(p, o, g, groups)

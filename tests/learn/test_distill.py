@@ -106,3 +106,50 @@ def test_distill_configs_are_checked():
     # the PPO path records the action taken as its own label
     ppo = jaxnav.load_config(overrides={**BASE, "method.algo": "ppo"})
     assert R.Transition.__dataclass_fields__["teacher_action"] and ppo.method.algo == "ppo"
+
+
+@pytest.fixture(scope="module")
+def imitation_trainer():
+    cfg = jaxnav.load_config(overrides={**BASE, "method.algo": "ppo", "distill.imitation_coef": 0.5,
+                                        "distill.imitation_fraction": 0.5})
+    tr = get_trainer(cfg)
+    return cfg, tr, tr.init(jax.random.PRNGKey(0))
+
+
+def test_ppo_with_an_imitation_term_adds_the_decaying_cross_entropy(imitation_trainer):
+    """PPO with ``distill.imitation_coef``: the teacher labels PPO's own rollouts (the student's
+    action always executed), and the actor loss gains coefficient x the cross-entropy to the
+    labels, the coefficient falling linearly to 0 over the stated fraction of the updates."""
+    cfg, tr, runner = imitation_trainer
+    assert cfg.label == "Base (PPO + imitation of planner_informed)"
+    coefs = [float(distill.imitation_coefficient(cfg, jnp.asarray(u))) for u in range(6)]
+    np.testing.assert_allclose(coefs, [0.5, 0.375, 0.25, 0.125, 0.0, 0.0], atol=1e-6)
+    assert float(tr.beta(jnp.asarray(0))) == 0.0                    # never the teacher's action
+
+    def losses_at(r, k):
+        env_out, traj = tr._collect(r, k, None, tr.beta(r.update))
+        tj, adv, ret, tgt, tmask = tr._targets(r, env_out, traj, k)
+        plain, _ = tr._ppo_loss(r.params, r.env["carry"], tj, adv, ret, tgt, tmask, 0.0, 0.0)
+        imitating, info = tr._ppo_loss(r.params, r.env["carry"], tj, adv, ret, tgt, tmask, 0.0, 0.3)
+        return traj, plain, imitating, info
+
+    traj, plain, imitating, info = jax.jit(losses_at)(runner, jax.random.PRNGKey(1))
+    assert (np.asarray(traj.action) != np.asarray(traj.teacher_action)).any()   # the student drives
+    assert float(info["imitation_loss"]) > 0 and 0.0 <= float(info["teacher_agreement"]) <= 1.0
+    assert float(imitating) - float(plain) == pytest.approx(0.3 * float(info["imitation_loss"]), rel=1e-4)
+    _, metrics = tr.chunk(runner)
+    np.testing.assert_allclose(np.asarray(metrics["imitation_coef"]), [0.5, 0.375], atol=1e-6)
+    assert "beta" not in metrics and np.isfinite(np.asarray(metrics["imitation_loss"])).all()
+
+
+def test_imitation_configs_are_checked():
+    ppo = {**BASE, "method.algo": "ppo", "distill.imitation_coef": 0.5}
+    with pytest.raises(ConfigError, match="distill.imitation_coef"):
+        jaxnav.load_config(overrides={**ppo, "distill.imitation_coef": -0.1})
+    with pytest.raises(ConfigError, match="method.algo is 'a2c'"):
+        jaxnav.load_config(overrides={**ppo, "method.algo": "a2c"})
+    with pytest.raises(ConfigError, match="p_aggressive_spread"):
+        jaxnav.load_config(overrides={**ppo, "world.p_aggressive_spread": 0.2})
+    with pytest.raises(ConfigError, match="distill.imitation_fraction"):
+        jaxnav.load_config(overrides={**ppo, "distill.imitation_fraction": 1.5})
+    assert not distill.labels(jaxnav.load_config(overrides={**ppo, "distill.imitation_coef": 0.0}))
