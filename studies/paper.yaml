@@ -92,6 +92,9 @@ cells:
   base_p09:           {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, throughput: base}
   base_p09_from_base: {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, start_from: base,
                        throughput: base}
+  # ... and from scratch with the decaying imitation term of planner_informed (in that world)
+  base_p09_imitation: {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9,
+                       distill.imitation_coef: 1.0, distill.imitation_fraction: 0.5}}
   # the paper's own protocol (configs/paper.yaml: flat input, 0.1 s decisions, lr 1e-4)
   paper_base:    {config: configs/paper.yaml, overrides: {method.isi: none, method.tp: none, method.interactivity: false}, throughput: paper_flat}
   paper_isi_gt:  {config: configs/paper.yaml, overrides: {method.isi: gt, method.tp: none, method.interactivity: false}, throughput: paper_flat}
