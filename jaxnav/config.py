@@ -180,14 +180,13 @@ def _check(cfg: TrainConfig) -> None:
         raise ConfigError(f"config key 'world.p_aggressive_spread' ({cfg.world.p_aggressive_spread}) takes the "
                           f"training worlds' p(Aggressive) to {p_top:.3g}, outside [0, 1] (the world's "
                           f"world.env.p_aggressive plus the spread)")
-    if cfg.method.algo == "distill" and cfg.world.p_aggressive_spread:
-        raise ConfigError("config key 'method.algo': distill labels the rollouts with a planner of one world; "
-                          "set world.p_aggressive_spread: 0")
     if cfg.distill.imitation_coef and cfg.method.algo != "ppo":
         raise ConfigError(f"config key 'distill.imitation_coef' adds an imitation term to PPO; method.algo is "
                           f"{cfg.method.algo!r} (use ppo, or imitation_coef: 0)")
-    if cfg.distill.imitation_coef and cfg.world.p_aggressive_spread:
-        raise ConfigError("config key 'distill.imitation_coef' labels the rollouts with a planner of one world; "
+    labelled_by = ("method.algo': distill" if cfg.method.algo == "distill"
+                   else "distill.imitation_coef'" if cfg.distill.imitation_coef else None)
+    if labelled_by and cfg.world.p_aggressive_spread:
+        raise ConfigError(f"config key '{labelled_by} labels the rollouts with a planner of one world; "
                           "set world.p_aggressive_spread: 0")
     if ip.env_steps and not spec.isi_head:
         raise ConfigError(f"config key 'inference_pretrain.env_steps' pre-trains the inferred-state head; method.isi "

@@ -70,20 +70,23 @@ def teacher_carry(cfg, env, env_params, batch: int):
     return belief.initial_carry(env, env_params, batch)
 
 
+def _falling(start: float, fraction: float, cfg, update):
+    """``start * max(0, 1 - update / (fraction * updates))`` (float32) at update ``update``."""
+    span = jnp.maximum(1.0, fraction * cfg.num_updates)
+    return (start * jnp.clip(1.0 - jnp.asarray(update).astype(jnp.float32) / span, 0.0, 1.0)).astype(jnp.float32)
+
+
 def mixing_probability(cfg, update):
     """``beta`` at update ``update`` (int32 scalar): the probability that a training decision
     executes the teacher's action, ``beta0 * max(0, 1 - update / (beta_fraction * updates))``."""
-    span = jnp.maximum(1.0, cfg.distill.beta_fraction * cfg.num_updates)
-    return cfg.distill.beta0 * jnp.clip(1.0 - update.astype(jnp.float32) / span, 0.0, 1.0)
+    return _falling(cfg.distill.beta0, cfg.distill.beta_fraction, cfg, update)
 
 
 def imitation_coefficient(cfg, update):
     """PPO's imitation weight at update ``update`` (int32 scalar), ``imitation_coef * max(0, 1 -
-    update / (imitation_fraction * updates))``: float32 0 without an imitation term."""
-    span = jnp.maximum(1.0, cfg.distill.imitation_fraction * cfg.num_updates)
-    frac = jnp.clip(1.0 - jnp.asarray(update).astype(jnp.float32) / span, 0.0, 1.0)
-    return (cfg.distill.imitation_coef * frac).astype(jnp.float32) if cfg.method.algo == "ppo" \
-        else jnp.zeros((), jnp.float32)
+    update / (imitation_fraction * updates))``: 0 without an imitation term (the config allows
+    one with ``method.algo: ppo`` only)."""
+    return _falling(cfg.distill.imitation_coef, cfg.distill.imitation_fraction, cfg, update)
 
 
 def dagger_policy(student, teacher, beta, carrying: bool = False):
