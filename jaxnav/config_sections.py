@@ -244,7 +244,12 @@ class DistillConfig:
     teacher labels every training decision, the student's own action is always executed (PPO
     stays on-policy), and the actor loss gains ``imitation_coef`` x the cross-entropy to the
     teacher's labels, falling linearly to 0 over the first ``imitation_fraction`` of the
-    updates."""
+    updates.
+
+    ``critical_weight`` weights the cross-entropy of the teacher's critical decisions (exactly
+    one of going and holding safe in its lookahead, :func:`jaxnav.learn.distill.critical`)
+    against 1 for the rest: a cost-sensitive imitation of the decisions that decide a collision
+    (1: every decision alike)."""
 
     SECTION: typing.ClassVar[str] = "distill"
     teacher: Literal["planner_informed", "planner_knows_intention", "planner_blind", "planner_motion"] = "planner_informed"
@@ -253,9 +258,10 @@ class DistillConfig:
     beta_fraction: float = 0.25
     imitation_coef: float = 0.0
     imitation_fraction: float = 0.5
+    critical_weight: float = 1.0
 
     def check(self):
-        _above_zero(self, "horizon_s")
+        _above_zero(self, "horizon_s", "critical_weight")
         if not self.imitation_coef >= 0.0:
             raise ConfigError(f"config key 'distill.imitation_coef' must be >= 0, got {self.imitation_coef!r}")
         for k in ("beta0", "beta_fraction", "imitation_fraction"):

@@ -67,6 +67,9 @@ cells:
   # ... and Base's network distilled from planner_motion, the teacher that reads the motion alone
   # (2e6 steps per seed: a fifth of the paper's 1e7, so that PPO started from it stays within it)
   distill_motion:         {config: configs/variants/distill_motion.yaml, throughput: distill_motion, budget: 0.4}
+  # ... and Base's network distilled from planner_informed with the cross-entropy of the teacher's
+  # critical decisions (exactly one of going and holding safe in its lookahead) weighted 5 against 1
+  distill_informed_critical: {config: configs/variants/distill_informed.yaml, overrides: {distill.critical_weight: 5.0}}
   # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
   base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)

@@ -89,6 +89,13 @@ def imitation_coefficient(cfg, update):
     return _falling(cfg.distill.imitation_coef, cfg.distill.imitation_fraction, cfg, update)
 
 
+def critical(teacher_extras) -> jax.Array:
+    """Whether a planner teacher's decision is critical (bool scalar): in its lookahead exactly
+    one of going and holding avoids a collision (``go_ok != hold_ok``), so the other action
+    risks one. Where both are safe (going is then only faster) or neither is, it is not."""
+    return teacher_extras["go_ok"] != teacher_extras["hold_ok"]
+
+
 def dagger_policy(student, teacher, beta, carrying: bool = False):
     """The rollout policy of a distillation update: ``student`` acts (its carry advances), the
     ``teacher`` labels the same privileged observation, and the teacher's action is executed
@@ -103,10 +110,11 @@ def dagger_policy(student, teacher, beta, carrying: bool = False):
         k_student, k_teacher, k_mix = jax.random.split(key, 3)
         s_carry, t_carry = (carry["student"], carry["teacher"]) if carrying else (carry, jnp.zeros((), jnp.int32))
         s_carry, action, extras = student(s_carry, ob, k_student)
-        t_carry, taught, _ = teacher(t_carry, ob, k_teacher)
+        t_carry, taught, t_extras = teacher(t_carry, ob, k_teacher)
         executed = jnp.where(jax.random.uniform(k_mix) < beta, taught, action).astype(action.dtype)
         logp = jax.nn.log_softmax(extras["logits"])[executed]
-        extras = {**extras, "logp": logp, "teacher_action": taught.astype(jnp.int32)}
+        extras = {**extras, "logp": logp, "teacher_action": taught.astype(jnp.int32),
+                  "teacher_critical": critical(t_extras)}
         if carrying:
             return {"student": s_carry, "teacher": {**t_carry, "action": executed.astype(t_carry["action"].dtype)}}, \
                 executed, extras

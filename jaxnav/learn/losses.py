@@ -59,21 +59,34 @@ def a2c_actor_loss(logits, actions, advantages, ent_coef: float):
                                           approx_kl=jnp.zeros(()), clip_frac=jnp.zeros(()))
 
 
-def distill_actor_loss(logits, teacher_actions, ent_coef: float):
-    """Imitation of a teacher (:mod:`jaxnav.learn.distill`): ``-E[log pi(a_teacher)] - ent_coef H``.
+def distill_actor_loss(logits, teacher_actions, ent_coef: float, critical=None, critical_weight: float = 1.0):
+    """Imitation of a teacher (:mod:`jaxnav.learn.distill`): the weighted mean cross-entropy
+    ``-sum_i w_i log pi(a_teacher_i) / sum_i w_i - ent_coef H``, with ``w_i = critical_weight`` on
+    the teacher's critical decisions (:func:`jaxnav.learn.distill.critical`) and 1 elsewhere (the
+    plain mean at ``critical_weight`` 1 or without ``critical``).
 
     Args:
-      logits: ``[..., n_actions]``. teacher_actions: int ``[...]``.
+      logits: ``[..., n_actions]``. teacher_actions: int ``[...]``. critical: bool ``[...]`` or None.
     Returns:
-      (loss, info) with the cross-entropy as ``pg_loss``, the entropy, and ``teacher_agreement``
-      (the share of steps whose most likely action is the teacher's).
+      (loss, info) with the weighted cross-entropy as ``pg_loss``, the entropy,
+      ``teacher_agreement`` (the share of steps whose most likely action is the teacher's), and
+      with ``critical`` given ``critical_share`` (the share of critical steps) and
+      ``critical_agreement`` (the agreement on them; 0 where there are none).
     """
     logp, _ = _log_softmax_pick(logits, teacher_actions)
-    ce = -logp.mean()
+    agree = logits.argmax(-1) == teacher_actions
+    info = {}
+    if critical is None:
+        ce = -logp.mean()
+    else:
+        w = jnp.where(critical, critical_weight, 1.0)
+        ce = -(w * logp).sum() / w.sum()
+        n_critical = critical.sum()
+        info = dict(critical_share=critical.mean(),
+                    critical_agreement=(agree & critical).sum() / jnp.maximum(n_critical, 1))
     ent = entropy(logits).mean()
-    agree = (logits.argmax(-1) == teacher_actions).mean()
     return ce - ent_coef * ent, dict(pg_loss=ce, entropy=ent, approx_kl=jnp.zeros(()), clip_frac=jnp.zeros(()),
-                                     teacher_agreement=agree)
+                                     teacher_agreement=agree.mean(), **info)
 
 
 def a2c_value_loss(values, returns):

@@ -89,11 +89,14 @@ def policy_loss(cfg: TrainConfig, networks: Networks, params, carry0, traj, adv,
         l_pi, i_pi = losses.ppo_actor_loss(logits, traj.action, traj.logp, adv, cfg.ppo.clip_eps, ent_coef)
         l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
         if cfg.distill.imitation_coef:
-            l_im, i_im = losses.distill_actor_loss(logits, traj.teacher_action, 0.0)
+            l_im, i_im = losses.distill_actor_loss(logits, traj.teacher_action, 0.0, traj.teacher_critical,
+                                                   cfg.distill.critical_weight)
             l_pi = l_pi + imitation_coef * l_im
-            i_pi = {**i_pi, "imitation_loss": i_im["pg_loss"], "teacher_agreement": i_im["teacher_agreement"]}
+            i_pi = {**i_pi, "imitation_loss": i_im.pop("pg_loss"),
+                    **{k: i_im[k] for k in ("teacher_agreement", "critical_share", "critical_agreement")}}
     elif cfg.method.algo == "distill":
-        l_pi, i_pi = losses.distill_actor_loss(logits, traj.teacher_action, ent_coef)
+        l_pi, i_pi = losses.distill_actor_loss(logits, traj.teacher_action, ent_coef, traj.teacher_critical,
+                                               cfg.distill.critical_weight)
         l_v = losses.ppo_value_loss(values, traj.value, ret, cfg.ppo.clip_eps)
     else:
         l_pi, i_pi = losses.a2c_actor_loss(logits, traj.action, adv, ent_coef)

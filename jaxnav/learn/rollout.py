@@ -67,6 +67,7 @@ class Transition:
     intention_correct: jax.Array
     vehicle_present: jax.Array   # [N]
     teacher_action: jax.Array    # the distillation teacher's action (the action taken, without one)
+    teacher_critical: jax.Array  # bool: only one of going and holding is safe for the teacher (False without one)
 
 
 def initial_carry(cfg: TrainConfig, networks: Networks, num_agents: int) -> dict:
@@ -235,7 +236,8 @@ def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Trans
                       new_agent=ob.new_agent, states_in=ex["states"], interactivity=ex["w"],
                       mu_without=ex["mu_without"], trait_correct=ex["trait_correct"],
                       intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"],
-                      teacher_action=ex.get("teacher_action", action))
+                      teacher_action=ex.get("teacher_action", action),
+                      teacher_critical=ex.get("teacher_critical", jnp.zeros((), bool)))
 
 
 def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",

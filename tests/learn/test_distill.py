@@ -31,6 +31,26 @@ def test_distill_loss_is_the_cross_entropy_to_the_teacher():
     assert float(with_ent) == pytest.approx(by_hand - 0.1 * float(info["entropy"]), rel=1e-6)
 
 
+def test_critical_decisions_weigh_critical_weight_times_the_others():
+    logits = jnp.asarray([[2.0, 0.0, -1.0], [0.0, 0.0, 3.0], [1.0, 0.0, 0.0]])
+    teacher = jnp.asarray([0, 1, 2])
+    critical = jnp.asarray([True, False, True])
+    ce = [-(row[a] - np.log(np.exp(row).sum())) for row, a in zip(np.asarray(logits), [0, 1, 2])]
+    loss, info = losses.distill_actor_loss(logits, teacher, 0.0, critical, critical_weight=4.0)
+    assert float(loss) == pytest.approx((4 * ce[0] + ce[1] + 4 * ce[2]) / 9, rel=1e-6)
+    assert float(info["critical_share"]) == pytest.approx(2 / 3)
+    assert float(info["critical_agreement"]) == 0.5            # the first critical step agrees, the third not
+    assert float(info["teacher_agreement"]) == pytest.approx(1 / 3)
+    plain, _ = losses.distill_actor_loss(logits, teacher, 0.0)
+    even, _ = losses.distill_actor_loss(logits, teacher, 0.0, critical, critical_weight=1.0)
+    assert float(even) == pytest.approx(float(plain), rel=1e-6) == pytest.approx(np.mean(ce), rel=1e-6)
+    _, none = losses.distill_actor_loss(logits, teacher, 0.0, jnp.zeros(3, bool), critical_weight=4.0)
+    assert float(none["critical_share"]) == 0.0 and float(none["critical_agreement"]) == 0.0
+    ok = jnp.asarray([True, True, False, False])
+    assert np.asarray(distill.critical({"go_ok": ok, "hold_ok": jnp.asarray([True, False, True, False])})).tolist() \
+        == [False, True, True, False]
+
+
 def test_mixing_falls_linearly_to_zero_over_the_stated_fraction():
     cfg = jaxnav.load_config(overrides={**BASE, "distill.beta0": 0.8, "distill.beta_fraction": 0.5})
     assert cfg.num_updates == 8
@@ -40,12 +60,13 @@ def test_mixing_falls_linearly_to_zero_over_the_stated_fraction():
 
 def test_dagger_policy_executes_the_teacher_with_probability_beta():
     student = lambda c, ob, k: (c + 1, jnp.asarray(2, jnp.int32), {"logits": jnp.log(jnp.asarray([0.2, 0.3, 0.5]))})
-    teacher = lambda c, ob, k: (c, jnp.asarray(0, jnp.int32), {})
+    teacher = lambda c, ob, k: (c, jnp.asarray(0, jnp.int32), {"go_ok": jnp.asarray(False), "hold_ok": jnp.asarray(True)})
     keys = jax.random.split(jax.random.PRNGKey(0), 4000)
     for beta, share in ((1.0, 1.0), (0.0, 0.0), (0.3, 0.3)):
         policy = distill.dagger_policy(student, teacher, jnp.asarray(beta))
         carry, action, ex = jax.vmap(lambda k: policy(jnp.int32(0), None, k))(keys)
         assert (np.asarray(carry) == 1).all() and (np.asarray(ex["teacher_action"]) == 0).all()
+        assert np.asarray(ex["teacher_critical"]).all()                # holding alone is safe: critical
         taught = np.asarray(action) == 0
         assert abs(taught.mean() - share) < 0.03
         np.testing.assert_allclose(np.asarray(ex["logp"]), np.where(taught, np.log(0.2), np.log(0.5)), rtol=1e-5)
@@ -67,10 +88,12 @@ def test_rollouts_record_the_planners_labels(trainer_and_runner):
     acts = np.asarray(own.action)
     assert set(np.unique(np.asarray(own.teacher_action))) <= {0, 1, 2}
     assert (acts != np.asarray(own.teacher_action)).any()         # an untrained student disagrees somewhere
+    assert own.teacher_critical.dtype == bool and own.teacher_critical.shape == own.action.shape
     assert "teacher" not in runner.env                              # the informed teacher keeps no memory
     runner2, metrics = tr.chunk(runner)
     assert np.asarray(metrics["beta"]).tolist() == [1.0, 0.5]       # 8 updates, a quarter of them mixed
-    assert 0.0 <= float(np.asarray(metrics["teacher_agreement"]).mean()) <= 1.0
+    for k in ("teacher_agreement", "critical_share", "critical_agreement"):
+        assert 0.0 <= float(np.asarray(metrics[k]).min()) <= float(np.asarray(metrics[k]).max()) <= 1.0
     assert np.isfinite(np.asarray(metrics["pg_loss"])).all()
 
 
@@ -103,6 +126,8 @@ def test_distill_configs_are_checked():
         jaxnav.load_config(overrides={**BASE, "world.p_aggressive_spread": 0.2})
     with pytest.raises(ConfigError, match="distill.teacher"):
         jaxnav.load_config(overrides={**BASE, "distill.teacher": "gap"})
+    with pytest.raises(ConfigError, match="distill.critical_weight"):
+        jaxnav.load_config(overrides={**BASE, "distill.critical_weight": 0.0})
     # the PPO path records the action taken as its own label
     ppo = jaxnav.load_config(overrides={**BASE, "method.algo": "ppo"})
     assert R.Transition.__dataclass_fields__["teacher_action"] and ppo.method.algo == "ppo"
@@ -136,6 +161,7 @@ def test_ppo_with_an_imitation_term_adds_the_decaying_cross_entropy(imitation_tr
     traj, plain, imitating, info = jax.jit(losses_at)(runner, jax.random.PRNGKey(1))
     assert (np.asarray(traj.action) != np.asarray(traj.teacher_action)).any()   # the student drives
     assert float(info["imitation_loss"]) > 0 and 0.0 <= float(info["teacher_agreement"]) <= 1.0
+    assert 0.0 <= float(info["critical_share"]) <= 1.0 and "pg_loss" in info     # PPO's surrogate kept
     assert float(imitating) - float(plain) == pytest.approx(0.3 * float(info["imitation_loss"]), rel=1e-4)
     _, metrics = tr.chunk(runner)
     np.testing.assert_allclose(np.asarray(metrics["imitation_coef"]), [0.5, 0.375], atol=1e-6)
