@@ -80,6 +80,9 @@ cells:
   # and PPO the paper's)
   base_imitation_informed: {config: configs/variants/base.yaml, overrides: {distill.imitation_coef: 1.0,
                             distill.imitation_fraction: 0.5}}
+  # ... the same with the teacher's critical decisions weighted 5 against 1 in the imitation term
+  base_imitation_critical: {config: configs/variants/base.yaml, overrides: {distill.imitation_coef: 1.0,
+                            distill.imitation_fraction: 0.5, distill.critical_weight: 5.0}}
   # Base with a privileged critic: its value function also reads the true internal states in
   # training (asymmetric actor-critic); the actor reads what Base's does
   base_privileged_critic: {config: configs/variants/base.yaml, overrides: {policy.privileged_critic: true},
