@@ -179,3 +179,25 @@ def test_imitation_configs_are_checked():
     with pytest.raises(ConfigError, match="distill.imitation_fraction"):
         jaxnav.load_config(overrides={**ppo, "distill.imitation_fraction": 1.5})
     assert not distill.labels(jaxnav.load_config(overrides={**ppo, "distill.imitation_coef": 0.0}))
+
+
+@pytest.mark.research
+def test_teacher_labels_diagnostic_plans_each_decision_twice():
+    """research/teacher_labels.py on a tiny world: the four cases of the informed planner share
+    every decision, the critical ones are exactly one safe, and the planner agrees with itself."""
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "research", "teacher_labels.py")
+    spec = importlib.util.spec_from_file_location("teacher_labels", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.labels(jaxnav.load_config(overrides=BASE), batch=4, decisions=8, seed=0)
+    assert out["a1"].shape == (8, 4)
+    assert (out["a1"] == out["a2"]).all()                         # planner_informed is deterministic
+    lines = mod.report(out)
+    shares = [float(line.split("share ")[1].split()[0]) for line in lines[3:]]
+    assert sum(shares) == pytest.approx(1.0, abs=2e-3)
+    with pytest.raises(SystemExit, match="memory"):
+        mod.labels(jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion"}), 4, 8, 0)
