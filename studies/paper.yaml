@@ -70,6 +70,9 @@ cells:
   # ... and Base's network distilled from planner_informed with the cross-entropy of the teacher's
   # critical decisions (exactly one of going and holding safe in its lookahead) weighted 5 against 1
   distill_informed_critical: {config: configs/variants/distill_informed.yaml, overrides: {distill.critical_weight: 5.0}}
+  # ... and Base's network 4x as wide (encoder.hidden 256 against 64) distilled from planner_informed:
+  # whether the width bounds what the student represents
+  distill_informed_wide: {config: configs/variants/distill_informed.yaml, overrides: {encoder.hidden: 256}}
   # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
   base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)
