@@ -85,10 +85,11 @@ def _planned_action(env, state, params, copy_state, key, n_copies: int, steps: i
 
     def one_copy(k_r, k_s):
         st = copy_state(k_r)
-        return plan_outcome(env, st, GO, k_s, params, steps), plan_outcome(env, st, STOP, k_s, params, steps)
+        # both plans in one batched scan (one simulator step in the program, not two), same keys
+        return jax.vmap(lambda plan: plan_outcome(env, st, plan, k_s, params, steps))(jnp.asarray([GO, STOP]))
 
-    (go_hit, go_t), (hold_hit, hold_t) = jax.vmap(one_copy)(jax.random.split(k_redraw, n_copies),
-                                                            jax.random.split(k_sim, n_copies))
+    hit, survived = jax.vmap(one_copy)(jax.random.split(k_redraw, n_copies), jax.random.split(k_sim, n_copies))
+    (go_hit, hold_hit), (go_t, hold_t) = hit.T, survived.T                 # [K, 2] -> [K] each
     go_ok, hold_ok, go = plan_choice(go_hit, go_t, hold_hit, hold_t, quorum)
     return jnp.where(go, GO, hold_action(state.ego.s)).astype(jnp.int32), go_ok, hold_ok
 
