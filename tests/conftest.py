@@ -46,17 +46,15 @@ def pytest_unconfigure(config):
 # late. Seconds on one worker, as measured (`docs/performance.md#tests`); a file not named here
 # keeps its place after these, and a stale figure costs only balance, never a result.
 FILE_SECONDS = {
-    "tests/learn/test_trainer.py": 151, "tests/learn/test_variants.py": 130,
-    "tests/test_evaluate.py": 115, "tests/test_policies.py": 85, "tests/learn/test_distribute.py": 60,
-    "tests/learn/test_distill.py": 40,
-    "tests/learn/test_multihost.py": 71, "tests/test_notebook.py": 69, "tests/test_study.py": 40,
-    "tests/learn/test_run_cli.py": 40, "tests/test_golden.py": 38, "tests/learn/test_loggers.py": 30,
-    "tests/learn/test_identify.py": 28,
-    "tests/nets/test_encoder.py": 27, "tests/sim/test_driver.py": 25, "tests/learn/test_sweep.py": 25,
-    "tests/nets/test_policy.py": 24, "tests/test_belief.py": 22, "tests/nets/test_graph.py": 20,
-    "tests/sim/test_env.py": 16, "tests/sim/test_world.py": 11, "tests/learn/test_checkpoint.py": 11,
-    "tests/learn/test_pretrain.py": 10, "tests/nets/test_heads.py": 9,
-    "tests/sim/test_interactions.py": 9, "tests/learn/test_config.py": 9,
+    "tests/learn/test_trainer.py": 135, "tests/test_policies.py": 122, "tests/learn/test_variants.py": 102,
+    "tests/test_evaluate.py": 79, "tests/learn/test_distribute.py": 71, "tests/learn/test_multihost.py": 59,
+    "tests/learn/test_distill.py": 54, "tests/test_notebook.py": 53, "tests/test_study.py": 38,
+    "tests/test_golden.py": 28, "tests/test_belief.py": 27, "tests/nets/test_encoder.py": 26,
+    "tests/learn/test_identify.py": 24, "tests/learn/test_run_cli.py": 24, "tests/nets/test_policy.py": 23,
+    "tests/learn/test_sweep.py": 20, "tests/sim/test_driver.py": 17, "tests/nets/test_graph.py": 15,
+    "tests/learn/test_checkpoint.py": 11, "tests/sim/test_env.py": 11, "tests/learn/test_config.py": 8,
+    "tests/sim/test_interactions.py": 7, "tests/sim/test_world.py": 7, "tests/learn/test_pretrain.py": 7,
+    "tests/nets/test_heads.py": 6, "tests/sim/test_gymnax_bridge.py": 5, "tests/learn/test_loggers.py": 4,
 }
 
 
