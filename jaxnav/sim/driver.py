@@ -127,10 +127,6 @@ def _held_step(env, keys, state, action, params, reward_discount: float):
         obs, state, reward, term, trunc, info = env.step(k, state, action, params)
         return obs, state, reward, info
 
-    obs, state, reward, info = step(keys[0], state)
-    done = info["terminated"] | info["truncated"]
-    fresh = info["final_labels"]["new_agent"]           # this episode's new slots so far
-
     def body(c, k):
         obs, state, info, ret, n, done, fresh = c
         obs2, state2, r, info2 = step(k, state)
@@ -141,8 +137,12 @@ def _held_step(env, keys, state, action, params, reward_discount: float):
         done = done | (live & (info2["terminated"] | info2["truncated"]))
         return (obs, state, info, ret, n + live.astype(jnp.int32), done, fresh), None
 
+    # one scan over all the steps (one simulator step in the program): the first step is always
+    # live, so the carry's placeholders (zeros shaped like a step's outputs) are never returned
+    obs0, _, r0, info0 = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(step, keys[0], state))
+    fresh0 = jnp.zeros_like(info0["final_labels"]["new_agent"])
     (obs, state, info, ret, n, done, fresh), _ = jax.lax.scan(
-        body, (obs, state, info, reward, jnp.ones((), jnp.int32), done, fresh), keys[1:])
+        body, (obs0, state, info0, r0, jnp.zeros((), jnp.int32), jnp.asarray(False), fresh0), keys)
     # after an auto-reset the returned observation's new_agent already marks every present slot
     info = {**info, "new_agent": jnp.where(done, info["new_agent"], fresh),
             "final_labels": {**info["final_labels"], "new_agent": fresh}}
