@@ -33,7 +33,7 @@ def labels(cfg, batch: int, decisions: int, seed: int) -> dict:
     """The teacher of ``cfg`` driving ``batch`` worlds for ``decisions`` decisions, each planned
     twice: numpy ``[decisions, batch]`` arrays ``a1``, ``a2`` (the two plans' actions; the
     first is executed), ``go_ok``, ``hold_ok`` (the first plan's), ``goal``, ``collision``."""
-    if distill.carries(cfg) or cfg.distill.teacher in distill.CARRYING:
+    if cfg.distill.teacher in distill.CARRYING:
         raise SystemExit(f"teacher {cfg.distill.teacher!r} keeps a memory; this diagnostic plans memoryless teachers")
     cfg = cfg.override({"ppo.num_envs": batch})
     trainer = get_trainer(cfg)
@@ -60,7 +60,7 @@ def report(out: dict) -> list[str]:
     """The printed lines of :func:`labels`' arrays."""
     a1, a2, go, hold = out["a1"], out["a2"], out["go_ok"], out["hold_ok"]
     same = a1 == a2
-    critical = go != hold
+    critical = distill.critical({"go_ok": go, "hold_ok": hold})
     lines = [f"decisions {a1.size}, goals {int(out['goal'].sum())}, collisions {int(out['collision'].sum())}",
              f"critical share {critical.mean():.3f}; labels on critical decisions (stop, creep, go) "
              f"{np.round(np.bincount(a1[critical], minlength=3) / max(critical.sum(), 1), 3).tolist()}",

@@ -140,9 +140,9 @@ def _held_step(env, keys, state, action, params, reward_discount: float):
     # one scan over all the steps (one simulator step in the program): the first step is always
     # live, so the carry's placeholders (zeros shaped like a step's outputs) are never returned
     obs0, _, r0, info0 = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(step, keys[0], state))
-    fresh0 = jnp.zeros_like(info0["final_labels"]["new_agent"])
     (obs, state, info, ret, n, done, fresh), _ = jax.lax.scan(
-        body, (obs0, state, info0, r0, jnp.zeros((), jnp.int32), jnp.asarray(False), fresh0), keys)
+        body, (obs0, state, info0, r0, jnp.zeros((), jnp.int32), jnp.asarray(False), info0["final_labels"]["new_agent"]),
+        keys)
     # after an auto-reset the returned observation's new_agent already marks every present slot
     info = {**info, "new_agent": jnp.where(done, info["new_agent"], fresh),
             "final_labels": {**info["final_labels"], "new_agent": fresh}}
