@@ -109,7 +109,8 @@ class TrainConfig:
         """The method's name as the paper writes it, with what sets this run apart: the
         algorithm (``Base(A2C)``), a non-graph or other graph encoder (``-LSTM``, ``(ST-GCN)``),
         another training layout (``[t_junction]``), a training world's p(Aggressive) set by
-        ``world.env`` (``[p(Aggressive) 0.9]``), a critic told the true states, an imitation term."""
+        ``world.env`` (``[p(Aggressive) 0.9]``), a critic told the true states, the policy's timing
+        columns, an imitation term."""
         label = self.spec.label
         if self.method.algo == "a2c":
             label = label.replace("Base", "Base(A2C)", 1)
@@ -128,6 +129,8 @@ class TrainConfig:
             label += f" [p(Aggressive) {self.world.env['p_aggressive']:g}]"
         if self.policy.privileged_critic:
             label += " (privileged critic)"
+        if self.policy.conflict_inputs:
+            label += " (timing inputs)"
         if self.run.start_from:
             label += f" started from {os.path.basename(os.path.normpath(self.run.start_from))}"
         return label

@@ -141,6 +141,8 @@ class PolicyConfig:
     decision_interval: int = 1        # simulator steps per policy decision (the action is held)
     # the critic (never the actor) reads the true internal states beside the history it remembers
     privileged_critic: bool = research(False, "the value function also reads the true internal states")
+    # each vehicle's distance and time to the ego's path, and the ego's distance to it (nets.conflict)
+    conflict_inputs: bool = research(False, "the policy also reads each vehicle's timing against the ego's path")
 
     def check(self):
         _positive(self, "decision_interval")

@@ -73,6 +73,10 @@ cells:
   # ... and Base's network 4x as wide (encoder.hidden 256 against 64) distilled from planner_informed:
   # whether the width bounds what the student represents
   distill_informed_wide: {config: configs/variants/distill_informed.yaml, overrides: {encoder.hidden: 256}}
+  # ... and Base's network reading each vehicle's distance and time to the ego's path and the ego's
+  # distance to it (policy.conflict_inputs, nets/conflict.py), distilled from planner_informed:
+  # whether the timing of a gap, given directly, is what the student lacks
+  distill_informed_conflict: {config: configs/variants/distill_informed.yaml, overrides: {policy.conflict_inputs: true}}
   # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
   base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)

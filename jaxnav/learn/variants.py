@@ -43,7 +43,7 @@ def build_networks(cfg: TrainConfig) -> Networks:
     h, spec = cfg.encoder.hidden, cfg.spec
     encoder = functools.partial(make_encoder, cfg)
     return Networks(
-        policy=nets.Policy(hidden=h, arch=cfg.policy.input),
+        policy=nets.Policy(hidden=h, arch=cfg.policy.input, conflict_inputs=cfg.policy.conflict_inputs),
         aux_encoder=encoder(True) if spec.aux_encoder else None,
         isi_head=nets.InternalStateHead(hidden=h) if spec.isi_head else None,
         tp_head=nets.TrajectoryHead(horizon=cfg.auxiliary.horizon, hidden=h) if spec.tp_head else None,

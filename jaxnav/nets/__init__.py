@@ -4,7 +4,8 @@
 * :class:`InternalStateHead`, :class:`TrajectoryHead` -- 3-layer MLP heads.
 * :func:`interactivity` (eq. 14), :func:`trajectory_loss` (eq. 15).
 * :class:`Policy` (alias :class:`ActorCritic`) -- recurrent actor-critic with ``actor`` /
-  ``critic`` parameter subtrees; :func:`order_by_distance`, :func:`action_distribution`.
+  ``critic`` parameter subtrees; :func:`order_by_distance`, :func:`action_distribution`;
+  :func:`conflict_features` (its optional timing columns, beyond the paper).
 """
 
 from jaxnav.sim.observation import OBS_DIM
@@ -44,6 +45,7 @@ from .policy import (
     order_by_distance,
     policy_features,
 )
+from .conflict import CONFLICT_FEATURES, NUM_CONFLICT_FEATURES, conflict_features
 from .lstm import lstm_cells_sequence, lstm_sequence
 from .tiles import DEFAULT_TILE, time_tiled
 
@@ -56,5 +58,5 @@ __all__ = [
     "INTERNAL_STATE_DIM", "NUM_ACTIONS", "POLICY_ROW_FEATURES", "ActorCritic", "Policy",
     "action_distribution", "distance_order", "order_by_distance", "policy_features",
     "ATTENTION_ROW_FEATURES", "POLICY_ARCHS", "EgoAttention", "attention_rows", "lstm_sequence", "lstm_cells_sequence",
-    "DEFAULT_TILE", "time_tiled",
+    "DEFAULT_TILE", "time_tiled", "CONFLICT_FEATURES", "NUM_CONFLICT_FEATURES", "conflict_features",
 ]

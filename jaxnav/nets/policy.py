@@ -29,6 +29,12 @@ How the rows reach the LSTM (``Policy.arch``):
   (empty slots masked out); the LSTM reads ``concat(ego embedding, attended)``
   (``2 * hidden``). The same weights read every agent, so what is learnt about one vehicle
   holds for all, and the input does not change with the slot count or order.
+
+With ``Policy(conflict_inputs=True)`` (jaxnav's, beyond the paper) every row also carries the
+three columns of :func:`jaxnav.nets.conflict.conflict_features` (each vehicle's distance and
+time to the point where the ego's path enters its lane, and the ego's distance to that point)
+after its other columns: ``POLICY_ROW_FEATURES + 3`` per row (flat), ``ATTENTION_ROW_FEATURES +
+3`` (ego-attention).
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ import numpy as np
 
 from jaxnav.sim.observation import FLAGS, IS_PEDESTRIAN, IS_VEHICLE, KINEMATICS, NUM_KINEMATICS, OBS_DIM, PRESENT, X, Y
 
+from .conflict import NUM_CONFLICT_FEATURES, conflict_features
 from .encoder import check_obs, normalised_kinematics
 from .lstm import lstm_sequence
 
@@ -155,8 +162,9 @@ class _Kernel(nn.Module):
 class EgoAttention(nn.Module):
     """Shared row MLP + multi-head attention with the ego's embedding as the only query.
 
-    Call: ``out = EgoAttention(hidden)(rows)`` with ``rows`` float ``[..., A, 17]``
-    (:func:`attention_rows`, row 0 the ego; any leading batch axes); returns float
+    Call: ``out = EgoAttention(hidden)(rows)`` with ``rows`` float ``[..., A, row_features]``
+    (:func:`attention_rows`, 17 columns, and the conflict columns after them with
+    ``conflict_inputs``; row 0 the ego; any leading batch axes); returns float
     ``[..., 2 * hidden]``: ``concat(ego embedding, attention output)``. Rows with
     ``present == 0`` get no weight.
 
@@ -172,10 +180,11 @@ class EgoAttention(nn.Module):
 
     hidden: int
     heads: int = ATTENTION_HEADS
+    row_features: int = ATTENTION_ROW_FEATURES
 
     @nn.compact
     def __call__(self, rows):
-        chex.assert_axis_dimension(rows, -1, ATTENTION_ROW_FEATURES)
+        chex.assert_axis_dimension(rows, -1, self.row_features)
         ortho = nn.initializers.orthogonal(np.sqrt(2))
         e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_in")(rows))
         e = jnp.tanh(nn.Dense(self.hidden, kernel_init=ortho, name="row_out")(e))   # [..., A, H]
@@ -210,10 +219,11 @@ class _RecurrentTrunk(nn.Module):
     out_dim: int
     out_scale: float
     arch: str = "flat"
+    row_features: int = ATTENTION_ROW_FEATURES
 
     def setup(self):
         if self.arch == "ego_attention":
-            self.attention = EgoAttention(self.hidden)
+            self.attention = EgoAttention(self.hidden, row_features=self.row_features)
         self.lstm = nn.OptimizedLSTMCell(self.hidden)
         self.dense = nn.Dense(self.hidden, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))
         self.out = nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale))
@@ -253,6 +263,7 @@ class Policy(nn.Module):
     [``attention`` (``arch="ego_attention"``)] -> ``lstm`` (hidden) -> ``dense`` (hidden, tanh)
     -> ``out`` (logits: orthogonal init scale 0.01; value: 1.0). With ``arch="flat"`` the LSTM
     input is ``A * POLICY_ROW_FEATURES`` wide, with ``"ego_attention"`` ``2 * hidden`` (+ D).
+    ``conflict_inputs``: each row gains the conflict columns (module doc).
 
     The call is :meth:`inputs` (everything without recurrence: features, ordering, attention)
     then :meth:`recurrent`; over a sequence, run ``inputs`` on all steps at once
@@ -264,12 +275,14 @@ class Policy(nn.Module):
     hidden: int = 64
     num_actions: int = NUM_ACTIONS
     arch: str = "flat"
+    conflict_inputs: bool = False
 
     def setup(self):
         if self.arch not in POLICY_ARCHS:
             raise ValueError(f"Policy.arch must be one of {POLICY_ARCHS}, got {self.arch!r}")
-        self.actor = _RecurrentTrunk(self.hidden, self.num_actions, 0.01, self.arch)
-        self.critic = _RecurrentTrunk(self.hidden, 1, 1.0, self.arch)
+        width = ATTENTION_ROW_FEATURES + (NUM_CONFLICT_FEATURES if self.conflict_inputs else 0)
+        self.actor = _RecurrentTrunk(self.hidden, self.num_actions, 0.01, self.arch, width)
+        self.critic = _RecurrentTrunk(self.hidden, 1, 1.0, self.arch, width)
 
     def initial_carry(self):
         """``{"actor": (c, h), "critic": (c, h)}``, each float32 ``[hidden]``."""
@@ -291,13 +304,19 @@ class Policy(nn.Module):
         return {"actor": self.actor.embed(x), "critic": self.critic.embed(x_critic)}
 
     def _trunk_input(self, obs, rows, context):
+        extra = conflict_features(obs) if self.conflict_inputs else None
         if self.arch == "flat":
+            if extra is not None:
+                rows = jnp.concatenate([rows, extra], axis=-1)
             # features attached per slot first, then the rows are put in distance order
             x = rows[distance_order(obs)].reshape(-1)
             if context is not None:
                 x = jnp.concatenate([x, context.astype(x.dtype)])
             return x
-        return attention_rows(rows), context
+        rows = attention_rows(rows)
+        if extra is not None:
+            rows = jnp.concatenate([rows, extra], axis=-1)
+        return rows, context
 
     def recurrent(self, carry, inputs, reset):
         """One recurrent step from :meth:`inputs`: ``(carry, logits [num_actions], value [])``;
