@@ -9,9 +9,10 @@ the positions and velocities).
 Per vehicle row (zero on the ego's row, on pedestrians and on empty slots), in the world frame
 of :mod:`jaxnav.sim.layout`:
 
-* the vehicle's lane, read from its row: the south-bound lane (x = -1.75) where the vehicle is
-  within half a lane of its centre line and outside the conflict box or moving mostly along y;
-  otherwise the east-bound lane (y < 0) or the west-bound lane (y >= 0);
+* the vehicle's lane, read from its row (:func:`row_lanes`): the south-bound lane (x = -1.75)
+  where the vehicle is within half a lane of its centre line and outside the conflict box, or
+  inside it moving mostly along y (faster than :data:`V_MIN`) or, stopped, nearer that centre
+  line than a horizontal lane's; otherwise the east-bound lane (y < 0) or the west-bound lane;
 * ``d_v`` (m): its distance along the lane to the point where the ego's path enters the lane
   (east: x = 1.75, the arc's start; west: x = 0.41 and south-bound: y = 0.41, where the arc
   crosses the road's centre line), negative once past; divided by :data:`D_VEHICLE_SCALE`;
@@ -67,14 +68,27 @@ def ego_path_s(x: jax.Array, y: jax.Array) -> jax.Array:
     return jnp.where(y <= _CY, y - _CY, jnp.where(x >= _CX, on_arc, L.ARC_LENGTH + (_CX - x)))
 
 
+def row_lanes(obs: jax.Array) -> jax.Array:
+    """int32 ``[A]``: the lane each row of ``obs`` ``[A, 7]`` drives in, read from the row (module
+    doc), as the indices of :data:`jaxnav.sim.layout.LANES`: 0 east-bound, 1 west-bound, 2
+    south-bound. Meaningful on vehicle rows only."""
+    x, y, vx, vy = obs[:, X], obs[:, Y], obs[:, VX], obs[:, VY]
+    off_south = jnp.abs(x + _HALF)
+    moving = jnp.maximum(jnp.abs(vx), jnp.abs(vy)) > V_MIN
+    # inside the box: by the direction of travel, or when stopped by the nearer centre line
+    in_box = jnp.where(moving, jnp.abs(vy) > jnp.abs(vx), off_south < jnp.abs(jnp.abs(y) - _HALF))
+    south = (off_south < _HALF) & ((jnp.abs(y) > L.BOX_HALF) | in_box)
+    return jnp.where(south, 2, jnp.where(y < 0.0, 0, 1)).astype(jnp.int32)
+
+
 def conflict_features(obs: jax.Array) -> jax.Array:
     """float ``[A, 3]`` :data:`CONFLICT_FEATURES` of observation ``obs`` ``[A, 7]`` (module doc),
     scaled; zero on row 0 (the ego), pedestrians and empty slots."""
     x, y, vx, vy = obs[:, X], obs[:, Y], obs[:, VX], obs[:, VY]
     num = obs.shape[0]
     vehicle = (obs[:, PRESENT] > 0.5) & ~(obs[:, IS_PEDESTRIAN] > 0.5) & (jnp.arange(num) > 0)
-    south = (jnp.abs(x + _HALF) < _HALF) & ((jnp.abs(y) > L.BOX_HALF) | (jnp.abs(vy) > jnp.abs(vx)))
-    east = ~south & (y < 0.0)      # else the west-bound lane
+    lane = row_lanes(obs)
+    south, east = lane == 2, lane == 0      # else the west-bound lane
     d_v = jnp.where(south, y - SOUTH_Y, jnp.where(east, EAST_X - x, x - WEST_X))
     speed = jnp.where(south, -vy, jnp.where(east, vx, -vx))
     t_v = jnp.clip(d_v / jnp.maximum(speed, V_MIN), -T_PAST, T_MAX)

@@ -50,6 +50,7 @@ def test_each_vehicle_row_by_hand():
             (10.0, -1.75, 8.0, 0.0, "v"),                  # east-bound, 8.25 m past
             (-1.75, 1.75, 0.1, -6.0, "v"),                 # in the box, moving south
             (-1.75, 1.75, -6.0, 0.1, "v"),                 # in the box, moving west
+            (-0.85, -1.75, 0.0, 0.02, "v"),                # in the box, stopped in the east-bound lane
             (0.0, -5.0, 1.2, 0.0, "p"),                    # a pedestrian
             (0.0, 0.0, 0.0, 0.0, None)]                    # an empty slot
     got = np.asarray(C.conflict_features(_obs(rows)))
@@ -63,6 +64,7 @@ def test_each_vehicle_row_by_hand():
             (-8.25, -8.25 / 8.0, d_e["east"]),
             (1.75 - C.SOUTH_Y, (1.75 - C.SOUTH_Y) / 6.0, d_e["south"]),
             (-1.75 - C.WEST_X, (-1.75 - C.WEST_X) / 6.0, d_e["west"]),
+            (2.6, 2.6 / C.V_MIN, d_e["east"]),
             (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
     scale = np.array([C.D_VEHICLE_SCALE, C.T_SCALE, C.D_EGO_SCALE])
     np.testing.assert_allclose(got * scale, np.array(want), rtol=1e-5, atol=1e-5)

@@ -242,3 +242,30 @@ def test_noise_is_drawn_one_step_ahead(env):
     noise = (np.asarray(obs2[:, :4]) - np.asarray(info["true_agents"]))[pres]
     np.testing.assert_allclose(noise, p.obs_noise_std * np.asarray(st.obs_noise).reshape(13, 4)[pres], atol=1e-5)
     assert not np.array_equal(np.asarray(st2.obs_noise), np.asarray(st.obs_noise))
+
+
+def test_the_policy_timing_columns_read_each_vehicle_lane_and_the_ego_path(rollouts, env):
+    """``jaxnav.nets.conflict`` on simulated rows: from the noise-free rows every present
+    vehicle's lane is its slot's; from the noisy rows all but the vehicles stopped where two centre
+    lines cross (where the row cannot tell); the ego's path coordinate never runs backward
+    within an episode; the vehicles' timing is zero on other rows."""
+    from jaxnav.nets import conflict as C
+
+    n = env.n_vehicles
+    want = L.FOUR_WAY.slot_lanes(n)
+    lanes = jax.jit(jax.vmap(C.row_lanes))
+    for name in ("random", "full"):
+        r = rollouts[name]
+        true_rows = r["obs"].copy()
+        true_rows[..., :4] = r["true_agents"]
+        pres = r["obs"][..., 1:1 + n, 6] > 0.5
+        for rows, most in ((true_rows, 1.0), (r["obs"], 0.9999)):
+            flat = rows.reshape(-1, *rows.shape[-2:])
+            got = np.asarray(lanes(flat)).reshape(rows.shape[:-1])[..., 1:1 + n]
+            assert pres.sum() > 10_000 and (got == want)[pres].mean() >= most, name
+        s = np.asarray(jax.vmap(jax.vmap(lambda o: C.ego_path_s(o[0, 0], o[0, 1])))(true_rows))
+        live = ~(r["terminated"] | r["truncated"])[:, 1:]
+        assert (np.diff(s, axis=1)[live] > -1e-4).all(), name
+    cols = np.asarray(jax.vmap(C.conflict_features)(rollouts["full"]["obs"][:, 100]))
+    assert (cols[:, 0] == 0).all() and (cols[:, 1 + n:] == 0).all()
+    assert np.abs(cols[:, 1:1 + n]).max() > 0
