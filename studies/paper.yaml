@@ -77,6 +77,9 @@ cells:
   # distance to it (policy.conflict_inputs, nets/conflict.py), distilled from planner_informed:
   # whether the timing of a gap, given directly, is what the student lacks
   distill_informed_conflict: {config: configs/variants/distill_informed.yaml, overrides: {policy.conflict_inputs: true}}
+  # ... and Base's network distilled from planner_informed with four times the passes over each
+  # batch (ppo.update_epochs 16 against 4): whether the gradient steps bound the imitation
+  distill_informed_epochs16: {config: configs/variants/distill_informed.yaml, overrides: {ppo.update_epochs: 16}}
   # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
   base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)
