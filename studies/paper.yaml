@@ -285,14 +285,12 @@ claims:
     cell: full
     test: cons2aggr
     expect: {collision_rate: lower, timeout_rate: higher}
-    why_not: &not_shifted a shift not shown beyond the seed noise, or the other way
   - name: 'Aggr→Cons: more collisions, fewer time-outs'
     paper: Aggr. to Cons. raises the collision rate and slightly lowers the timeout rate
     kind: shift
     cell: full
     test: aggr2cons
     expect: {collision_rate: higher, timeout_rate: lower}
-    why_not: *not_shifted
   - name: No pedestrians → higher completion for every method
     paper: without pedestrians the completion rate is higher for every method
     kind: every
@@ -321,7 +319,6 @@ claims:
     test: yield2not
     expect: {collision_rate: lower, timeout_rate: higher}
     reference: planner_informed
-    why_not: *not_shifted
   - name: 'Not Yield to Yield: more collisions, fewer time-outs'
     paper: *told
     section: intention
@@ -330,4 +327,3 @@ claims:
     test: not2yield
     expect: {collision_rate: higher, timeout_rate: lower}
     reference: planner_informed
-    why_not: *not_shifted

@@ -365,6 +365,20 @@ def test_intention_flip_verdicts_and_table_follow_the_numbers():
     assert [v["verdict"] for v in verdicts] == [CL.HOLDS, CL.NOT]     # told yielders do not yield: waits more
     assert verdicts[0]["claim"] == "Yield to Not Yield: fewer collisions, more time-outs"
     assert "*planner_informed*: collision 0.010 → 0.000, timeout 0.010 → 0.300" in verdicts[0]["measured"]
+    # the reason follows the numbers: each metric that did not move as expected, and how
+    assert verdicts[0]["reason"] == ""
+    assert verdicts[1]["reason"] == ("the collision moves inside the seed noise (p = 1.000); "
+                                     "the timeout moves inside the seed noise (p = 1.000)")
+    other_way = RS.Results({**res.cells, "full": flipped("full", [0.30, 0.31, 0.29], [0.30, 0.31, 0.29])})
+    assert CL.intention_verdicts(other_way, CLAIMS)[0]["reason"] == "the collision moves the other way"
+    # where the told planner does not move a metric the expected way either, its change is given
+    still = {**planner, "yield2not": [{"p_aggressive": 0.5, "per_seed": {"completion_rate": [0.70],
+                                                                         "collision_rate": [0.01], "timeout_rate": [0.30]}}]}
+    same = RS.Results({**res.cells, "full": flipped("full", [0.10, 0.09, 0.11], [0.30, 0.31, 0.29]),
+                       "baselines": {"cell": "baselines", "eval": {"planner_informed": still}}})
+    (first, _) = CL.intention_verdicts(same, CLAIMS)
+    assert first["verdict"] == CL.PARTLY and first["reason"] == (
+        "the collision moves inside the seed noise (p = 1.000) (*planner_informed*, told the flips, moves it +0.000)")
     table = T.intention_table(res)
     assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
     assert [v["verdict"] for v in CL.intention_verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}), CLAIMS)] == \

@@ -222,7 +222,7 @@ def _shift(res: Results, e: dict) -> dict:
         (c for c in method_cells(res) if res.row(c, test, p) is not None), None)
     if n is None:
         return _unmeasured(res, e, [cell]) if cell not in res.trained else _untested(e, test)
-    parts, ok = [], []
+    parts, ok, misses = [], [], []
     for metric, direction in e["expect"].items():
         after, before = res.values(n, test, p, metric), res.values(n, against, p, metric)
         if not after or not before:
@@ -230,14 +230,37 @@ def _shift(res: Results, e: dict) -> dict:
         d, pv = welch(after, before)
         parts.append(f"{_label(metric)} {fmt(before)} → {fmt(after)} (p = {fmt_p(pv)})")
         ok.append(shown(d, pv, SIGN[direction]))
+        if not ok[-1]:
+            misses.append((metric, direction, "moves the other way" if shown(d, pv, -SIGN[direction])
+                           else f"moves inside the seed noise (p = {fmt_p(pv)})"))
     text = f"{res.method(n)}: " + ", ".join(parts)
     ref = e.get("reference")
+    told = {}
     if ref:
         shifts = [(m, res.values(ref, against, p, m), res.values(ref, test, p, m)) for m in e["expect"]]
         if all(x and y for _, x, y in shifts):
             text += f"; *{ref}*: " + ", ".join(f"{_label(m)} {fmt(x)} → {fmt(y)}" for m, x, y in shifts)
+            told = {m: float(np.mean(y) - np.mean(x)) for m, x, y in shifts}
     v = HOLDS if all(ok) else (PARTLY if any(ok) else NOT)
-    return _verdict(e, text, v, "" if v == HOLDS else e.get("why_not", ""))
+    return _verdict(e, text, v, "" if v == HOLDS else _join(_shift_reason(misses, told, ref), e.get("why_not", "")))
+
+
+SHIFT_FLOOR = 0.01
+"""A reference policy's change of a rate smaller than this in the expected direction counts as
+none (the reason then gives the reference's change beside the learner's)."""
+
+
+def _shift_reason(misses: list, told: dict, ref: str | None) -> str:
+    """Why a ``shift`` is not shown, from the numbers: each expected metric that did not move as
+    expected (inside the seed noise, or the other way), and where the reference policy (told the
+    flipped states) does not move it the expected way either, by how much it moves it."""
+    out = []
+    for metric, direction, how in misses:
+        part = f"the {_label(metric)} {how}"
+        if metric in told and told[metric] * SIGN[direction] < SHIFT_FLOOR:
+            part += f" (*{ref}*, told the flips, moves it {told[metric]:+.3f})"
+        out.append(part)
+    return "; ".join(out)
 
 
 def _every(res: Results, e: dict) -> dict:
