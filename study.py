@@ -58,20 +58,24 @@ def parse_args(argv=None):
 
 
 def print_plan(p, results_dir: str, fresh: bool = False) -> None:
-    """The plan as a table: each cell's expected training hours and its state (done, to run, or
-    where an interrupted cell's training resumes; with ``fresh`` every cell is retrained); the hours
+    """The plan as a table: each cell's expected training hours and its state (done, done on
+    another config than its entry loads today, to run, or where an interrupted cell's training
+    resumes; with ``fresh`` every cell is retrained); the hours
     still to run count only the updates that remain."""
     from jaxnav.study.cells import BASELINES, is_finished, missing_baselines, resume_update, reusable_baselines
+    from jaxnav.study.compare import stale_cells
 
     print(f"study {p.spec_path}, tier {p.tier}: {len(p.cells)} cell(s), {p.episodes} scenarios per test condition")
     mw = max([len("method")] + [len(c.cfg.label) for c in p.cells])
     print(f"{'cell':18s} {'method':{mw}s} {'seeds':>5s} {'all steps':>10s} {'expected h':>10s}  tests  state")
-    todo = 0.0
+    todo, stale = 0.0, stale_cells(p, results_dir)
     for c in p.cells:
         seconds = c.env_steps / c.steps_per_s
         if fresh:
             state = "to retrain"
             todo += seconds
+        elif c.name in stale:
+            state = f"done on another config ({', '.join(stale[c.name])}): --only {c.name} --fresh retrains it"
         elif is_finished(results_dir, c.name):
             state = "done"
         else:

@@ -25,7 +25,7 @@ from jaxnav.study import figures as F
 from jaxnav.study import report as R
 from jaxnav.study import results as RS
 from jaxnav.study import tables as T
-from jaxnav.study.compare import compare_dirs, compare_values, config_differences
+from jaxnav.study.compare import compare_dirs, compare_values, config_differences, stale_cells
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = os.path.join(ROOT, "studies", "paper.yaml")
@@ -383,6 +383,24 @@ def test_intention_flip_verdicts_and_table_follow_the_numbers():
     assert len(table) == 2 + 3 + 3 and "| *planner_informed* | Yield to Not Yield | 0.700 | 0.000 | 0.300 |" in table
     assert [v["verdict"] for v in CL.intention_verdicts(RS.Results({"base": _cell("base", [0.5] * 3)}), CLAIMS)] == \
         [CL.UNMEASURED, CL.UNMEASURED]
+
+
+def test_every_committed_cell_was_trained_on_the_config_its_entry_loads_now(tmp_path, capsys):
+    """The committed summaries of both tiers hold what their spec entries load today; a changed
+    entry (here a summary edited to another rate) is named with its keys, and the dry run says so."""
+    for tier in ("default", "paper"):
+        assert stale_cells(plan(SPEC, tier), os.path.join(ROOT, "results", tier)) == {}, tier
+    results = tmp_path / "results"
+    (results / "cells").mkdir(parents=True)
+    summary = json.load(open(os.path.join(ROOT, "results", "default", "cells", "base.json")))
+    summary["config"]["ppo"]["lr_policy"] = 5e-4
+    (results / "cells" / "base.json").write_text(json.dumps(summary))
+    p = plan(SPEC, "default", only=["base", "isi_a"])
+    assert stale_cells(p, str(results)) == {"base": ["ppo.lr_policy"]}
+    study_cli.print_plan(p, str(results))
+    out = capsys.readouterr().out
+    assert "done on another config (ppo.lr_policy): --only base --fresh retrains it" in out
+    assert re.search(r"^isi_a .* to run$", out, re.MULTILINE)
 
 
 def test_every_variant_config_is_a_cell_of_the_spec():

@@ -11,15 +11,19 @@ against twice the pooled seed standard deviation, √((s₁² + s₂²)/2) with 
 learning. A row with one seed a side has no spread to measure; it is within the noise only if
 the two values are equal. The configurations are compared too (the run directory and the
 loggers aside): a retraining under another configuration is no reproduction, and its differing
-keys are named.
+keys are named. :func:`stale_cells` names the finished cells of a plan trained on another
+configuration than their spec entries load today (the dry run marks them).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 
 import numpy as np
 
+from jaxnav.config import load_saved_config
 from jaxnav.learn import rundir
 from jaxnav.study.results import Results, load_cells
 
@@ -83,6 +87,26 @@ def compare_dirs(committed_dir: str, retrained_dir: str, only: list[str] | None 
         ok = ok and not diff and all(r["within"] for r in rows)
         out[name] = {"config_diff": diff, "rows": rows}
     return {"cells": out, "within": ok}
+
+
+def stale_cells(plan, results_dir: str) -> dict[str, list[str]]:
+    """The plan's finished cells whose summary was trained on another configuration than its spec
+    entry loads today (the summary's config read as a saved run's: keys added since take their
+    defaults): cell name -> the differing dotted keys (the run directory and the loggers aside).
+    A cell missing from the dict is unfinished or current."""
+    out = {}
+    for c in plan.cells:
+        path = os.path.join(results_dir, "cells", f"{c.name}.json")
+        if not os.path.exists(path):
+            continue
+        with open(path) as f:
+            summary = json.load(f)
+        if summary.get("status") != "done":
+            continue
+        diff = config_differences(load_saved_config(summary["config"]).to_dict(), c.cfg.to_dict())
+        if diff:
+            out[c.name] = diff
+    return out
 
 
 def comparison_text(result: dict) -> str:
