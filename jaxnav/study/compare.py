@@ -17,9 +17,7 @@ configuration than their spec entries load today (the dry run marks them).
 
 from __future__ import annotations
 
-import json
 import math
-import os
 
 import numpy as np
 
@@ -94,18 +92,13 @@ def stale_cells(plan, results_dir: str) -> dict[str, list[str]]:
     entry loads today (the summary's config read as a saved run's: keys added since take their
     defaults): cell name -> the differing dotted keys (the run directory and the loggers aside).
     A cell missing from the dict is unfinished or current."""
+    finished = Results(load_cells(results_dir)).trained
     out = {}
     for c in plan.cells:
-        path = os.path.join(results_dir, "cells", f"{c.name}.json")
-        if not os.path.exists(path):
-            continue
-        with open(path) as f:
-            summary = json.load(f)
-        if summary.get("status") != "done":
-            continue
-        diff = config_differences(load_saved_config(summary["config"]).to_dict(), c.cfg.to_dict())
-        if diff:
-            out[c.name] = diff
+        if c.name in finished:
+            diff = config_differences(load_saved_config(finished[c.name]["config"]).to_dict(), c.cfg.to_dict())
+            if diff:
+                out[c.name] = diff
     return out
 
 
