@@ -131,6 +131,8 @@ class TrainConfig:
             label += " (privileged critic)"
         if self.policy.conflict_inputs:
             label += " (timing inputs)"
+        if self.policy.time_input:
+            label += " (time-aware)"
         if self.run.start_from:
             label += f" started from {os.path.basename(os.path.normpath(self.run.start_from))}"
         return label

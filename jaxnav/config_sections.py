@@ -143,6 +143,8 @@ class PolicyConfig:
     privileged_critic: bool = research(False, "the value function also reads the true internal states")
     # each vehicle's distance and time to the ego's path, and the ego's distance to it (nets.conflict)
     conflict_inputs: bool = research(False, "the policy also reads each vehicle's timing against the ego's path")
+    # the seconds since the episode began over the 25 s time limit, beside the LSTM's input
+    time_input: bool = research(False, "the policy reads the time elapsed in its episode (a time-aware agent)")
 
     def check(self):
         _positive(self, "decision_interval")

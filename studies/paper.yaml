@@ -103,6 +103,14 @@ cells:
   tp_is_privileged_critic: {config: configs/variants/tp_is.yaml, overrides: {policy.privileged_critic: true}}
   # Base with the actor's learning rate of the PPO anchors (CleanRL, PureJaxRL: 2.5e-4; the default config's 1e-3)
   base_lr_policy_2.5e-4: {config: configs/variants/base.yaml, overrides: {ppo.lr_policy: 2.5e-4}, throughput: base}
+  # Base told the time: its policy reads the seconds since the episode began over the 25 s limit, and a
+  # time-out ends the return instead of bootstrapping it (the finite-horizon task the metric scores)
+  base_time_aware: {config: configs/variants/base.yaml, overrides: {policy.time_input: true,
+                    ppo.bootstrap_truncation: false}, throughput: base}
+  # the same with a discount of 0.99 per second (default 0.95): a second saved is worth 1 % of the
+  # goal's reward instead of 5 %, so a risky gap pays less
+  base_time_aware_g099: {config: configs/variants/base.yaml, overrides: {policy.time_input: true,
+                         ppo.bootstrap_truncation: false, ppo.gamma_per_s: 0.99}, throughput: base}
   # Base trained in the hardest world, p(Aggressive) 0.9: from scratch, and started from base's
   # networks (trained at 0.5; 1e7 steps in all), a warm start from an easier world
   base_p09:           {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, throughput: base}

@@ -83,6 +83,7 @@ def policy_loss(cfg: TrainConfig, networks: Networks, params, carry0, traj, adv,
         if spec.states("train") == "inferred":
             states = inferred_states(out["trait_logits"], out["intention_logits"])
         aux_total, info = aux_loss(cfg, networks, out, traj, tgt, tmask)
+    context = R.policy_context(cfg, context, traj.elapsed)
     logits, values = policy_sequence(networks, spec, params, carry0["policy"], traj, states, context,
                                      R.critic_states(cfg, traj))
     if cfg.method.algo == "ppo":

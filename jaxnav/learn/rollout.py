@@ -32,10 +32,11 @@ from jaxnav.learn.variants import (HIDINGS, INTENTION_FLIPS, ORACLE, Networks, h
 from jaxnav.sim import driver
 from jaxnav.sim.scenarios import batched_params
 from jaxnav.sim.driver import Observation, observe
+from jaxnav.sim.layout import MAX_STEPS
 from jaxnav.sim.observation import PRESENT
 
 __all__ = ["Observation", "Transition", "act", "aux_forward", "aux_heads", "aux_sequence", "cf_forward",
-           "initial_carry", "make_policy", "observe", "policy_variables", "reset_envs", "rollout"]
+           "initial_carry", "make_policy", "observe", "policy_context", "policy_variables", "reset_envs", "rollout"]
 
 
 @struct.dataclass
@@ -68,16 +69,31 @@ class Transition:
     vehicle_present: jax.Array   # [N]
     teacher_action: jax.Array    # the distillation teacher's action (the action taken, without one)
     teacher_critical: jax.Array  # bool: only one of going and holding is safe for the teacher (False without one)
+    elapsed: jax.Array           # simulator steps since the episode began (policy.time_input; else 0)
 
 
 def initial_carry(cfg: TrainConfig, networks: Networks, num_agents: int) -> dict:
     """Zero recurrent state of one environment: policy, auxiliary and counterfactual encoders."""
     carry = {"policy": networks.policy.initial_carry()}
+    if cfg.policy.time_input:
+        carry["clock"] = jnp.zeros((), jnp.int32)       # simulator steps elapsed in the episode
     if networks.aux_encoder is not None:
         carry["aux"] = networks.aux_encoder.initial_carry(num_agents)
     if networks.cf_encoder is not None:
         carry["cf"] = networks.cf_encoder.initial_carry(num_agents)
     return carry
+
+
+def policy_context(cfg: TrainConfig, context, elapsed):
+    """The vector appended to the policy LSTM's input: the shared encoder's ego embedding
+    ``context`` (``[..., D]`` or None) followed, with ``policy.time_input``, by the time elapsed in
+    the episode over the time limit, ``elapsed / MAX_STEPS`` (``elapsed``: simulator steps
+    ``[...]``; 0 at an episode's first decision, 1 at the 25 s limit). None when there is
+    neither."""
+    if not cfg.policy.time_input:
+        return context
+    clock = (jnp.asarray(elapsed, jnp.float32) / MAX_STEPS)[..., None]
+    return clock if context is None else jnp.concatenate([context, clock.astype(context.dtype)], axis=-1)
 
 
 def policy_variables(params):
@@ -181,7 +197,12 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
         if prior is None:
             raise ValueError(f"manipulate={manipulate!r} needs the world's prior (rollout.state_prior)")
         states = hide_states(states, k_man, manipulate, *prior)
-    context = aux["emb"][0] if spec.shared_encoder else None
+    elapsed = jnp.zeros((), jnp.int32)
+    if cfg.policy.time_input:
+        # the episode's clock: 0 at its first decision, then the decision interval per decision
+        elapsed = jnp.where(ob.episode_start, 0, carry["clock"])
+        carry["clock"] = elapsed + cfg.policy.decision_interval
+    context = policy_context(cfg, aux["emb"][0] if spec.shared_encoder else None, elapsed)
     pcarry, logits, value = networks.policy.apply(
         policy_variables(params), carry["policy"], obs, ob.episode_start,
         internal_state=states if spec.policy_sees_states else None,
@@ -198,7 +219,7 @@ def act(cfg: TrainConfig, networks: Networks, params, cf_params, carry, ob: Obse
         ic = (aux["intention_logits"].argmax(-1) == ob.intention) & veh_present
     else:
         tc = ic = jnp.zeros((n,), bool)
-    extras = dict(logp=logp, value=value, logits=logits, states=states, w=w, mu_without=mu_without,
+    extras = dict(logp=logp, value=value, logits=logits, states=states, w=w, mu_without=mu_without, elapsed=elapsed,
                   mu_with=aux.get("mu", jnp.zeros_like(mu_without)), slot_reset=slot_reset,
                   trait_correct=tc, intention_correct=ic, vehicle_present=veh_present,
                   trait_logits=aux["trait_logits"] if "trait_logits" in aux else jnp.zeros((n, 2)),
@@ -237,7 +258,7 @@ def _transition(ob: Observation, action, ex, result: driver.StepResult) -> Trans
                       mu_without=ex["mu_without"], trait_correct=ex["trait_correct"],
                       intention_correct=ex["intention_correct"], vehicle_present=ex["vehicle_present"],
                       teacher_action=ex.get("teacher_action", action),
-                      teacher_critical=ex.get("teacher_critical", jnp.zeros((), bool)))
+                      teacher_critical=ex.get("teacher_critical", jnp.zeros((), bool)), elapsed=ex["elapsed"])
 
 
 def rollout(cfg, env, networks, params, cf_params, env_params, runner_env, key, phase="train",

@@ -141,6 +141,7 @@ class Trainer:
                     aux["tp"] = jax.tree.map(jnp.array, cf_params["head"])
             ctx = emb[0] if self.spec.shared_encoder else None
             params["aux"] = aux
+        ctx = R.policy_context(cfg, ctx, 0)
         pol = nw.policy.init(k_pol, nw.policy.initial_carry(), obs, jnp.asarray(True),
                              internal_state=jnp.zeros((n, 4)), interactivity=jnp.zeros((a,)), context=ctx)
         params["actor"] = pol["params"]["actor"]

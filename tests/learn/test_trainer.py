@@ -373,14 +373,15 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     """k = 2 with 5-step episodes: decisions of 2, 2, 1 simulator steps, the last truncated
-    with a bootstrap value; a privileged critic's values in the rollout are the loss's; the
-    entropy coefficient falls linearly; after the run's last update the linearly annealed rates
+    with a bootstrap value; a privileged critic's values in the rollout are the loss's; a
+    time-aware policy's clock reads 0, 2, 4 simulator steps into each episode and the loss
+    replays it (without it the values differ); the entropy coefficient falls linearly; after the run's last update the linearly annealed rates
     are 0, so one more update leaves the params as they are. (One
     compiled program: the first segment's rollout, then the run's 3 updates and one more in a
     scan, which compiles the update once.)"""
     cfg = tiny(decision_interval=2, env={"max_steps": 5}, lr_schedule="linear", ent_schedule="linear",
                ent_coef=0.02, ent_coef_end=0.005, total_env_steps=4 * 8 * 2 * 3, privileged_critic=True,
-               isi="c")                        # its policy reads inferred states in training, its critic the true ones
+               isi="c", time_input=True)       # its policy reads inferred states in training, its critic the true ones
     assert cfg.num_updates == 3
     tr = get_trainer(cfg)
 
@@ -389,18 +390,22 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
         _, traj = tr._collect(runner, jax.random.PRNGKey(1))
         # the values the loss recomputes on the rollout, with the privileged critic's true states and without
         carry0 = runner.env["carry"]["policy"]
-        values = tr._policy_sequence(runner.params, carry0, traj, traj.states_in, None)[1]
-        blind = objectives.policy_sequence(tr.networks, tr.spec, runner.params, carry0, traj, traj.states_in, None)[1]
+        clock = R.policy_context(cfg, None, traj.elapsed)
+        values = tr._policy_sequence(runner.params, carry0, traj, traj.states_in, clock)[1]
+        blind = objectives.policy_sequence(tr.networks, tr.spec, runner.params, carry0, traj, traj.states_in, clock)[1]
+        timeless = tr._policy_sequence(runner.params, carry0, traj, traj.states_in, jnp.zeros_like(clock))[1]
         step = lambda r, _: (lambda out: (out[0], (out[1], out[0].params)))(tr.update(r, None))
         _, (metrics, params) = jax.lax.scan(step, runner, None, length=cfg.num_updates + 1)
-        return runner.params, traj, metrics, params, values, blind
+        return runner.params, traj, metrics, params, values, blind, timeless
 
-    start, traj, metrics, params, values, blind = jax.jit(program)(jax.random.PRNGKey(0))
+    start, traj, metrics, params, values, blind, timeless = jax.jit(program)(jax.random.PRNGKey(0))
     # a privileged critic reads the true states in the rollout and in the loss alike
     np.testing.assert_allclose(np.asarray(values), np.asarray(traj.value), rtol=1e-4, atol=1e-5)
     assert not np.allclose(np.asarray(blind), np.asarray(traj.value), atol=1e-4)
     steps = np.asarray(traj.sim_steps)[:, 0]
     np.testing.assert_array_equal(steps[:6], [2, 2, 1, 2, 2, 1])
+    np.testing.assert_array_equal(np.asarray(traj.elapsed)[:6, 0], [0, 2, 4, 0, 2, 4])
+    assert np.abs(np.asarray(timeless) - np.asarray(traj.value)).max() > 1e-4
     trunc = np.asarray(traj.truncated) & ~(np.asarray(traj.goal) | np.asarray(traj.collision))
     np.testing.assert_array_equal(np.asarray(traj.truncated), trunc)
     np.testing.assert_array_equal(trunc[:, 0], steps == 1)

@@ -11,6 +11,7 @@ import pytest
 from jaxnav.learn import rollout as R
 from jaxnav.learn.pretrain import Pretrainer
 from jaxnav.learn.run import get_trainer
+from jaxnav.learn.variants import build_networks
 from tests.learn.conftest import tiny
 
 pytestmark = pytest.mark.slow   # compiles whole updates (see pyproject markers)
@@ -109,3 +110,17 @@ def test_other_algorithms_and_encoders_update(over, cf_params):
     new_runner, metrics = tr.update_fn()(runner)
     assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
     assert not _tree_equal(runner.params["actor"], new_runner.params["actor"])
+
+
+def test_policy_context_appends_the_episode_clock():
+    """``policy.time_input`` appends elapsed steps / the 25 s limit to the LSTM's extra input,
+    after a shared encoder's embedding; without it the context passes through unchanged."""
+    aware, plain = tiny(time_input=True), tiny()
+    emb = jnp.arange(6.0).reshape(2, 3)
+    np.testing.assert_allclose(np.asarray(R.policy_context(aware, None, jnp.array([0, 125]))), [[0.0], [0.5]])
+    np.testing.assert_allclose(np.asarray(R.policy_context(aware, emb, jnp.array([250, 25]))),
+                               [[0, 1, 2, 1.0], [3, 4, 5, 0.1]], rtol=1e-6)
+    assert R.policy_context(plain, emb, jnp.array([3, 4])) is emb
+    assert R.policy_context(plain, None, 7) is None
+    assert "clock" in R.initial_carry(aware, build_networks(aware), 7) and "clock" not in R.initial_carry(plain, build_networks(plain), 7)
+    assert aware.label.endswith("(time-aware)")
