@@ -111,6 +111,9 @@ cells:
   # goal's reward instead of 5 %, so a risky gap pays less
   base_time_aware_g099: {config: configs/variants/base.yaml, overrides: {policy.time_input: true,
                          ppo.bootstrap_truncation: false, ppo.gamma_per_s: 0.99}, throughput: base}
+  # Base with an entropy bonus falling linearly from 0.03 to 0 over the run (default: 0.03 throughout)
+  base_ent_linear: {config: configs/variants/base.yaml, overrides: {ppo.ent_schedule: linear,
+                    ppo.ent_coef_end: 0.0}, throughput: base}
   # Base trained in the hardest world, p(Aggressive) 0.9: from scratch, and started from base's
   # networks (trained at 0.5; 1e7 steps in all), a warm start from an easier world
   base_p09:           {config: configs/variants/base.yaml, overrides: {world.env.p_aggressive: 0.9}, throughput: base}
