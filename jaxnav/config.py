@@ -188,6 +188,9 @@ def _check(cfg: TrainConfig) -> None:
     if cfg.distill.imitation_coef and cfg.method.algo != "ppo":
         raise ConfigError(f"config key 'distill.imitation_coef' adds an imitation term to PPO; method.algo is "
                           f"{cfg.method.algo!r} (use ppo, or imitation_coef: 0)")
+    if cfg.distill.replay_segments > 1 and cfg.method.algo != "distill":
+        raise ConfigError(f"config key 'distill.replay_segments' keeps a student's labelled segments; method.algo "
+                          f"is {cfg.method.algo!r} (use distill, or replay_segments: 1)")
     labelled_by = ("method.algo': distill" if cfg.method.algo == "distill"
                    else "distill.imitation_coef'" if cfg.distill.imitation_coef else None)
     if labelled_by and cfg.world.p_aggressive_spread:

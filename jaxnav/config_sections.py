@@ -263,9 +263,13 @@ class DistillConfig:
     imitation_coef: float = 0.0
     imitation_fraction: float = 0.5
     critical_weight: float = 1.0
+    # DAgger's aggregated data set: each update also fits the labelled segments of the last
+    # replay_segments - 1 updates (a ring kept in the runner); 1: the current segment alone
+    replay_segments: int = research(1, "the student also fits its last updates' labelled segments (DAgger's aggregation)")
 
     def check(self):
         _above_zero(self, "horizon_s", "critical_weight")
+        _positive(self, "replay_segments")
         if not self.imitation_coef >= 0.0:
             raise ConfigError(f"config key 'distill.imitation_coef' must be >= 0, got {self.imitation_coef!r}")
         for k in ("beta0", "beta_fraction", "imitation_fraction"):

@@ -80,6 +80,9 @@ cells:
   # ... and Base's network distilled from planner_informed with four times the passes over each
   # batch (ppo.update_epochs 16 against 4): whether the gradient steps bound the imitation
   distill_informed_epochs16: {config: configs/variants/distill_informed.yaml, overrides: {ppo.update_epochs: 16}}
+  # ... and Base's network distilled from planner_informed on DAgger's aggregated data: each update
+  # also fits the labelled segments of the three updates before it (distill.replay_segments 4 against 1)
+  distill_informed_replay4: {config: configs/variants/distill_informed.yaml, overrides: {distill.replay_segments: 4}}
   # Base trained by PPO from the distilled student's networks (its inputs, losses and reward the paper's)
   base_from_distill_motion: {config: configs/variants/base.yaml, start_from: distill_motion, throughput: base}
   # ... the same with the paper's entropy coefficient (0.01 against the default config's 0.03)

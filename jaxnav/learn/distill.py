@@ -121,3 +121,38 @@ def dagger_policy(student, teacher, beta, carrying: bool = False):
         return s_carry, executed, extras
 
     return policy
+
+
+def replay_slots(cfg) -> int:
+    """How many earlier updates' labelled segments the student keeps (``distill.replay_segments
+    - 1``; 0 without aggregation)."""
+    return cfg.distill.replay_segments - 1 if cfg.method.algo == "distill" else 0
+
+
+def empty_replay(slots: int, carry0, data):
+    """A ring of ``slots`` segments shaped like one update's initial carries ``carry0`` (``[B,
+    ...]`` leaves) and data ``data`` (``[T, B, ...]`` leaves, or their shapes): zeros
+    ``{"carry": [B, slots, ...], "data": [B, slots, T, ...]}``, the environment axis first like
+    every leaf of the runner's ``env`` (so a device mesh splits it over environments)."""
+    zeros = lambda shape, dtype: jnp.zeros(shape, dtype)
+    return {"carry": jax.tree.map(lambda x: zeros((x.shape[0], slots) + x.shape[1:], x.dtype), carry0),
+            "data": jax.tree.map(lambda x: zeros((x.shape[1], slots, x.shape[0]) + x.shape[2:], x.dtype), data)}
+
+
+def aggregate(replay, carry0, data, update):
+    """DAgger's aggregated data set for one update: the current segment (``carry0`` ``[B, ...]``,
+    ``data`` ``[T, B, ...]``) and the ``slots`` kept in ``replay`` (:func:`empty_replay`). At the
+    first update (``update`` 0) every slot is the current segment, so no slot is ever empty.
+    Returns ``(carry [B * (1 + slots), ...], data [T, B * (1 + slots), ...], replay)``: the
+    current segment first, then slot by slot; the new ring has the current segment in slot
+    ``update % slots``, where the oldest was."""
+    slots = jax.tree.leaves(replay["carry"])[0].shape[1]
+    first = jnp.asarray(update) == 0
+    seg = {"carry": carry0, "data": jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)}      # [B, ...]
+    kept = jax.tree.map(lambda r, s: jnp.where(first, jnp.broadcast_to(s[:, None], r.shape), r), replay, seg)
+    flat = lambda r: jnp.swapaxes(r, 0, 1).reshape((r.shape[0] * r.shape[1],) + r.shape[2:])   # [slots * B, ...]
+    carry = jax.tree.map(lambda c, r: jnp.concatenate([c, flat(r)]), carry0, kept["carry"])
+    out = jax.tree.map(lambda d, r: jnp.concatenate([d, jnp.swapaxes(flat(r), 0, 1)], axis=1), data, kept["data"])
+    slot = jnp.asarray(update) % slots
+    ring = jax.tree.map(lambda r, s: r.at[:, slot].set(s), kept, seg)
+    return carry, out, ring

@@ -45,7 +45,7 @@ class Runner:
     params: dict
     opt_state: dict
     cf_params: Any
-    env: dict
+    env: dict               # env_state, ob, carry [, teacher, replay: DAgger's ring (distill.replay_segments)]
     key: jax.Array          # raw uint32[2] key (checkpoint friendly)
     update: jax.Array       # int32, updates done
 
@@ -162,8 +162,14 @@ class Trainer:
         env = R.reset_envs(self.cfg, self.env, self.networks, env_params, k_env, self.cfg.ppo.num_envs)
         if cf_params is None:
             cf_params = {}
-        return Runner(params=params, opt_state=opt_state, cf_params=cf_params, env=env, key=k_run,
-                      update=jnp.zeros((), jnp.int32))
+        runner = Runner(params=params, opt_state=opt_state, cf_params=cf_params, env=env, key=k_run,
+                        update=jnp.zeros((), jnp.int32))
+        slots = distill.replay_slots(self.cfg)
+        if slots:           # DAgger's aggregation: a ring of earlier segments shaped like this update's
+            shapes = jax.eval_shape(lambda r: self._targets(r, *self._collect(r, k_run, env_params, self.beta(r.update)),
+                                                            k_run), runner)
+            runner = runner.replace(env={**env, "replay": distill.empty_replay(slots, env["carry"], shapes)})
+        return runner
 
     def init_seeds(self, keys, cf_params=None, env_params=None) -> Runner:
         """Runners for several seeds stacked on a leading axis (trained side by side by vmap),
@@ -267,8 +273,12 @@ class Trainer:
                 params, opt_state, aux_info = self._update_auxiliary(params, opt_state, carry0, data, k_aux)
         ent_coef = self.ent_coef(runner.update)
         imitation = distill.imitation_coefficient(self.cfg, runner.update)
+        fit_carry, fit_data = carry0, data
+        if "replay" in runner.env:         # the student also fits its earlier labelled segments
+            fit_carry, fit_data, ring = distill.aggregate(runner.env["replay"], carry0, data, runner.update)
+            env_out = {**env_out, "replay": ring}
         with jax.named_scope("ppo_update"):
-            params, opt_state, ppo_info = self._update_policy(params, opt_state, carry0, data, k_ppo, ent_coef,
+            params, opt_state, ppo_info = self._update_policy(params, opt_state, fit_carry, fit_data, k_ppo, ent_coef,
                                                               imitation)
         metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info, "ent_coef": ent_coef}
         if self.cfg.distill.imitation_coef:
@@ -311,9 +321,10 @@ class Trainer:
         return traj, adv, ret, tgt, tmask
 
     def _minibatches(self, carry0, data, key, n_mb):
-        """Split the segment over environments into ``n_mb`` random minibatches of whole
+        """Split the segment (``[T, B, ...]``; with DAgger's aggregation the current and the kept
+        segments side by side) over environments into ``n_mb`` random minibatches of whole
         sequences: (initial carries ``[n_mb, b, ...]``, data ``[n_mb, T, b, ...]``)."""
-        perm = jax.random.permutation(key, self.cfg.ppo.num_envs)
+        perm = jax.random.permutation(key, jax.tree.leaves(carry0)[0].shape[0])
         idx = perm.reshape(n_mb, -1)
         take_t = lambda x: jnp.take(x, idx, axis=1).swapaxes(0, 1)     # [n_mb, T, b, ...]
         take_b = lambda x: jnp.take(x, idx, axis=0)                    # [n_mb, b, ...]

@@ -74,7 +74,8 @@ def test_dagger_policy_executes_the_teacher_with_probability_beta():
 
 @pytest.fixture(scope="module")
 def trainer_and_runner():
-    cfg = jaxnav.load_config(overrides=BASE)
+    # with DAgger's aggregation (two earlier segments kept): the chunk below fits 3 segments per update
+    cfg = jaxnav.load_config(overrides={**BASE, "distill.replay_segments": 3})
     tr = get_trainer(cfg)
     return cfg, tr, tr.init(jax.random.PRNGKey(0))
 
@@ -89,12 +90,41 @@ def test_rollouts_record_the_planners_labels(trainer_and_runner):
     assert set(np.unique(np.asarray(own.teacher_action))) <= {0, 1, 2}
     assert (acts != np.asarray(own.teacher_action)).any()         # an untrained student disagrees somewhere
     assert own.teacher_critical.dtype == bool and own.teacher_critical.shape == own.action.shape
-    assert "teacher" not in runner.env                              # the informed teacher keeps no memory
+    assert set(runner.env) == {"env_state", "ob", "carry", "replay"}   # the informed teacher keeps no memory
+    b, t = cfg.ppo.num_envs, cfg.ppo.rollout_len
+    assert runner.env["replay"]["data"][0].obs.shape == (b, 2, t) + own.obs.shape[2:]
     runner2, metrics = tr.chunk(runner)
     assert np.asarray(metrics["beta"]).tolist() == [1.0, 0.5]       # 8 updates, a quarter of them mixed
     for k in ("teacher_agreement", "critical_share", "critical_agreement"):
         assert 0.0 <= float(np.asarray(metrics[k]).min()) <= float(np.asarray(metrics[k]).max()) <= 1.0
     assert np.isfinite(np.asarray(metrics["pg_loss"])).all()
+    # after updates 0 and 1 the ring holds their two segments (slots 0, 1), each a whole labelled rollout
+    kept = runner2.env["replay"]["data"][0]
+    first = np.asarray(kept.episode_start)[:, :, 0]                 # every environment began an episode at update 0
+    assert first[:, 0].all() and not first[:, 1].all()
+    assert not np.array_equal(np.asarray(kept.obs[:, 0]), np.asarray(kept.obs[:, 1]))
+    assert set(np.unique(np.asarray(kept.teacher_action))) <= {0, 1, 2}
+
+
+def test_aggregation_keeps_a_ring_of_the_last_segments():
+    """DAgger's aggregation by hand: B = 2 environments, T = 3, 2 slots. At update 0 every slot is
+    the current segment; the fit set is the current segment then the slots (environment axis);
+    each update overwrites slot ``update % 2``, the oldest."""
+    seg = lambda u: ({"h": jnp.full((2, 1), float(u)) + jnp.arange(2.0)[:, None]},          # carry [B, 1]
+                     (jnp.full((3, 2), 10.0 * u) + jnp.arange(3.0)[:, None],))               # data ([T, B],)
+    ring = distill.empty_replay(2, *seg(0))
+    assert ring["carry"]["h"].shape == (2, 2, 1) and ring["data"][0].shape == (2, 2, 3)
+    fits = []
+    for u in range(4):
+        carry, data, ring = distill.aggregate(ring, *seg(u), jnp.asarray(u))
+        fits.append((np.asarray(carry["h"])[:, 0], np.asarray(data[0])[0]))
+    # the carries' first column: env 0 and 1 of the current update, then slot 0's, then slot 1's
+    np.testing.assert_array_equal(fits[0][0], [0, 1, 0, 1, 0, 1])
+    np.testing.assert_array_equal(fits[1][0], [1, 2, 0, 1, 0, 1])
+    np.testing.assert_array_equal(fits[2][0], [2, 3, 0, 1, 1, 2])
+    np.testing.assert_array_equal(fits[3][0], [3, 4, 2, 3, 1, 2])
+    np.testing.assert_array_equal(fits[3][1], [30, 30, 20, 20, 10, 10])   # data at t = 0, the same order
+    np.testing.assert_array_equal(np.asarray(ring["data"][0])[:, :, 2], [[22, 32], [22, 32]])   # [B, slot] at t = 2
 
 
 @pytest.fixture(scope="module")
@@ -128,6 +158,10 @@ def test_distill_configs_are_checked():
         jaxnav.load_config(overrides={**BASE, "distill.teacher": "gap"})
     with pytest.raises(ConfigError, match="distill.critical_weight"):
         jaxnav.load_config(overrides={**BASE, "distill.critical_weight": 0.0})
+    with pytest.raises(ConfigError, match="distill.replay_segments"):
+        jaxnav.load_config(overrides={**BASE, "distill.replay_segments": 0})
+    with pytest.raises(ConfigError, match="distill.replay_segments.*method.algo is 'ppo'"):
+        jaxnav.load_config(overrides={**BASE, "method.algo": "ppo", "distill.replay_segments": 2})
     # the PPO path records the action taken as its own label
     ppo = jaxnav.load_config(overrides={**BASE, "method.algo": "ppo"})
     assert R.Transition.__dataclass_fields__["teacher_action"] and ppo.method.algo == "ppo"
