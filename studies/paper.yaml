@@ -67,6 +67,8 @@ cells:
   # ... and Base's network distilled from planner_motion, the teacher that reads the motion alone
   # (2e6 steps per seed: a fifth of the paper's 1e7, so that PPO started from it stays within it)
   distill_motion:         {config: configs/variants/distill_motion.yaml, throughput: distill_motion, budget: 0.4}
+  # ... the same at the tier's whole budget (5e6 steps per seed)
+  distill_motion_long:    {config: configs/variants/distill_motion.yaml, throughput: distill_motion}
   # ... and Base's network distilled from planner_informed with the cross-entropy of the teacher's
   # critical decisions (exactly one of going and holding safe in its lookahead) weighted 5 against 1
   distill_informed_critical: {config: configs/variants/distill_informed.yaml, overrides: {distill.critical_weight: 5.0}}
