@@ -133,6 +133,8 @@ class TrainConfig:
             label += " (timing inputs)"
         if self.policy.time_input:
             label += " (time-aware)"
+        if self.ppo.lagrangian:
+            label += f" (collision budget {self.ppo.collision_budget:g})"
         if self.run.start_from:
             label += f" started from {os.path.basename(os.path.normpath(self.run.start_from))}"
         return label

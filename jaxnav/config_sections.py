@@ -172,9 +172,16 @@ class PPOConfig:
     ent_coef: float = 0.01
     ent_schedule: Literal["constant", "linear"] = "constant"   # linear: ent_coef -> ent_coef_end
     ent_coef_end: float = 0.0
+    # a collision budget (reward-constrained PPO, Tessler et al. 2019): a collision's reward also
+    # pays lambda, which rises by lagrange_lr x (collisions per episode - budget) after each update
+    lagrangian: bool = research(False, "a collision budget: a Lagrange multiplier priced into the reward of a collision")
+    collision_budget: float = 0.02    # collisions per training episode the multiplier holds the policy to
+    lagrange_lr: float = 1.0          # the multiplier's step per unit of excess collisions per episode
 
     def check(self):
         _positive(self, "total_env_steps", "num_envs", "rollout_len", "update_epochs", "num_minibatches")
+        _nonnegative(self, "collision_budget")
+        _above_zero(self, "lagrange_lr")
         for k in ("gamma_per_s", "gae_lambda_per_s"):
             if not 0.0 <= getattr(self, k) <= 1.0:
                 raise ConfigError(f"config key 'ppo.{k}' must lie in [0, 1], got {getattr(self, k)!r}")

@@ -158,6 +158,8 @@ class Trainer:
             opt_state = {"all": self.txs["all"].init(params)}
         else:
             opt_state = {g: self.txs[g].init(params[g]) for g in self.txs}
+        if self.cfg.ppo.lagrangian:       # the collision budget's multiplier, beside the optimisers' states
+            opt_state["lagrange"] = jnp.zeros((), jnp.float32)
         env_params = R.training_worlds(self.cfg, self.env_params if env_params is None else env_params)
         env = R.reset_envs(self.cfg, self.env, self.networks, env_params, k_env, self.cfg.ppo.num_envs)
         if cf_params is None:
@@ -264,9 +266,10 @@ class Trainer:
         key, k_roll, k_last, k_aux, k_ppo = jax.random.split(runner.key, 5)
         carry0 = runner.env["carry"]            # the segment's initial recurrent state
         # the named scopes label each phase's operations in profiles (bench/train_throughput.py --profile)
+        price = runner.opt_state.get("lagrange")          # None without a collision budget
         with jax.named_scope("rollout"):
             env_out, traj = self._collect(runner, k_roll, env_params, self.beta(runner.update))
-            data = self._targets(runner, env_out, traj, k_last)
+            data = self._targets(runner, env_out, traj, k_last, price)
         params, opt_state, aux_info = runner.params, runner.opt_state, {}
         if self.spec.separate_aux_update:
             with jax.named_scope("auxiliary_update"):
@@ -281,6 +284,9 @@ class Trainer:
             params, opt_state, ppo_info = self._update_policy(params, opt_state, fit_carry, fit_data, k_ppo, ent_coef,
                                                               imitation)
         metrics = {**self._rollout_metrics(traj), **aux_info, **ppo_info, "ent_coef": ent_coef}
+        if price is not None:
+            metrics["lagrange_multiplier"] = price
+            opt_state = {**opt_state, "lagrange": self.next_price(price, metrics)}
         if self.cfg.distill.imitation_coef:
             metrics["imitation_coef"] = imitation
         if self.cfg.method.algo == "distill":
@@ -288,6 +294,16 @@ class Trainer:
         runner = Runner(params=params, opt_state=opt_state, cf_params=runner.cf_params, env=env_out,
                         key=key, update=runner.update + 1)
         return runner, metrics
+
+    def next_price(self, price, metrics):
+        """The collision budget's multiplier after an update (``ppo.lagrangian``): projected
+        gradient ascent on the constraint, ``max(0, price + lagrange_lr x (collisions / episodes
+        - collision_budget))`` over the update's rollout (a segment without an ending episode
+        leaves it)."""
+        ppo = self.cfg.ppo
+        rate = metrics["collisions"] / jnp.maximum(metrics["episodes"], 1.0)
+        step = jnp.where(metrics["episodes"] > 0, ppo.lagrange_lr * (rate - ppo.collision_budget), 0.0)
+        return jnp.maximum(0.0, price + step).astype(jnp.float32)
 
     def beta(self, update):
         """Distillation (``method.algo: distill``): the probability a training decision executes
@@ -306,15 +322,17 @@ class Trainer:
         return R.rollout(self.cfg, self.env, self.networks, runner.params, runner.cf_params, env_params,
                          runner.env, key, beta=beta)
 
-    def _targets(self, runner: Runner, env_out, traj, key):
+    def _targets(self, runner: Runner, env_out, traj, key, price=None):
         """CALCULATE TARGETS: GAE advantages and returns ``[T, B]`` (bootstrapped from the value
         of the observation after the segment) and the future-trajectory targets ``[T, B, A, T_f, 2]``
-        with their mask. Returns the update's data tuple ``(traj, adv, ret, tgt, tmask)``."""
+        with their mask; with a collision budget's multiplier ``price`` the return counts
+        ``reward - price x collision``. Returns the update's data tuple ``(traj, adv, ret, tgt, tmask)``."""
         cfg, nw = self.cfg, self.networks
         act_last = jax.vmap(lambda c, ob, k: R.act(cfg, nw, runner.params, runner.cf_params, c, ob, k))
         _, _, ex_last = act_last(env_out["carry"], env_out["ob"], jax.random.split(key, cfg.ppo.num_envs))
         discount = cfg.gamma_step ** traj.sim_steps.astype(jnp.float32)       # gamma per decision
-        adv, ret = targets.gae(traj.reward, traj.value, traj.done, ex_last["value"], discount, cfg.gae_lambda,
+        reward = traj.reward if price is None else traj.reward - price * traj.collision.astype(jnp.float32)
+        adv, ret = targets.gae(reward, traj.value, traj.done, ex_last["value"], discount, cfg.gae_lambda,
                                final_values=traj.final_value)
         present = traj.obs[..., PRESENT] > 0.5
         tgt, tmask = targets.future_trajectories(traj.true_pos, present, traj.new_agent, traj.done, cfg.auxiliary.horizon)

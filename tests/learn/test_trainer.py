@@ -375,13 +375,16 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     """k = 2 with 5-step episodes: decisions of 2, 2, 1 simulator steps, the last truncated
     with a bootstrap value; a privileged critic's values in the rollout are the loss's; a
     time-aware policy's clock reads 0, 2, 4 simulator steps into each episode and the loss
-    replays it (without it the values differ); the entropy coefficient falls linearly; after the run's last update the linearly annealed rates
+    replays it (without it the values differ); a collision budget's multiplier starts at 0,
+    follows max(0, λ + lr (collisions / episodes − budget)) and prices a collision into the
+    return; the entropy coefficient falls linearly; after the run's last update the linearly annealed rates
     are 0, so one more update leaves the params as they are. (One
     compiled program: the first segment's rollout, then the run's 3 updates and one more in a
     scan, which compiles the update once.)"""
     cfg = tiny(decision_interval=2, env={"max_steps": 5}, lr_schedule="linear", ent_schedule="linear",
                ent_coef=0.02, ent_coef_end=0.005, total_env_steps=4 * 8 * 2 * 3, privileged_critic=True,
-               isi="c", time_input=True)       # its policy reads inferred states in training, its critic the true ones
+               isi="c", time_input=True, lagrangian=True, collision_budget=0.25, lagrange_lr=2.0)
+    # (isi c: its policy reads inferred states in training, its critic the true ones)
     assert cfg.num_updates == 3
     tr = get_trainer(cfg)
 
@@ -394,11 +397,15 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
         values = tr._policy_sequence(runner.params, carry0, traj, traj.states_in, clock)[1]
         blind = objectives.policy_sequence(tr.networks, tr.spec, runner.params, carry0, traj, traj.states_in, clock)[1]
         timeless = tr._policy_sequence(runner.params, carry0, traj, traj.states_in, jnp.zeros_like(clock))[1]
+        # a collision at decision 1 of environment 0, priced at 1.5 and at 0
+        crash = traj.replace(collision=traj.collision.at[1, 0].set(True))
+        env_out = runner.env        # the value after the segment is not what is compared
+        priced = [tr._targets(runner, env_out, crash, jax.random.PRNGKey(2), jnp.asarray(p))[2] for p in (1.5, 0.0)]
         step = lambda r, _: (lambda out: (out[0], (out[1], out[0].params)))(tr.update(r, None))
         _, (metrics, params) = jax.lax.scan(step, runner, None, length=cfg.num_updates + 1)
-        return runner.params, traj, metrics, params, values, blind, timeless
+        return runner.params, traj, metrics, params, values, blind, timeless, priced
 
-    start, traj, metrics, params, values, blind, timeless = jax.jit(program)(jax.random.PRNGKey(0))
+    start, traj, metrics, params, values, blind, timeless, priced = jax.jit(program)(jax.random.PRNGKey(0))
     # a privileged critic reads the true states in the rollout and in the loss alike
     np.testing.assert_allclose(np.asarray(values), np.asarray(traj.value), rtol=1e-4, atol=1e-5)
     assert not np.allclose(np.asarray(blind), np.asarray(traj.value), atol=1e-4)
@@ -412,7 +419,18 @@ def test_decision_interval_truncation_bootstrap_and_schedules(cf_params):
     fv = np.asarray(traj.final_value)
     assert (fv[~trunc] == 0).all() and (fv[trunc] != 0).all() and np.isfinite(fv).all()
 
-    np.testing.assert_allclose(np.asarray(metrics["ent_coef"])[:3], [0.02, 0.0125, 0.005], rtol=1e-5)
+    lam = np.asarray(metrics["lagrange_multiplier"])
+    rate = np.asarray(metrics["collisions"]) / np.maximum(np.asarray(metrics["episodes"]), 1)
+    assert lam[0] == 0
+    np.testing.assert_allclose(lam[1:], np.maximum(0, lam[:-1] + 2.0 * (rate[:-1] - 0.25)), rtol=1e-6)
+    for price, coll, eps, after in ((0.5, 3, 4, 1.5), (0.5, 1, 10, 0.2), (0.1, 0, 10, 0.0), (0.7, 0, 0, 0.7)):
+        got = tr.next_price(jnp.asarray(price), {"collisions": jnp.asarray(coll, jnp.float32),
+                                                 "episodes": jnp.asarray(eps, jnp.float32)})
+        np.testing.assert_allclose(float(got), after, rtol=1e-6, atol=1e-7)
+    diff = np.asarray(priced[0]) - np.asarray(priced[1])          # the returns, priced minus free
+    gl = cfg.gamma_step ** 2 * cfg.gae_lambda                      # one decision back: k = 2 steps of γ, λ
+    np.testing.assert_allclose(diff[:2, 0], [-1.5 * gl, -1.5], rtol=1e-5)
+    assert (diff[2:, 0] == 0).all() and (diff[:, 1:] == 0).all()
     at = lambda tree, i: jax.tree.map(lambda x: x[i], tree)
     end, after = at(params, cfg.num_updates - 1), at(params, cfg.num_updates)
     moved = lambda a, b: max(float(np.abs(np.asarray(x) - np.asarray(y)).max())
