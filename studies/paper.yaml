@@ -116,6 +116,9 @@ cells:
   # goal's reward instead of 5 %, so a risky gap pays less
   base_time_aware_g099: {config: configs/variants/base.yaml, overrides: {policy.time_input: true,
                          ppo.bootstrap_truncation: false, ppo.gamma_per_s: 0.99}, throughput: base}
+  # Base held to a collision budget of 0.02 per training episode (reward-constrained PPO: a
+  # Lagrange multiplier priced into a collision's reward, ppo.lagrangian)
+  base_lagrangian: {config: configs/variants/base.yaml, overrides: {ppo.lagrangian: true}, throughput: base}
   # Base with an entropy bonus falling linearly from 0.03 to 0 over the run (default: 0.03 throughout)
   base_ent_linear: {config: configs/variants/base.yaml, overrides: {ppo.ent_schedule: linear,
                     ppo.ent_coef_end: 0.0}, throughput: base}
