@@ -21,13 +21,15 @@ tiers:
     total_env_steps: 5000000
     seeds: 3
     episodes: 1000
-    exclude: [paper_base, paper_isi_gt, paper_isi_a, paper_full, paper_tp_is]    # the paper's protocol is the paper tier's
+    exclude: [paper_base, paper_isi_gt, paper_isi_a, paper_full, paper_tp_is,     # the paper's protocol is the paper tier's
+              paper_isi_b, paper_isi_c, paper_isi_d, paper_isi_e]
     render: [full]
   paper:                      # the paper's budget; at least these four methods
     total_env_steps: 10000000
     seeds: 3
     episodes: 1000
-    cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_isi_a, paper_full, paper_tp_is]
+    cells: [base, isi_gt, isi_a, full, paper_base, paper_isi_gt, paper_isi_a, paper_full, paper_tp_is,
+            paper_isi_b, paper_isi_c, paper_isi_d, paper_isi_e]
     render: [full]
     baselines_from: default   # the scripted policies and planners do not train: the default tier's rows
 
@@ -136,6 +138,10 @@ cells:
   paper_isi_a:   {config: configs/paper.yaml, overrides: {method.tp: none, method.interactivity: false}, throughput: paper_isi}
   paper_full:    {config: configs/paper.yaml}
   paper_tp_is:   {config: configs/paper.yaml, overrides: {method.isi: none}, throughput: paper_full}
+  paper_isi_b:   {config: configs/paper.yaml, overrides: {method.isi: b, method.tp: none, method.interactivity: false}, throughput: paper_isi}
+  paper_isi_c:   {config: configs/paper.yaml, overrides: {method.isi: c, method.tp: none, method.interactivity: false}, throughput: paper_isi}
+  paper_isi_d:   {config: configs/paper.yaml, overrides: {method.isi: d, method.tp: none, method.interactivity: false}, throughput: paper_isi}
+  paper_isi_e:   {config: configs/paper.yaml, overrides: {method.isi: e, method.tp: none, method.interactivity: false}, throughput: paper_isi}
 
 # test conditions; each cell is evaluated on those that apply to it (a trait flip needs a policy
 # that reads inferred states, an intention flip one that reads any; a T-junction cell is tested
@@ -256,6 +262,34 @@ claims:
     b: paper_base
     size: 0.769
     opposite: Base is better
+    why_not: *observable
+  - name: ISI(a) best of the five variants, the paper's protocol
+    section: paper_protocol
+    paper: Base+ISI(a) performs the best among the five variants
+    kind: family
+    a: paper_isi_a
+    others: [paper_isi_b, paper_isi_c, paper_isi_d, paper_isi_e]
+    why_not: *observable
+  - name: ISI(a) beats ISI(b), the paper's protocol
+    section: paper_protocol
+    paper: a separate ISI encoder (a) performs better than one shared with the policy (b)
+    kind: pair
+    a: paper_isi_a
+    b: paper_isi_b
+    why_not: *observable
+  - name: ISI(c) beats ISI(d), the paper's protocol
+    section: paper_protocol
+    paper: the same holds for (c) against (d)
+    kind: pair
+    a: paper_isi_c
+    b: paper_isi_d
+    why_not: *observable
+  - name: ISI(a) beats ISI(c), the paper's protocol
+    section: paper_protocol
+    paper: ground-truth states as the policy's training input (a) beat inferred ones (c), at comparable ISI accuracy
+    kind: pair
+    a: paper_isi_a
+    b: paper_isi_c
     why_not: *observable
   - name: ISI adds beside TP+IS, the paper's protocol
     section: paper_protocol
