@@ -121,6 +121,10 @@ cells:
   # Base held to a collision budget of 0.02 per training episode (reward-constrained PPO: a
   # Lagrange multiplier priced into a collision's reward, ppo.lagrangian)
   base_lagrangian: {config: configs/variants/base.yaml, overrides: {ppo.lagrangian: true}, throughput: base}
+  # Base+ISI(GT) told the clock with a discount of 0.99 per second: whether a policy told the true
+  # intentions takes the gaps a cautious Base passes up
+  isi_gt_time_aware_g099: {config: configs/variants/isi_gt.yaml, overrides: {policy.time_input: true,
+                           ppo.bootstrap_truncation: false, ppo.gamma_per_s: 0.99}, throughput: isi_gt}
   # Base with an entropy bonus falling linearly from 0.03 to 0 over the run (default: 0.03 throughout)
   base_ent_linear: {config: configs/variants/base.yaml, overrides: {ppo.ent_schedule: linear,
                     ppo.ent_coef_end: 0.0}, throughput: base}
