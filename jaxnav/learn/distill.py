@@ -134,9 +134,8 @@ def empty_replay(slots: int, carry0, data):
     ...]`` leaves) and data ``data`` (``[T, B, ...]`` leaves, or their shapes): zeros
     ``{"carry": [B, slots, ...], "data": [B, slots, T, ...]}``, the environment axis first like
     every leaf of the runner's ``env`` (so a device mesh splits it over environments)."""
-    zeros = lambda shape, dtype: jnp.zeros(shape, dtype)
-    return {"carry": jax.tree.map(lambda x: zeros((x.shape[0], slots) + x.shape[1:], x.dtype), carry0),
-            "data": jax.tree.map(lambda x: zeros((x.shape[1], slots, x.shape[0]) + x.shape[2:], x.dtype), data)}
+    return {"carry": jax.tree.map(lambda x: jnp.zeros((x.shape[0], slots) + x.shape[1:], x.dtype), carry0),
+            "data": jax.tree.map(lambda x: jnp.zeros((x.shape[1], slots, x.shape[0]) + x.shape[2:], x.dtype), data)}
 
 
 def aggregate(replay, carry0, data, update):
