@@ -126,7 +126,7 @@ def dagger_policy(student, teacher, beta, carrying: bool = False):
 def replay_slots(cfg) -> int:
     """How many earlier updates' labelled segments the student keeps (``distill.replay_segments
     - 1``; 0 without aggregation)."""
-    return cfg.distill.replay_segments - 1 if cfg.method.algo == "distill" else 0
+    return cfg.distill.replay_segments - 1          # the config allows more than 1 with distill only
 
 
 def empty_replay(slots: int, carry0, data):
@@ -148,7 +148,8 @@ def aggregate(replay, carry0, data, update):
     slots = jax.tree.leaves(replay["carry"])[0].shape[1]
     first = jnp.asarray(update) == 0
     seg = {"carry": carry0, "data": jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)}      # [B, ...]
-    kept = jax.tree.map(lambda r, s: jnp.where(first, jnp.broadcast_to(s[:, None], r.shape), r), replay, seg)
+    fill = lambda: jax.tree.map(lambda r, s: jnp.broadcast_to(s[:, None], r.shape), replay, seg)
+    kept = jax.lax.cond(first, fill, lambda: replay)          # the copy runs at the first update only
     flat = lambda r: jnp.swapaxes(r, 0, 1).reshape((r.shape[0] * r.shape[1],) + r.shape[2:])   # [slots * B, ...]
     carry = jax.tree.map(lambda c, r: jnp.concatenate([c, flat(r)]), carry0, kept["carry"])
     out = jax.tree.map(lambda d, r: jnp.concatenate([d, jnp.swapaxes(flat(r), 0, 1)], axis=1), data, kept["data"])

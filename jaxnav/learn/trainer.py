@@ -277,7 +277,7 @@ class Trainer:
         ent_coef = self.ent_coef(runner.update)
         imitation = distill.imitation_coefficient(self.cfg, runner.update)
         fit_carry, fit_data = carry0, data
-        if "replay" in runner.env:         # the student also fits its earlier labelled segments
+        if distill.replay_slots(self.cfg):     # the student also fits its earlier labelled segments
             fit_carry, fit_data, ring = distill.aggregate(runner.env["replay"], carry0, data, runner.update)
             env_out = {**env_out, "replay": ring}
         with jax.named_scope("ppo_update"):
