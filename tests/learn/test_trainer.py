@@ -314,9 +314,10 @@ def test_p_aggressive_spread_gives_each_env_its_world():
     np.testing.assert_allclose(np.asarray(lanes(jnp.asarray([0.1, 0.5]))), [[0.1, 0.5], [0.5, 0.9]], atol=1e-6)
 
 
-def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
-    cfg = tiny(total_env_steps=4 * 8 * 2)
-    train = make_train(cfg, cf_params)
+def test_make_train_is_pure_and_vmaps_over_seeds():
+    # Base (the whole run is one program; the method's parts are the update's, tested above)
+    cfg = tiny(isi="none", tp="none", interactivity=False, total_env_steps=4 * 8 * 2)
+    train = make_train(cfg)
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     runners, metrics = jax.jit(jax.vmap(train))(keys)
     assert np.asarray(runners.update).tolist() == [cfg.num_updates] * 2
@@ -324,7 +325,7 @@ def test_make_train_is_pure_and_vmaps_over_seeds(cf_params):
     a = jax.tree.leaves(runners.params["actor"])[0]
     assert not np.allclose(a[0], a[1])        # different seeds, different params
     with pytest.raises(ValueError, match="counterfactual"):
-        make_train(cfg)
+        make_train(tiny())                    # the full method needs its pre-trained predictor
 
 
 def test_resume_equals_uninterrupted(tmp_path):
