@@ -235,3 +235,35 @@ def test_teacher_labels_diagnostic_plans_each_decision_twice():
     assert sum(shares) == pytest.approx(1.0, abs=2e-3)
     with pytest.raises(SystemExit, match="memory"):
         mod.labels(jaxnav.load_config(overrides={**BASE, "distill.teacher": "planner_motion"}), 4, 8, 0)
+
+
+@pytest.mark.research
+def test_capacity_diagnostic_replays_the_students_choices_and_fits_the_labels(tmp_path):
+    """research/distill_capacity.py on a tiny distillation run: every collected sequence starts
+    at an episode's first observation; replayed from its zero memory the run's own student chooses
+    on each decision the action it drove with (the data's alignment); a fresh network fitted to
+    48 labels reaches them."""
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "research", "distill_capacity.py")
+    spec = importlib.util.spec_from_file_location("distill_capacity", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cfg = jaxnav.load_config(overrides={**BASE, "run.run_dir": str(tmp_path), "run.name": "student",
+                                        "ppo.total_env_steps": 4 * 8 * 2})
+    result = jaxnav.train(cfg, quiet=True)
+    data = mod.collect(result, 0, segments=2)
+    assert data["teacher_action"].shape == (8, 8) and data["obs"].shape[:2] == (8, 8)
+    assert data["episode_start"][0].all()
+    own = jax.tree.map(lambda x: x[0], result.params)
+    rows = mod.fit(cfg, data, heldout=0.25, epochs=0, lr=1e-3, batch=2, every=1, key=jax.random.PRNGKey(0),
+                   params=own, log=lambda _: None)
+    agree = data["action"] == data["teacher_action"]
+    assert rows[0]["train_agreement"] == pytest.approx(agree[:, :6].mean())
+    assert rows[0]["heldout_agreement"] == pytest.approx(agree[:, 6:].mean())
+    fitted = mod.fit(cfg, data, heldout=0.25, epochs=60, lr=1e-2, batch=2, every=30, key=jax.random.PRNGKey(0),
+                     log=lambda _: None)
+    assert [r["epoch"] for r in fitted] == [0, 30, 60]
+    assert fitted[-1]["train_agreement"] >= 0.9 and fitted[-1]["train_cross_entropy"] < fitted[1]["train_cross_entropy"]
