@@ -3,7 +3,7 @@ network to a planner's labels on a fixed data set, for the students of docs/dist
 
     python research/distill_capacity.py --run RUN [--seed-index 0] [--segments 16]
         [--heldout 0.25] [--epochs 60] [--lr 1e-3] [--batch 64] [--hidden 64 256]
-        [--from-run] [--sample] [--every 10] [--json out.json]
+        [--set KEY=VALUE ...] [--from-run] [--sample] [--every 10] [--json out.json]
 
 *Data.* The run's student (seed ``--seed-index`` of the distillation run ``RUN``, its newest
 checkpoint) drives ``--segments`` x ``ppo.num_envs`` fresh training episodes of its world for
@@ -15,7 +15,8 @@ episode's first observation, so a network of any width starts from its zero memo
 ``--heldout`` share of the sequences (whole episodes the fit never sees) is held out.
 
 *Fit.* For each ``--hidden`` width, the method's policy network (``encoder.hidden``) fitted from
-its initialisation (``--from-run``: the run's own trained parameters, width the run's) by Adam
+its initialisation (``--from-run``: the run's own trained parameters, width the run's; ``--set``
+overrides the fitted networks' config, e.g. ``policy.conflict_inputs=true``) by Adam
 at ``--lr`` on the cross-entropy to the labels, ``--epochs`` passes over the training sequences
 in minibatches of ``--batch`` whole sequences (backpropagation through each sequence). Every
 ``--every`` epochs it prints the agreement (the share of decisions whose most likely action is
@@ -37,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import yaml
 
 from jaxnav.learn import distill, losses, objectives, rollout as R
 from jaxnav.learn.rundir import get_trainer, load_run
@@ -144,9 +146,9 @@ def fit(cfg, data: dict, heldout: float, epochs: int, lr: float, batch: int, eve
         if e % every == 0 or e == epochs:
             tr_a, tr_c, share = scores(params, 0, n_train)
             he_a, he_c, _ = scores(params, n_train, n_seq)
-            row = dict(epoch=e, train_agreement=tr_a, train_critical_agreement=tr_c, heldout_agreement=he_a,
-                       heldout_critical_agreement=he_c, critical_share=share, train_cross_entropy=ce,
-                       seconds=time.perf_counter() - t0)
+            row = dict(epoch=e, train_agreement=float(tr_a), train_critical_agreement=float(tr_c),
+                       heldout_agreement=float(he_a), heldout_critical_agreement=float(he_c),
+                       critical_share=float(share), train_cross_entropy=ce, seconds=time.perf_counter() - t0)
             rows.append(row)
             log(f"  epoch {e:4d}  train {tr_a:.3f} (critical {tr_c:.3f})  held-out {he_a:.3f} "
                 f"(critical {he_c:.3f})  cross-entropy {ce:.4f}  {row['seconds']:.0f} s")
@@ -168,19 +170,27 @@ def main(argv=None):
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 256])
     ap.add_argument("--from-run", action="store_true", help="also fit from the run's own trained parameters")
     ap.add_argument("--sample", action="store_true", help="the student samples its actions (as in training)")
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="config overrides of the fitted networks (e.g. policy.conflict_inputs=true), not of the data's student")
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if not 0 < args.heldout < 1:
         ap.error(f"--heldout must be in (0, 1), got {args.heldout}")
     result = load_run(args.run)
+    try:
+        over = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+        result.cfg.override(over)
+    except ValueError as e:             # a malformed KEY=VALUE or an unknown key (ConfigError is one)
+        ap.error(f"--set: {e}")
     t0 = time.perf_counter()
     data = collect(result, args.seed_index, args.segments, greedy=not args.sample)
     crit = data["teacher_critical"]
     print(f"data: {crit.shape[1]} sequences x {crit.shape[0]} decisions from {args.run} (seed {args.seed_index}), "
           f"critical share {crit.mean():.3f}, {time.perf_counter() - t0:.0f} s")
     out = {"run": args.run, "seed_index": args.seed_index, "sequences": int(crit.shape[1]), "fits": {}}
-    fits = [(f"hidden {h}", result.cfg.override({"encoder.hidden": h}), None) for h in args.hidden]
+    shown = "".join(f", {kv}" for kv in args.set)
+    fits = [(f"hidden {h}{shown}", result.cfg.override({**over, "encoder.hidden": h}), None) for h in args.hidden]
     if args.from_run:
         own = jax.tree.map(lambda x: jnp.asarray(x[args.seed_index]), result.params)
         fits.append(("the run's parameters", result.cfg, own))

@@ -244,6 +244,7 @@ def test_capacity_diagnostic_replays_the_students_choices_and_fits_the_labels(tm
     on each decision the action it drove with (the data's alignment); a fresh network fitted to
     48 labels reaches them."""
     import importlib.util
+    import json
     import os
 
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
@@ -266,4 +267,5 @@ def test_capacity_diagnostic_replays_the_students_choices_and_fits_the_labels(tm
     fitted = mod.fit(cfg, data, heldout=0.25, epochs=60, lr=1e-2, batch=2, every=30, key=jax.random.PRNGKey(0),
                      log=lambda _: None)
     assert [r["epoch"] for r in fitted] == [0, 30, 60]
+    assert json.loads(json.dumps(fitted))[-1] == fitted[-1]      # the rows are what --json writes
     assert fitted[-1]["train_agreement"] >= 0.9 and fitted[-1]["train_cross_entropy"] < fitted[1]["train_cross_entropy"]
