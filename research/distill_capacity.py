@@ -178,6 +178,8 @@ def main(argv=None):
     if not 0 < args.heldout < 1:
         ap.error(f"--heldout must be in (0, 1), got {args.heldout}")
     result = load_run(args.run)
+    if not 0 <= args.seed_index < result.cfg.run.num_seeds:
+        ap.error(f"--seed-index {args.seed_index}: {args.run} has {result.cfg.run.num_seeds} seed(s)")
     try:
         over = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
         result.cfg.override(over)
