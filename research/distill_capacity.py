@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import types
 
 import jax
 import jax.numpy as jnp
@@ -95,14 +96,10 @@ def fit(cfg, data: dict, heldout: float, epochs: int, lr: float, batch: int, eve
     carry1 = R.initial_carry(cfg, nw, tr.env.num_agents)["policy"]
     tx = optax.chain(optax.clip_by_global_norm(cfg.ppo.max_grad_norm), optax.adam(lr, eps=1e-5))
 
-    class Seq:          # the fields objectives.policy_sequence reads, as attributes
-        def __init__(self, d):
-            self.__dict__.update(d)
-
     def logits_of(p, d):
         b = d["teacher_action"].shape[1]
         c0 = jax.tree.map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), carry1)
-        seq = Seq(d)
+        seq = types.SimpleNamespace(**d)          # the fields policy_sequence reads, as attributes
         return objectives.policy_sequence(nw, spec, p, c0, seq, d["states_in"], R.policy_context(cfg, None, d["elapsed"]),
                                           R.critic_states(cfg, seq))[0]
 
@@ -135,8 +132,9 @@ def fit(cfg, data: dict, heldout: float, epochs: int, lr: float, batch: int, eve
         return jax.lax.map(part, idx).sum(0)
 
     def scores(p, lo, hi):
-        idx = np.arange(lo, hi)
-        idx = idx[: (len(idx) // batch) * batch].reshape(-1, batch) if len(idx) >= batch else idx[None]
+        # every sequence scored, in equal parts of at most ``batch`` (the largest divisor of the count)
+        part = max(d for d in range(1, min(batch, hi - lo) + 1) if (hi - lo) % d == 0)
+        idx = np.arange(lo, hi).reshape(-1, part)
         a, n, c, ca = np.asarray(score(p, jnp.asarray(idx)))
         return a / n, ca / max(c, 1), c / n
 
